@@ -1,0 +1,40 @@
+stages:
+  simulate:
+    cmd: natproj stage simulate
+    deps:
+      - maps
+      - natproj_core/lanelet.py
+      - natproj_core/simulate.py
+      - natproj_core/levelx.py
+    params:
+      - simulate
+    outs:
+      - data/raw
+  ingest:
+    cmd: natproj stage ingest
+    deps:
+      - ${ingest.raw_dir}
+      - natproj_core/levelx.py
+      - natproj_core/ingest.py
+      - schemas/tables.py
+    params:
+      - ingest
+    outs:
+      - data/tracks
+  select:
+    cmd: natproj stage select
+    deps:
+      - data/tracks
+      - natproj_core/tasks.py
+    params:
+      - select
+      - experiments
+    outs:
+      - data/trajectories
+  slice:
+    cmd: natproj stage slice
+    deps:
+      - data/trajectories
+      - natproj_core/tasks.py
+    outs:
+      - data/slices

@@ -1,0 +1,104 @@
+"""Parquet tables under a declared schema: validated on read and write, written atomically."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import uuid
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.dataset as ds
+import pyarrow.parquet as pq
+
+
+class TableError(ValueError):
+    """A table that breaks its contract; the message names the file, the column and the problem."""
+
+
+def conform(df: pd.DataFrame, schema: pa.Schema, source: str) -> pa.Table:
+    """Check `df` against `schema` and return it as an Arrow table of exactly that schema."""
+    missing = [f.name for f in schema if f.name not in df.columns]
+    if missing:
+        raise TableError(f"{source}: missing column(s) {', '.join(missing)}")
+    arrays = []
+    for f in schema:
+        col = df[f.name]
+        if not f.nullable and col.isna().any():
+            row = int(col.isna().to_numpy().argmax())
+            raise TableError(f"{source}: column '{f.name}', row {row}: null value in a required column")
+        try:
+            arrays.append(pa.array(col.to_numpy() if col.dtype != object else col.tolist(), type=f.type, from_pandas=True))
+        except (pa.ArrowInvalid, pa.ArrowTypeError, TypeError, ValueError) as exc:
+            raise TableError(f"{source}: column '{f.name}': cannot be read as {f.type} ({exc})") from exc
+    return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def read_table(path: str | Path, schema: pa.Schema, filters=None) -> pd.DataFrame:
+    """Read a Parquet file or a hive-partitioned folder and validate it against `schema`."""
+    path = Path(path)
+    if not path.exists():
+        raise TableError(f"{path}: no such file or folder")
+    try:
+        if path.is_dir():
+            table = ds.dataset(path, format="parquet", partitioning="hive").to_table(filter=filters)
+        else:
+            table = pq.read_table(path, filters=filters)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise TableError(f"{path}: not a readable Parquet table ({exc})") from exc
+    df = table.to_pandas()
+    for f in schema:  # hive partition keys come back as dictionaries/categoricals
+        if f.name in df.columns and isinstance(df[f.name].dtype, pd.CategoricalDtype):
+            df[f.name] = df[f.name].astype(str)
+    table = conform(df, schema, str(path))
+    return table.to_pandas()
+
+
+def write_table(df: pd.DataFrame, path: str | Path, schema: pa.Schema, partition_cols: list[str] | None = None) -> None:
+    """Validate and write; a partitioned table is a folder swapped in whole, never half-written."""
+    path = Path(path)
+    table = conform(df, schema, str(path))
+    with atomic_path(path) as tmp:
+        if partition_cols:
+            pq.write_to_dataset(table, tmp, partition_cols=partition_cols,
+                                basename_template="part-{i}.parquet")
+            if table.num_rows == 0:
+                tmp.mkdir(parents=True, exist_ok=True)
+                pq.write_table(table, tmp / "empty.parquet")
+        else:
+            pq.write_table(table, tmp)
+
+
+@contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary sibling of `path`; on success it replaces `path` (file or folder)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f".{path.name}.tmp-{uuid.uuid4().hex[:8]}"
+    try:
+        yield tmp
+        if path.is_dir() and not path.is_symlink():
+            old = path.parent / f".{path.name}.old-{uuid.uuid4().hex[:8]}"
+            os.replace(path, old)
+            os.replace(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, path)
+    finally:
+        if tmp.is_dir():
+            shutil.rmtree(tmp, ignore_errors=True)
+        elif tmp.exists():
+            tmp.unlink()
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, path)

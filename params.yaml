@@ -1,0 +1,47 @@
+# The experiment grid (DESIGN.md section 5). Coordinates are in the datasets' local metric frame.
+
+simulate:  # the default data: digital-twin recordings on the shipped maps (maps/, BSD-3-Clause)
+  recordings:
+    - {dataset: rounD, recording_id: 0, location_id: 1, map: maps/DEU_Kackertstrasse-1.xml, duration: 780, seed: 0}
+    - {dataset: inD, recording_id: 1, location_id: 4, map: maps/DEU_AachenAseag-1.xml, duration: 600, seed: 1}
+    - {dataset: inD, recording_id: 22, location_id: 2, map: maps/DEU_AachenFrankenburg-1.xml, duration: 900, seed: 22, arrivals_per_minute: 8}
+
+ingest:
+  # A folder holding inD/ and rounD/ subfolders of NN_tracks.csv, NN_tracksMeta.csv,
+  # NN_recordingMeta.csv triplets. Point it at real data, e.g. /data/levelx, to use that instead.
+  raw_dir: data/raw
+
+select:
+  rate: 2           # downsampling: 25 Hz -> dt = 0.08 s
+  min_travel: 10.0  # m; a vehicle that never gets this far from its start is parked
+
+experiments:
+  curved_road:  # Exp. 1: inD location 4, vehicles starting and ending in one lane
+    dataset: inD
+    recordings: [1]
+    map: maps/DEU_AachenAseag-1.xml
+    start_set: {circle: {center: [55.1, -113.6], radius: 4.0}}
+    end_set: {circle: {center: [241.6, -31.2], radius: 4.0}}
+    methods:
+      unimodal: {strategy: unimodal}
+      kmeans2: {strategy: kmeans, k: 2}
+  intersection:  # Exp. 2: inD location 2, eastbound through the junction and the crosswalk
+    dataset: inD
+    recordings: [22]
+    map: maps/DEU_AachenFrankenburg-1.xml
+    start_set: {circle: {center: [-5.0, -44.2], radius: 4.0}}
+    end_set: {circle: {center: [157.9, -13.4], radius: 4.0}}
+    methods:
+      unimodal: {strategy: unimodal}
+      kmeans3: {strategy: kmeans, k: 3}
+  roundabout:  # Exp. 3: rounD location 1, entering from the north arm, any exit
+    dataset: rounD
+    recordings: [0]
+    map: maps/DEU_Kackertstrasse-1.xml
+    start_set: {circle: {center: [99.3, -0.3], radius: 4.0}}
+    end_set: null
+    methods:
+      unimodal: {strategy: unimodal}
+      kmeans5: {strategy: kmeans, k: 5}
+      kmeans7: {strategy: kmeans, k: 7}
+      hdbscan: {strategy: hdbscan, min_cluster_size: 3, cluster_selection_epsilon: 1.0}

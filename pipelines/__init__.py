@@ -1,0 +1,1 @@
+"""Pipeline stages: each reads params, calls natproj_core, writes its outputs."""

@@ -1,0 +1,77 @@
+"""The `natproj` command: one-off tools and the DVC stages behind one face."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+
+STAGES = ("simulate", "ingest", "select", "slice", "natset")
+
+
+def _cmd_simulate(a: argparse.Namespace) -> None:
+    from pipelines.config import SimRecording
+    from pipelines.simulate import simulate_one
+
+    sim = SimRecording(a.dataset, a.recording_id, a.location_id, str(a.map), a.duration, a.seed, a.arrivals_per_minute)
+    n = simulate_one(sim, a.out)
+    print(f"wrote recording {a.recording_id:02d} ({n} tracks) to {a.out}")
+
+
+def _cmd_ingest(a: argparse.Namespace) -> None:
+    from pipelines.ingest import ingest_to
+
+    n = ingest_to(a.raw, a.out, a.dataset)
+    print(f"ingested {n} rows from {a.raw} into {a.out}")
+
+
+def _cmd_stage(a: argparse.Namespace) -> None:
+    from pipelines.config import load_params
+
+    params = load_params(a.params)
+    importlib.import_module(f"pipelines.{a.name}").run(params)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="natproj", description="Naturalistic projection of planned trajectories.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="simulate a digital-twin recording on a lanelet map")
+    s.add_argument("--map", type=Path, required=True, help="CommonRoad lanelet XML file")
+    s.add_argument("--out", type=Path, required=True, help="folder for the NN_*.csv triplet")
+    s.add_argument("--recording-id", type=int, required=True)
+    s.add_argument("--dataset", choices=("inD", "rounD"), default="inD")
+    s.add_argument("--location-id", type=int, default=0)
+    s.add_argument("--duration", type=float, default=600.0, help="seconds (default 600)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--arrivals-per-minute", type=float, default=6.0, help="vehicles per entry lane")
+    s.set_defaults(func=_cmd_simulate)
+
+    s = sub.add_parser("ingest", help="validate raw inD/rounD recordings into a tracks table")
+    s.add_argument("--raw", type=Path, required=True, help="folder of NN_*.csv triplets (or inD/, rounD/ below it)")
+    s.add_argument("--out", type=Path, required=True, help="output Parquet folder")
+    s.add_argument("--dataset", choices=("inD", "rounD"), default=None, help="default: from folder names")
+    s.set_defaults(func=_cmd_ingest)
+
+    s = sub.add_parser("stage", help="run one pipeline stage on params.yaml (what dvc.yaml calls)")
+    s.add_argument("name", choices=STAGES)
+    s.add_argument("--params", type=Path, default=Path("params.yaml"))
+    s.set_defaults(func=_cmd_stage)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from natproj_core.errors import USER_ERRORS
+
+    args = parser().parse_args(argv)
+    try:
+        args.func(args)
+    except USER_ERRORS as exc:
+        print(f"natproj {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,102 @@
+"""params.yaml as frozen, typed configs; unknown or missing keys are errors that name the key."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from natproj_core.tasks import Region, TaskFilter
+
+
+class ParamsError(ValueError):
+    pass
+
+
+def _build(cls, spec: Mapping[str, Any], where: str):
+    if not isinstance(spec, Mapping):
+        raise ParamsError(f"{where}: expected a mapping, got {spec!r}")
+    names = {f.name for f in fields(cls)}
+    unknown = set(spec) - names
+    if unknown:
+        raise ParamsError(f"{where}: unknown key(s) {', '.join(sorted(unknown))} (allowed: {', '.join(sorted(names))})")
+    try:
+        return cls(**spec)
+    except TypeError as exc:
+        raise ParamsError(f"{where}: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class SimRecording:
+    dataset: str
+    recording_id: int
+    location_id: int
+    map: str
+    duration: float = 600.0
+    seed: int = 0
+    arrivals_per_minute: float = 6.0
+
+
+@dataclass(frozen=True)
+class Method:
+    strategy: str
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    dataset: str
+    recordings: tuple[int, ...]
+    map: str
+    start_set: Mapping[str, Any]
+    end_set: Mapping[str, Any] | None
+    methods: Mapping[str, Method]
+
+    def task(self, rate: int, min_travel: float) -> TaskFilter:
+        start = Region.from_params(self.start_set)
+        if start is None:
+            raise ParamsError(f"experiments.{self.name}.start_set: a start set is required")
+        return TaskFilter(start, Region.from_params(self.end_set), rate=rate, min_travel=min_travel)
+
+
+@dataclass(frozen=True)
+class Params:
+    raw_dir: Path
+    simulations: tuple[SimRecording, ...]
+    rate: int
+    min_travel: float
+    experiments: Mapping[str, Experiment]
+
+
+def load_params(path: str | Path = "params.yaml") -> Params:
+    path = Path(path)
+    try:
+        p = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ParamsError(f"{path}: cannot read ({exc})") from exc
+    try:
+        sims = tuple(
+            _build(SimRecording, r, f"{path}: simulate.recordings[{i}]")
+            for i, r in enumerate(p["simulate"]["recordings"])
+        )
+        experiments = {}
+        for name, e in p["experiments"].items():
+            where = f"{path}: experiments.{name}"
+            methods = {
+                m: Method(spec["strategy"], {k: v for k, v in spec.items() if k != "strategy"})
+                for m, spec in e.pop("methods").items()
+            }
+            e = {**e, "recordings": tuple(e["recordings"]), "end_set": e.get("end_set")}
+            experiments[name] = _build(Experiment, {"name": name, "methods": methods, **e}, where)
+        return Params(
+            raw_dir=Path(p["ingest"]["raw_dir"]),
+            simulations=sims,
+            rate=int(p["select"]["rate"]),
+            min_travel=float(p["select"]["min_travel"]),
+            experiments=experiments,
+        )
+    except KeyError as exc:
+        raise ParamsError(f"{path}: missing key {exc}") from exc

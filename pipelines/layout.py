@@ -1,0 +1,12 @@
+"""Where each stage writes, relative to the project root (the only place that knows the layout)."""
+
+from pathlib import Path
+
+DATA = Path("data")
+RAW = DATA / "raw"  # the simulated default data; ingest.raw_dir may point elsewhere
+TRACKS = DATA / "tracks"
+TRAJECTORIES = DATA / "trajectories"
+SLICES = DATA / "slices"
+NATSET = DATA / "natset"
+LOGS = Path("logs")
+REPORTS = Path("reports")

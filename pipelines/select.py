@@ -1,0 +1,24 @@
+"""Stage `select`: the task filter of every experiment."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pyarrow.dataset as ds
+
+import schemas
+from natproj_core.tableio import read_table, write_table
+from natproj_core.tasks import select
+from pipelines import layout
+from pipelines.config import Params
+
+
+def run(params: Params) -> None:
+    kept = []
+    for exp in params.experiments.values():
+        where = (ds.field("dataset") == exp.dataset) & ds.field("recording_id").isin(list(exp.recordings))
+        tracks = read_table(layout.TRACKS, schemas.TRACKS, filters=where)
+        traj = select(tracks, exp.task(params.rate, params.min_travel)).assign(experiment=exp.name)
+        n = traj.groupby(["recording_id", "track_id"]).ngroups
+        print(f"select: {exp.name}: {n} trajectories, {traj['step'].max() + 1 if n else 0} steps at most")
+        kept.append(traj)
+    write_table(pd.concat(kept, ignore_index=True), layout.TRAJECTORIES, schemas.TRAJECTORIES, ["experiment"])
