@@ -117,11 +117,19 @@ class LaneletMap:
         return [r for e in self.entries() for r in self.routes_from(e)]
 
     def pedestrian_paths(self) -> list[np.ndarray]:
-        """Centre lines people walk along: sidewalk/crosswalk lanelets, else inferred crosswalks."""
+        """Lines people walk along: sidewalk/crosswalk lanelets, else inferred crosswalks and roadsides."""
         walks = [ll.center for ll in self.lanelets.values() if ll.types & PEDESTRIAN_TYPES]
         if walks:
             return walks
-        return [seg for seg in self._inferred_crosswalks().values()]
+        # No pedestrian lanelets: walkways 1.5 m outside the right border of longer lanes.
+        roadside = []
+        for ll in self.drivable.values():
+            c, s = _resample(ll.right, 0.5)
+            if s[-1] > 20.0 and not ll.is_intersection:
+                t = np.gradient(c, axis=0)
+                t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
+                roadside.append(c + 1.5 * np.column_stack([t[:, 1], -t[:, 0]]))
+        return list(self._inferred_crosswalks().values()) + roadside
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         pts = np.vstack([np.vstack([ll.left, ll.right]) for ll in self.lanelets.values()])
