@@ -38,3 +38,18 @@ stages:
       - natproj_core/tasks.py
     outs:
       - data/slices
+  natset:
+    cmd: natproj stage natset
+    deps:
+      - data/slices
+      - natproj_core/clustering.py
+      - natproj_core/hulls.py
+      - natproj_core/natset.py
+    params:
+      - experiments
+      - natset
+    outs:
+      - data/natset
+    metrics:
+      - reports/natset.json:
+          cache: false

@@ -45,3 +45,7 @@ experiments:
       kmeans5: {strategy: kmeans, k: 5}
       kmeans7: {strategy: kmeans, k: 7}
       hdbscan: {strategy: hdbscan, min_cluster_size: 3, cluster_selection_epsilon: 1.0}
+
+natset:
+  seed: 0           # random state of the clustering at every step
+  min_width: 0.1    # m; thinner clusters (stopped or lined-up cars) become rectangles this wide

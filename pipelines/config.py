@@ -69,6 +69,8 @@ class Params:
     rate: int
     min_travel: float
     experiments: Mapping[str, Experiment]
+    natset_seed: int = 0
+    min_width: float = 0.1
 
 
 def load_params(path: str | Path = "params.yaml") -> Params:
@@ -97,6 +99,8 @@ def load_params(path: str | Path = "params.yaml") -> Params:
             rate=int(p["select"]["rate"]),
             min_travel=float(p["select"]["min_travel"]),
             experiments=experiments,
+            natset_seed=int(p["natset"]["seed"]),
+            min_width=float(p["natset"]["min_width"]),
         )
     except KeyError as exc:
         raise ParamsError(f"{path}: missing key {exc}") from exc

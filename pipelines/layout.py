@@ -10,3 +10,4 @@ SLICES = DATA / "slices"
 NATSET = DATA / "natset"
 LOGS = Path("logs")
 REPORTS = Path("reports")
+NATSET_SUMMARY = REPORTS / "natset.json"

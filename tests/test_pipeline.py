@@ -24,7 +24,7 @@ def project(tmp_path_factory):
     cwd = os.getcwd()
     os.chdir(work)
     try:
-        for stage in ("simulate", "ingest", "select", "slice"):
+        for stage in ("simulate", "ingest", "select", "slice", "natset"):
             assert main(["stage", stage]) == 0
         yield work
     finally:
@@ -54,3 +54,44 @@ def test_every_experiment_has_data_and_no_parked(project):
         assert g.groupby("track_id").ngroups >= 20, name
     sl = read_table(project / layout.SLICES, schemas.SLICES)
     assert len(sl) == len(traj)
+
+
+def _steps(project):
+    return read_table(project / layout.NATSET / "natset_steps", schemas.NATSET_STEPS)
+
+
+def _area(steps, experiment, method):
+    return steps[(steps["experiment"] == experiment) & (steps["method"] == method)].set_index("step")["area"]
+
+
+def test_multimodal_sets_are_much_tighter(project):
+    steps = _steps(project)
+    uni, k7 = _area(steps, "roundabout", "unimodal"), _area(steps, "roundabout", "kmeans7")
+    common = min(len(uni), len(k7))
+    middle = slice(common // 4, 3 * common // 4)
+    ratio = uni.iloc[middle].sum() / k7.iloc[middle].sum()
+    assert ratio >= 10.0, f"unimodal / 7-means area over the middle of the horizon: {ratio:.1f}"
+    uni, k3 = _area(steps, "intersection", "unimodal"), _area(steps, "intersection", "kmeans3")
+    common = min(len(uni), len(k3))
+    assert k3.iloc[:common].sum() < uni.iloc[:common].sum()
+
+
+def test_cluster_counts_and_invalid_points(project):
+    steps = _steps(project)
+    hd = steps[(steps["experiment"] == "roundabout") & (steps["method"] == "hdbscan")]
+    assert hd["n_clusters"].nunique() > 1, "HDBSCAN's k_t varies"
+    assert hd["n_invalid"].sum() > 0
+    km = steps[(steps["method"] == "kmeans7")]
+    assert (km["n_clusters"] == 7).all()
+
+
+def test_halfspaces_read_back_as_the_set(project):
+    from natproj_core.natset import NatSet
+
+    hs = read_table(project / layout.NATSET / "halfspaces", schemas.HALFSPACES)
+    one = hs[(hs["experiment"] == "roundabout") & (hs["method"] == "kmeans7")]
+    ns = NatSet.from_tables(one)
+    steps = _steps(project)
+    k7 = steps[(steps["experiment"] == "roundabout") & (steps["method"] == "kmeans7")]
+    assert ns.horizon == len(k7)
+    assert np.allclose([sum(h.area for h in hulls) for hulls in ns.steps], k7["area"], rtol=1e-6)
