@@ -1,0 +1,68 @@
+"""Reference trajectories: what a planner might hand in to be projected."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def polyline_reference(x0: np.ndarray, waypoints: np.ndarray, speed: float, n_steps: int, dt: float) -> np.ndarray:
+    """States x^a_0..x^a_N: from the state x0 along the polyline x0 -> waypoints at constant speed.
+
+    x^a_0 is x0 itself (position and velocity); later states move along the polyline at `speed`
+    with the velocity along it, and past its end they go straight on.
+    """
+    x0 = np.asarray(x0, dtype=float)
+    pts = np.vstack([x0[[0, 2]], np.asarray(waypoints, dtype=float)])
+    seg = np.diff(pts, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    s_knots = np.concatenate([[0.0], np.cumsum(length)])
+    s = speed * dt * np.arange(n_steps + 1)
+    k = np.clip(np.searchsorted(s_knots, s, side="right") - 1, 0, len(seg) - 1)
+    direction = seg[k] / length[k, None]
+    pos = pts[k] + (s - s_knots[k])[:, None] * direction
+    vel = speed * direction
+    ref = np.column_stack([pos[:, 0], vel[:, 0], pos[:, 1], vel[:, 1]])
+    ref[0] = x0
+    return ref
+
+
+def straight_reference(x0: np.ndarray, n_steps: int, dt: float) -> np.ndarray:
+    """Constant velocity from x0: the curved-road experiment's reference."""
+    t = dt * np.arange(n_steps + 1)
+    return np.column_stack([x0[0] + t * x0[1], np.full_like(t, x0[1]), x0[2] + t * x0[3], np.full_like(t, x0[3])])
+
+
+def feasible_start(x0: np.ndarray, step1_sets: list[tuple], dt: float) -> np.ndarray:
+    """x0 with the initial velocity changed least so that p_1 = p_0 + dt v_0 lies in a hull of
+    every given set at step 1 (the position at step 1 is fixed by x_0, so a start whose p_1
+    falls between the clusters would make the projection infeasible for every hull sequence).
+
+    `step1_sets`: for each naturalistic set, its tuple of hulls at step 1.
+    """
+    import itertools
+
+    from shapely.geometry import Point, Polygon
+    from shapely.ops import nearest_points
+
+    x0 = np.asarray(x0, dtype=float)
+    p1 = Point(x0[0] + dt * x0[1], x0[2] + dt * x0[3])
+    best, best_d = None, np.inf
+    for combo in itertools.product(*[[Polygon(h.vertices) for h in hulls] for hulls in step1_sets]):
+        region = combo[0]
+        for poly in combo[1:]:
+            region = region.intersection(poly)
+        if region.is_empty:
+            continue
+        # Aim slightly inside, not on the boundary, so the start is feasible beyond round-off.
+        inner = region.buffer(-1e-4) if region.buffer(-1e-4).area > 0 else region
+        d = inner.distance(p1)
+        if d < best_d:
+            best, best_d = inner, d
+    if best is None:
+        raise ValueError("no point at step 1 lies in a hull of every set")
+    if best_d == 0.0:
+        return x0.copy()
+    target = nearest_points(best, p1)[0]
+    out = x0.copy()
+    out[1], out[3] = (target.x - x0[0]) / dt, (target.y - x0[2]) / dt
+    return out
