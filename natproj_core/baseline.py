@@ -20,6 +20,9 @@ def solve_paper(problem: ProjectionProblem, time_limit: float = 60.0, gap: float
     import cvxpy as cp
 
     start = time.perf_counter()
+    reason = problem.structural_infeasibility()
+    if reason:
+        return _result("infeasible", None, None, np.inf, 0, start, problem, reason)
     N, dyn, ref = problem.n_steps, problem.dynamics, problem.reference
     x = cp.Variable((N + 1, 4))
     u = cp.Variable((N, 2))

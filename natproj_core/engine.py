@@ -18,9 +18,8 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from natproj_core.hulls import Hull, from_vertices
-from natproj_core.projection import ProjectionProblem, ProjectionResult, QPSolution, relative_gap
+from natproj_core.projection import FEASIBILITY_TOL, ProjectionProblem, ProjectionResult, QPSolution, relative_gap
 
-FEASIBILITY_TOL = 1e-7
 
 
 @dataclass
@@ -40,6 +39,9 @@ def union_hull(hulls: tuple[Hull, ...]) -> Hull:
 def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4) -> ProjectionResult:
     start = time.perf_counter()
     qp, steps = problem.qp, problem.enforced
+    reason = problem.structural_infeasibility()
+    if reason:
+        return _finish(problem, "infeasible", None, float("inf"), 0, start, reason)
     union = {t: union_hull(problem.hulls(t)) for t in steps}
 
     def relax(fixed: dict[int, int]) -> QPSolution:
@@ -84,16 +86,11 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
                 return
             sol = best[0]
 
-    # The position at step 1 is fixed by x_0 (p_1 = p_0 + dt v_0): only hulls holding it qualify.
+    # The position at step 1 is fixed by x_0, so its hull is known before any search.
     fixed_root: dict[int, int] = {}
     if steps and steps[0] == 1:
         p1 = (problem.dynamics.A @ problem.reference[0])[[0, 2]]
-        viol = np.array([h.violation(p1) for h in problem.hulls(1)])
-        if viol.min() > FEASIBILITY_TOL:
-            return _finish(problem, "infeasible", None, float("inf"), 0, start,
-                           f"the position at step 1 is fixed by x_0 to ({p1[0]:.3f}, {p1[1]:.3f}), "
-                           f"{viol.min():.3g} m outside every hull of step 1")
-        fixed_root = {1: int(np.argmin(viol))}
+        fixed_root = {1: int(np.argmin([h.violation(p1) for h in problem.hulls(1)]))}
 
     root = relax(fixed_root)
     nodes = 1

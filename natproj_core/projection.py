@@ -22,6 +22,7 @@ from natproj_core.hulls import Hull
 from natproj_core.natset import NatSet
 
 STATUSES = ("optimal", "time_limit", "infeasible", "error")
+FEASIBILITY_TOL = 1e-7  # m; a position this close to a hull counts as inside
 
 _SETTINGS = clarabel.DefaultSettings()
 _SETTINGS.verbose = False
@@ -56,6 +57,20 @@ class ProjectionProblem:
     def enforced(self) -> tuple[int, ...]:
         last = min(self.natset.horizon - 1, self.n_steps)
         return tuple(range(self.frame_skip, last + 1, self.frame_skip))
+
+    def structural_infeasibility(self) -> str | None:
+        """Why no trajectory can satisfy the constraints, when that shows without solving."""
+        for t in self.enforced:
+            if not self.hulls(t):
+                return f"step {t} is enforced but has no hull"
+        if self.enforced and self.enforced[0] == 1:
+            # p_1 = p_0 + dt v_0 does not depend on any control.
+            p1 = (self.dynamics.A @ self.reference[0])[[0, 2]]
+            viol = min(float(h.violation(p1)) for h in self.hulls(1))
+            if viol > FEASIBILITY_TOL:
+                return (f"the position at step 1 is fixed by x_0 to ({p1[0]:.3f}, {p1[1]:.3f}), "
+                        f"{viol:.3g} m outside every hull of step 1")
+        return None
 
     def hulls(self, t: int) -> tuple[Hull, ...]:
         return self.natset.steps[t]
@@ -188,12 +203,6 @@ class SequenceQP:
     def solve_sequence(self, hulls: dict[int, int]) -> QPSolution:
         p = self.problem
         return self.solve({t: (p.hulls(t)[j].G, p.hulls(t)[j].h) for t, j in hulls.items()})
-
-
-def result_from_sequence(problem: ProjectionProblem, sol: QPSolution, hulls: dict[int, int], **kw) -> ProjectionResult:
-    return ProjectionResult(
-        objective=sol.objective, states=sol.x, controls=sol.u, hulls=dict(hulls), **kw,
-    )
 
 
 def brute_force(problem: ProjectionProblem) -> tuple[float, dict[int, int]]:

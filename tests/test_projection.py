@@ -1,0 +1,120 @@
+"""Projection: optimal against brute force, feasible trajectories, clear infeasibility, crash as status."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from natproj_core.dynamics import DoubleIntegrator
+from natproj_core.hulls import from_vertices
+from natproj_core.natset import NatSet
+from natproj_core.projection import ProjectionProblem, brute_force
+from natproj_core.solve import project, run_isolated
+
+
+def _box(cx, cy, w, h):
+    return from_vertices(np.array([[cx - w, cy - h], [cx + w, cy - h], [cx + w, cy + h], [cx - w, cy + h]]))
+
+
+def random_problem(seed: int, n_steps: int = 8, max_hulls: int = 3, frame_skip: int = 1, tail: int = 0) -> ProjectionProblem:
+    """A reference weaving through a few boxes per step; step 1 always holds p_1."""
+    rng = np.random.default_rng(seed)
+    dyn = DoubleIntegrator(dt=0.1)
+    x0 = np.array([0.0, 5.0, 0.0, 0.0])
+    t = np.arange(n_steps + tail + 1)
+    ref = np.column_stack([5.0 * 0.1 * t, np.full(len(t), 5.0), rng.normal(0, 1.0, len(t)), np.zeros(len(t))])
+    ref[0] = x0
+    steps = []
+    for k in range(n_steps + 1):
+        n = rng.integers(1, max_hulls + 1)
+        centers = [(0.5 * k + rng.normal(0, 0.5), rng.uniform(-4, 4)) for _ in range(n)]
+        hulls = [_box(cx, cy, rng.uniform(0.2, 1.0), rng.uniform(0.2, 1.0)) for cx, cy in centers]
+        if k == 1:
+            hulls[0] = _box(0.5, 0.0, 0.3, 0.3)
+        steps.append(tuple(hulls))
+    return ProjectionProblem(ref, NatSet(tuple(steps)), frame_skip=frame_skip, gamma=0.1, dynamics=dyn)
+
+
+def _check_trajectory(p: ProjectionProblem, r):
+    assert p.dynamics.residual(r.states, r.controls) <= 1e-8
+    assert np.allclose(r.states[0], p.reference[0])
+    assert set(r.hulls) == set(p.enforced)
+    for t, j in r.hulls.items():
+        assert p.hulls(t)[j].violation(r.states[t, [0, 2]]) <= 1e-6
+    assert np.isclose(r.objective, p.objective(r.states, r.controls))
+    assert r.lower_bound <= r.objective + 1e-9
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_engine_matches_brute_force(seed):
+    p = random_problem(seed, n_steps=8, max_hulls=3, frame_skip=1 + seed % 2, tail=seed % 3)
+    best, _ = brute_force(p)
+    r = project(p, "engine", gap=1e-9)
+    assert r.status == "optimal"
+    assert r.objective >= best * (1 - 1e-9)
+    assert abs(r.objective - best) <= 1e-6 * best
+    _check_trajectory(p, r)
+
+
+@pytest.mark.parametrize("seed", [0, 3, 7])
+def test_paper_formulation_agrees_where_it_proves_optimality(seed):
+    p = random_problem(seed, n_steps=6, max_hulls=2)
+    best, _ = brute_force(p)
+    r = project(p, "paper", time_limit=60, gap=1e-6, isolate=False)
+    assert r.status == "optimal"
+    assert abs(r.objective - best) <= 1e-4 * best
+    assert r.lower_bound <= best * (1 + 1e-6)
+    _check_trajectory(p, r)
+
+
+def test_reference_longer_and_shorter_than_the_set():
+    p = random_problem(1, n_steps=6, tail=5)  # Ta = 11 > T - 1 = 6: the tail is free
+    assert p.enforced == tuple(range(1, 7))
+    r = project(p, "engine")
+    assert r.states.shape == (12, 4) and r.controls.shape == (11, 2)
+    short = ProjectionProblem(p.reference[:4], p.natset)  # Ta = 3 < T
+    assert short.enforced == (1, 2, 3) and project(short, "engine").status == "optimal"
+
+
+def test_start_outside_every_hull_at_step_1_is_infeasible():
+    p = random_problem(2)
+    moved = p.reference.copy()
+    moved[0, 3] = 40.0  # p_1 = p_0 + dt v_0 lands 4 m to the side
+    bad = ProjectionProblem(moved, p.natset, gamma=p.gamma, dynamics=p.dynamics)
+    for formulation in ("engine", "paper"):
+        r = project(bad, formulation, isolate=False)
+        assert r.status == "infeasible" and "step 1" in r.message and r.states is None
+
+
+def test_empty_step_is_infeasible():
+    p = random_problem(4)
+    steps = list(p.natset.steps)
+    steps[3] = ()
+    r = project(ProjectionProblem(p.reference, NatSet(tuple(steps))), "engine")
+    assert r.status == "infeasible" and "step 3" in r.message
+
+
+def test_control_box_is_respected():
+    p = random_problem(7)
+    free = project(p, "engine")
+    u_max = 0.9 * np.abs(free.controls).max()
+    r = project(ProjectionProblem(p.reference, p.natset, dynamics=p.dynamics, u_max=u_max), "engine")
+    assert r.status == "optimal" and np.abs(r.controls).max() <= u_max + 1e-6
+    assert r.objective > free.objective
+
+
+def _abort(problem, time_limit, gap):
+    os.abort()  # what SCIP's heap corruption does to the process
+
+
+def test_a_solver_crash_is_a_status_not_a_dead_caller():
+    r = run_isolated(_abort, random_problem(0), 5.0, 1e-4, "paper")
+    assert r.status == "error" and "SIGABRT" in r.message
+
+
+def test_isolated_solve_returns_the_result():
+    p = random_problem(6, n_steps=4)
+    r = project(p, "engine", isolate=True)
+    assert r.status == "optimal" and np.isclose(r.objective, brute_force(p)[0], rtol=1e-6)
