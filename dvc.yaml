@@ -53,3 +53,22 @@ stages:
     metrics:
       - reports/natset.json:
           cache: false
+  project:
+    cmd: natproj stage project
+    deps:
+      - data/natset
+      - data/trajectories
+      - natproj_core/projection.py
+      - natproj_core/engine.py
+      - natproj_core/baseline.py
+      - natproj_core/references.py
+      - natproj_core/grid.py
+    params:
+      - experiments
+      - project
+    outs:
+      - data/projections
+      - data/solves.parquet
+    metrics:
+      - reports/project.json:
+          cache: false

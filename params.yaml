@@ -25,6 +25,9 @@ experiments:
     methods:
       unimodal: {strategy: unimodal}
       kmeans2: {strategy: kmeans, k: 2}
+    frame_skips: [1]
+    references:
+      straight: {kind: straight}   # constant velocity from the data's mean initial state
   intersection:  # Exp. 2: inD location 2, eastbound through the junction and the crosswalk
     dataset: inD
     recordings: [22]
@@ -34,6 +37,9 @@ experiments:
     methods:
       unimodal: {strategy: unimodal}
       kmeans3: {strategy: kmeans, k: 3}
+    frame_skips: [1]
+    references:
+      straight: {kind: straight}
   roundabout:  # Exp. 3: rounD location 1, entering from the north arm, any exit
     dataset: rounD
     recordings: [0]
@@ -45,7 +51,21 @@ experiments:
       kmeans5: {strategy: kmeans, k: 5}
       kmeans7: {strategy: kmeans, k: 7}
       hdbscan: {strategy: hdbscan, min_cluster_size: 3, cluster_selection_epsilon: 1.0}
+    frame_skips: [1, 2, 4, 8]
+    references:  # hand-designed, from the north arm; named by where they leave the picture
+      left: {kind: polyline, speed: 8.0, waypoints: [[108, -50], [104, -63], [95, -69], [65, -66]]}
+      down: {kind: polyline, speed: 8.0, waypoints: [[108, -50], [106, -66], [112, -80], [118, -100], [128, -138]]}
+      right: {kind: polyline, speed: 8.0, waypoints: [[108, -50], [106, -66], [116, -80], [125, -75], [140, -73], [168, -67]]}
 
 natset:
   seed: 0           # random state of the clustering at every step
   min_width: 0.1    # m; thinner clusters (stopped or lined-up cars) become rectangles this wide
+
+project:
+  formulation: engine   # engine (the project's) or paper (CVXPY + SCIP, the baseline)
+  time_limit: 20.0      # s per projection
+  gap: 1.0e-4           # relative optimality gap
+  gamma: 0.1            # control effort weight
+  mass: 1.0
+  dt: 0.08              # s; must match select.rate at 25 Hz
+  steps: 150            # Ta of every reference

@@ -7,7 +7,7 @@ import importlib
 import sys
 from pathlib import Path
 
-STAGES = ("simulate", "ingest", "select", "slice", "natset")
+STAGES = ("simulate", "ingest", "select", "slice", "natset", "project")
 
 
 def _cmd_simulate(a: argparse.Namespace) -> None:
@@ -24,6 +24,18 @@ def _cmd_ingest(a: argparse.Namespace) -> None:
 
     n = ingest_to(a.raw, a.out, a.dataset)
     print(f"ingested {n} rows from {a.raw} into {a.out}")
+
+
+def _cmd_project(a: argparse.Namespace) -> None:
+    import json
+
+    from pipelines.project import project_file
+
+    summary = project_file(a.halfspaces, a.reference, a.out, frame_skip=a.frame_skip, gamma=a.gamma, dt=a.dt,
+                           mass=a.mass, time_limit=a.time_limit, gap=a.gap, formulation=a.formulation)
+    print(json.dumps(summary))
+    if summary["status"] in ("infeasible", "error"):
+        raise SystemExit(3)
 
 
 def _cmd_stage(a: argparse.Namespace) -> None:
@@ -53,6 +65,19 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--out", type=Path, required=True, help="output Parquet folder")
     s.add_argument("--dataset", choices=("inD", "rounD"), default=None, help="default: from folder names")
     s.set_defaults(func=_cmd_ingest)
+
+    s = sub.add_parser("project", help="project one trajectory into one naturalistic set")
+    s.add_argument("--halfspaces", type=Path, required=True, help="one set's half-space table (Parquet)")
+    s.add_argument("--reference", type=Path, required=True, help="Parquet with step, x, vx, y, vy (step 0..Ta)")
+    s.add_argument("--out", type=Path, required=True, help="projected trajectory (Parquet)")
+    s.add_argument("--frame-skip", type=int, default=1, help="enforce the set every N steps (default 1)")
+    s.add_argument("--gamma", type=float, default=0.1, help="control effort weight (default 0.1)")
+    s.add_argument("--dt", type=float, default=0.08, help="time step, s (default 0.08)")
+    s.add_argument("--mass", type=float, default=1.0, help="vehicle mass (default 1)")
+    s.add_argument("--time-limit", type=float, default=60.0, help="seconds (default 60)")
+    s.add_argument("--gap", type=float, default=1e-4, help="relative optimality gap (default 1e-4)")
+    s.add_argument("--formulation", choices=("engine", "paper"), default="engine")
+    s.set_defaults(func=_cmd_project)
 
     s = sub.add_parser("stage", help="run one pipeline stage on params.yaml (what dvc.yaml calls)")
     s.add_argument("name", choices=STAGES)

@@ -46,6 +46,24 @@ class Method:
 
 
 @dataclass(frozen=True)
+class ReferenceSpec:
+    kind: str  # "straight": constant velocity from the start; "polyline": along waypoints
+    waypoints: tuple[tuple[float, float], ...] = ()
+    speed: float | None = None
+
+
+@dataclass(frozen=True)
+class ProjectConfig:
+    formulation: str = "engine"
+    time_limit: float = 20.0
+    gap: float = 1e-4
+    gamma: float = 0.1
+    mass: float = 1.0
+    dt: float = 0.08
+    steps: int = 150
+
+
+@dataclass(frozen=True)
 class Experiment:
     name: str
     dataset: str
@@ -54,6 +72,8 @@ class Experiment:
     start_set: Mapping[str, Any]
     end_set: Mapping[str, Any] | None
     methods: Mapping[str, Method]
+    frame_skips: tuple[int, ...] = (1,)
+    references: Mapping[str, ReferenceSpec] = field(default_factory=dict)
 
     def task(self, rate: int, min_travel: float) -> TaskFilter:
         start = Region.from_params(self.start_set)
@@ -71,6 +91,7 @@ class Params:
     experiments: Mapping[str, Experiment]
     natset_seed: int = 0
     min_width: float = 0.1
+    project: ProjectConfig = ProjectConfig()
 
 
 def load_params(path: str | Path = "params.yaml") -> Params:
@@ -91,7 +112,13 @@ def load_params(path: str | Path = "params.yaml") -> Params:
                 m: Method(spec["strategy"], {k: v for k, v in spec.items() if k != "strategy"})
                 for m, spec in e.pop("methods").items()
             }
-            e = {**e, "recordings": tuple(e["recordings"]), "end_set": e.get("end_set")}
+            refs = {
+                r: _build(ReferenceSpec, {**spec, "waypoints": tuple(map(tuple, spec.get("waypoints", ())))},
+                          f"{where}.references.{r}")
+                for r, spec in e.pop("references", {}).items()
+            }
+            e = {**e, "recordings": tuple(e["recordings"]), "end_set": e.get("end_set"), "references": refs,
+                 "frame_skips": tuple(e.get("frame_skips", (1,)))}
             experiments[name] = _build(Experiment, {"name": name, "methods": methods, **e}, where)
         return Params(
             raw_dir=Path(p["ingest"]["raw_dir"]),
@@ -101,6 +128,7 @@ def load_params(path: str | Path = "params.yaml") -> Params:
             experiments=experiments,
             natset_seed=int(p["natset"]["seed"]),
             min_width=float(p["natset"]["min_width"]),
+            project=_build(ProjectConfig, p.get("project", {}), f"{path}: project"),
         )
     except KeyError as exc:
         raise ParamsError(f"{path}: missing key {exc}") from exc

@@ -11,3 +11,6 @@ NATSET = DATA / "natset"
 LOGS = Path("logs")
 REPORTS = Path("reports")
 NATSET_SUMMARY = REPORTS / "natset.json"
+PROJECTIONS = DATA / "projections"
+SOLVES = DATA / "solves.parquet"
+PROJECT_SUMMARY = REPORTS / "project.json"

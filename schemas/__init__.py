@@ -3,6 +3,11 @@
 from schemas.tables import (
     ALL,
     ASSIGNMENTS,
+    HALFSPACE_SET,
+    PROJECTION,
+    PROJECTIONS,
+    REFERENCE,
+    SOLVES,
     HALFSPACES,
     NATSET_STEPS,
     SLICES,
@@ -14,6 +19,6 @@ from schemas.tables import (
 )
 
 __all__ = [
-    "ALL", "ASSIGNMENTS", "HALFSPACES", "NATSET_STEPS", "SLICES", "TRACKS", "TRAJECTORIES",
+    "ALL", "ASSIGNMENTS", "HALFSPACE_SET", "HALFSPACES", "PROJECTION", "PROJECTIONS", "REFERENCE", "SOLVES", "NATSET_STEPS", "SLICES", "TRACKS", "TRAJECTORIES",
     "VERSION", "VERTICES", "to_json",
 ]

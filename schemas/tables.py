@@ -118,9 +118,76 @@ ASSIGNMENTS = _schema(
     _f("cluster", pa.int32()),
 )
 
+_STATE = (
+    _f("x", pa.float64(), "m"),
+    _f("vx", pa.float64(), "m/s"),
+    _f("y", pa.float64(), "m"),
+    _f("vy", pa.float64(), "m/s"),
+)
+
+REFERENCE = _schema(
+    "reference",
+    "A trajectory to project: states x^a_0..x^a_Ta, steps 0..Ta consecutive.",
+    _f("step", pa.int32()),
+    *_STATE,
+)
+
+HALFSPACE_SET = _schema(
+    "halfspace_set",
+    "One naturalistic set as half-spaces (the halfspaces table without its key columns).",
+    *list(HALFSPACES)[2:],
+)
+
+_CELL = (
+    _f("experiment", pa.string()),
+    _f("method", pa.string()),
+    _f("frame_skip", pa.int32(), doc="dphi: the set is enforced at steps dphi, 2 dphi, ..."),
+    _f("reference", pa.string()),
+)
+
+PROJECTION = _schema(
+    "projection",
+    "A projected trajectory: states, controls (null on the last step), chosen hull (-1 if not enforced).",
+    _f("step", pa.int32()),
+    *_STATE,
+    _f("ux", pa.float64(), "m/s^2", "control Fx / M", nullable=True),
+    _f("uy", pa.float64(), "m/s^2", "control Fy / M", nullable=True),
+    _f("cluster", pa.int32()),
+    _f("enforced", pa.bool_()),
+)
+
+PROJECTIONS = _schema(
+    "projections",
+    "Every cell's projected trajectory beside its reference, with the per-step distance between them.",
+    *_CELL,
+    *list(PROJECTION),
+    _f("ref_x", pa.float64(), "m"),
+    _f("ref_y", pa.float64(), "m"),
+    _f("distance", pa.float64(), "m", "|p_t - p^a_t|"),
+)
+
+SOLVES = _schema(
+    "solves",
+    "Solver figures of every cell of the grid.",
+    *_CELL,
+    _f("formulation", pa.string()),
+    _f("status", pa.string(), doc="optimal, time_limit, infeasible or error"),
+    _f("objective", pa.float64(), doc="recomputed from the trajectory", nullable=True),
+    _f("lower_bound", pa.float64(), nullable=True),
+    _f("gap", pa.float64(), doc="relative", nullable=True),
+    _f("solve_seconds", pa.float64(), "s"),
+    _f("nodes", pa.int64()),
+    _f("horizon", pa.int32(), doc="steps of the set"),
+    _f("enforced_steps", pa.int32()),
+    _f("reference_to_data", pa.float64(), "m", "mean distance of the reference to the nearest human trajectory", nullable=True),
+    _f("projection_to_data", pa.float64(), "m", "the same for the projection", nullable=True),
+    _f("message", pa.string()),
+)
+
 ALL: dict[str, pa.Schema] = {
     s.metadata[b"name"].decode(): s
-    for s in (TRACKS, TRAJECTORIES, SLICES, HALFSPACES, VERTICES, NATSET_STEPS, ASSIGNMENTS)
+    for s in (TRACKS, TRAJECTORIES, SLICES, HALFSPACES, VERTICES, NATSET_STEPS, ASSIGNMENTS,
+              REFERENCE, HALFSPACE_SET, PROJECTION, PROJECTIONS, SOLVES)
 }
 
 

@@ -1,0 +1,59 @@
+"""The experiment grid's cells: one projection each, independent, picklable for any executor."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from natproj_core.projection import ProjectionProblem, ProjectionResult
+from natproj_core.solve import project
+
+
+@dataclass(frozen=True)
+class Cell:
+    experiment: str
+    method: str
+    frame_skip: int
+    reference: str
+    problem: ProjectionProblem
+    formulation: str = "engine"
+    time_limit: float = 30.0
+    gap: float = 1e-4
+
+    @property
+    def key(self) -> dict:
+        return {"experiment": self.experiment, "method": self.method, "frame_skip": self.frame_skip,
+                "reference": self.reference}
+
+
+def solve_cell(cell: Cell) -> tuple[Cell, ProjectionResult]:
+    return cell, project(cell.problem, cell.formulation, cell.time_limit, cell.gap)
+
+
+def trajectory_table(problem: ProjectionProblem, result: ProjectionResult) -> pd.DataFrame:
+    """step, x, vx, y, vy, ux, uy (null on the last step), cluster (-1 where not enforced), enforced."""
+    n = problem.n_steps + 1
+    x = result.states if result.states is not None else np.full((n, 4), np.nan)
+    u = np.vstack([result.controls, [np.nan, np.nan]]) if result.controls is not None else np.full((n, 2), np.nan)
+    enforced = np.zeros(n, dtype=bool)
+    enforced[list(problem.enforced)] = True
+    cluster = np.full(n, -1, dtype=np.int32)
+    for t, j in result.hulls.items():
+        cluster[t] = j
+    return pd.DataFrame({"step": np.arange(n, dtype=np.int32), "x": x[:, 0], "vx": x[:, 1], "y": x[:, 2],
+                         "vy": x[:, 3], "ux": u[:, 0], "uy": u[:, 1], "cluster": cluster, "enforced": enforced})
+
+
+def distance_to_data(path: np.ndarray, data: pd.DataFrame) -> float:
+    """Mean distance of positions path[t] to the nearest human trajectory (over their common steps)."""
+    best = np.inf
+    for _, g in data.groupby(["dataset", "recording_id", "track_id"]):
+        steps = g["step"].to_numpy()
+        steps = steps[steps < len(path)]
+        if len(steps) == 0:
+            continue
+        d = np.hypot(path[steps, 0] - g["x"].to_numpy()[: len(steps)], path[steps, 1] - g["y"].to_numpy()[: len(steps)])
+        best = min(best, float(d.mean()))
+    return best

@@ -1,0 +1,137 @@
+"""Stage `project` and the one-off `natproj project`: projections into naturalistic sets."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import schemas
+from natproj_core.dynamics import DoubleIntegrator
+from natproj_core.executor import make_executor
+from natproj_core.grid import Cell, distance_to_data, solve_cell, trajectory_table
+from natproj_core.natset import NatSet
+from natproj_core.projection import ProjectionProblem
+from natproj_core.references import feasible_start, polyline_reference, straight_reference
+from natproj_core.tableio import TableError, atomic_write_text, read_table, write_table
+from pipelines import layout
+from pipelines.config import Experiment, Params, ReferenceSpec
+from pipelines.progress import Progress
+
+KEY_COLUMNS = ("experiment", "method")
+
+
+def read_set(path: Path) -> NatSet:
+    """One set from a half-space table; key columns may be present if they hold a single value."""
+    df = pd.read_parquet(path) if Path(path).exists() else None
+    if df is None:
+        raise TableError(f"{path}: no such file")
+    for key in KEY_COLUMNS:
+        if key in df.columns and df[key].nunique() > 1:
+            values = ", ".join(map(str, sorted(df[key].unique())[:5]))
+            raise TableError(f"{path}: column '{key}' holds several sets ({values}); pass a file with one set")
+    read_table(path, schemas.HALFSPACE_SET)  # validates columns and types
+    try:
+        return NatSet.from_tables(df[list(schemas.HALFSPACE_SET.names)])
+    except ValueError as exc:
+        raise TableError(f"{path}: {exc}") from exc
+
+
+def read_reference(path: Path) -> np.ndarray:
+    df = read_table(path, schemas.REFERENCE).sort_values("step")
+    steps = df["step"].to_numpy()
+    if len(steps) < 2 or not np.array_equal(steps, np.arange(len(steps))):
+        raise TableError(f"{path}: column 'step' must run 0, 1, ..., Ta (Ta >= 1) without gaps or repeats")
+    return df[["x", "vx", "y", "vy"]].to_numpy()
+
+
+def project_file(halfspaces: Path, reference: Path, out: Path, *, frame_skip: int, gamma: float, dt: float,
+                 mass: float, time_limit: float, gap: float, formulation: str) -> dict:
+    from natproj_core.solve import project
+
+    problem = ProjectionProblem(read_reference(reference), read_set(halfspaces), frame_skip=frame_skip,
+                                gamma=gamma, dynamics=DoubleIntegrator(dt, mass))
+    result = project(problem, formulation, time_limit, gap)
+    if result.states is not None:
+        write_table(trajectory_table(problem, result), out, schemas.PROJECTION)
+    return result.summary()
+
+
+# -- the grid stage -----------------------------------------------------------------------
+
+
+def make_reference(spec: ReferenceSpec, x0: np.ndarray, steps: int, dt: float) -> np.ndarray:
+    if spec.kind == "straight":
+        return straight_reference(x0, steps, dt)
+    if spec.kind == "polyline":
+        speed = spec.speed if spec.speed is not None else float(np.hypot(x0[1], x0[3]))
+        return polyline_reference(x0, np.array(spec.waypoints), speed, steps, dt)
+    raise ValueError(f"unknown reference kind {spec.kind!r} (straight or polyline)")
+
+
+def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, traj: pd.DataFrame) -> list[Cell]:
+    cfg = params.project
+    sets = {m: NatSet.from_tables(halfspaces[halfspaces["method"] == m]) for m in exp.methods}
+    start = traj[traj["step"] == 0][["x", "vx", "y", "vy"]].mean().to_numpy()
+    # The data's mean initial state, its velocity nudged so that p_1 lies in a hull of every set.
+    x0 = feasible_start(start, [s.steps[1] for s in sets.values() if s.horizon > 1], cfg.dt)
+    dyn = DoubleIntegrator(cfg.dt, cfg.mass)
+    cells = []
+    for name, spec in exp.references.items():
+        ref = make_reference(spec, x0, cfg.steps, cfg.dt)
+        for method, natset in sets.items():
+            for fs in exp.frame_skips:
+                problem = ProjectionProblem(ref, natset, frame_skip=fs, gamma=cfg.gamma, dynamics=dyn)
+                cells.append(Cell(exp.name, method, fs, name, problem, cfg.formulation, cfg.time_limit, cfg.gap))
+    return cells
+
+
+def run(params: Params) -> None:
+    hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
+    traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
+    cells = []
+    for exp in params.experiments.values():
+        cells += experiment_cells(exp, params, hs[hs["experiment"] == exp.name], traj[traj["experiment"] == exp.name])
+    start = time.perf_counter()
+    paths, solves = [], []
+    progress = Progress("project", len(cells))
+    with make_executor() as pool:
+        for cell, result in pool.map(solve_cell, cells):
+            data = traj[traj["experiment"] == cell.experiment]
+            table = trajectory_table(cell.problem, result)
+            ref = cell.problem.reference
+            table = table.assign(**cell.key, ref_x=ref[:, 0], ref_y=ref[:, 2],
+                                 distance=np.hypot(table["x"] - ref[:, 0], table["y"] - ref[:, 2]))
+            horizon = min(cell.problem.natset.horizon, len(ref))
+            solves.append({
+                **cell.key, **{k: v for k, v in result.summary().items()},
+                "horizon": cell.problem.natset.horizon, "enforced_steps": len(cell.problem.enforced),
+                "reference_to_data": distance_to_data(ref[:horizon, [0, 2]], data),
+                "projection_to_data": (distance_to_data(result.states[:horizon, [0, 2]], data)
+                                       if result.states is not None else np.nan),
+            })
+            paths.append(table)
+            progress.step(f"{cell.experiment}/{cell.method}/fs{cell.frame_skip}/{cell.reference}: "
+                          f"{result.status}, gap {result.gap:.1e}, {result.solve_seconds:.2f} s")
+    solves_df = pd.DataFrame(solves)
+    write_table(pd.concat(paths, ignore_index=True), layout.PROJECTIONS, schemas.PROJECTIONS, list(KEY_COLUMNS))
+    write_table(solves_df, layout.SOLVES, schemas.SOLVES)
+    atomic_write_text(layout.PROJECT_SUMMARY, json.dumps(_summary(solves_df, time.perf_counter() - start), indent=2) + "\n")
+    progress.done()
+
+
+def _summary(solves: pd.DataFrame, seconds: float) -> dict:
+    out = {"cells": len(solves), "wall_seconds": round(seconds, 2),
+           "statuses": solves["status"].value_counts().to_dict()}
+    for (exp, method), g in solves.groupby(["experiment", "method"]):
+        out[f"{exp}/{method}"] = {
+            "mean_solve_seconds": round(float(g["solve_seconds"].mean()), 4),
+            "max_gap": float(g["gap"].max()),
+            "mean_reference_to_data": round(float(g["reference_to_data"].mean()), 3),
+            "mean_projection_to_data": round(float(g["projection_to_data"].mean()), 3),
+        }
+    return out
+
