@@ -72,3 +72,39 @@ stages:
     metrics:
       - reports/project.json:
           cache: false
+  report:
+    cmd: natproj stage report
+    deps:
+      - data/trajectories
+      - data/natset
+      - data/projections
+      - data/solves.parquet
+      - maps
+      - pipelines/report.py
+    params:
+      - experiments
+    outs:
+      - reports/along_track.png
+      - reports/natset_curved_road.png
+      - reports/natset_intersection.png
+      - reports/natset_roundabout.png
+      - reports/natset_metrics.png
+      - reports/distance.png
+      - reports/frame_skip_quality.png
+      - reports/runtime.md
+    metrics:
+      - reports/metrics.json:
+          cache: false
+    plots:
+      - reports/plots/natset_steps.csv:
+          x: step
+          y: area
+          cache: false
+      - reports/plots/distance.csv:
+          x: step
+          y: distance
+          cache: false
+      - reports/plots/frame_skip_quality.json:
+          x: frame_skip
+          y: distance_to_fs1
+          cache: false

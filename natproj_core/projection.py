@@ -99,9 +99,13 @@ class ProjectionResult:
     message: str = ""
 
     def summary(self) -> dict:
+        """Plain figures, JSON-ready: a non-finite number (no trajectory, no bound) is None."""
+        def num(v: float) -> float | None:
+            return float(v) if np.isfinite(v) else None
+
         return {
-            "status": self.status, "objective": self.objective, "lower_bound": self.lower_bound,
-            "gap": self.gap, "solve_seconds": round(self.solve_seconds, 4), "nodes": self.nodes,
+            "status": self.status, "objective": num(self.objective), "lower_bound": num(self.lower_bound),
+            "gap": num(self.gap), "solve_seconds": round(self.solve_seconds, 4), "nodes": self.nodes,
             "formulation": self.formulation, "message": self.message,
         }
 

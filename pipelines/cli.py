@@ -7,7 +7,7 @@ import importlib
 import sys
 from pathlib import Path
 
-STAGES = ("simulate", "ingest", "select", "slice", "natset", "project")
+STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report")
 
 
 def _cmd_simulate(a: argparse.Namespace) -> None:
@@ -26,7 +26,7 @@ def _cmd_ingest(a: argparse.Namespace) -> None:
     print(f"ingested {n} rows from {a.raw} into {a.out}")
 
 
-def _cmd_project(a: argparse.Namespace) -> None:
+def _cmd_project(a: argparse.Namespace) -> int:
     import json
 
     from pipelines.project import project_file
@@ -34,8 +34,7 @@ def _cmd_project(a: argparse.Namespace) -> None:
     summary = project_file(a.halfspaces, a.reference, a.out, frame_skip=a.frame_skip, gamma=a.gamma, dt=a.dt,
                            mass=a.mass, time_limit=a.time_limit, gap=a.gap, formulation=a.formulation)
     print(json.dumps(summary))
-    if summary["status"] in ("infeasible", "error"):
-        raise SystemExit(3)
+    return 3 if summary["status"] in ("infeasible", "error") else 0
 
 
 def _cmd_stage(a: argparse.Namespace) -> None:
@@ -91,11 +90,10 @@ def main(argv: list[str] | None = None) -> int:
 
     args = parser().parse_args(argv)
     try:
-        args.func(args)
+        return args.func(args) or 0
     except USER_ERRORS as exc:
         print(f"natproj {args.command}: error: {exc}", file=sys.stderr)
         return 1
-    return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,182 @@
+"""Stage `report`: the paper's figures and tables, DVC plots and the headline metrics."""
+
+from __future__ import annotations
+
+import json
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+import schemas  # noqa: E402
+from natproj_core.lanelet import load_map  # noqa: E402
+from natproj_core.tableio import atomic_path, atomic_write_text, read_table  # noqa: E402
+from pipelines import layout  # noqa: E402
+from pipelines.config import Params  # noqa: E402
+
+FRAME_FRACTIONS = (0.25, 0.5, 0.75)  # frames of the set pictures, as fractions of the horizon
+
+
+def _save(fig, name: str) -> None:
+    path = layout.REPORTS / name
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+    plt.close(fig)
+
+
+def _draw_map(ax, map_path: str) -> None:
+    lmap = load_map(map_path)
+    for ll in lmap.lanelets.values():
+        color = "0.55" if ll.drivable else "0.85"
+        ax.plot(*ll.left.T, color=color, lw=0.5, zorder=1)
+        ax.plot(*ll.right.T, color=color, lw=0.5, zorder=1)
+
+
+def along_track(traj: pd.DataFrame, params: Params) -> None:
+    """Distance travelled against time: stops show as plateaus, and how many kinds there are."""
+    exps = list(params.experiments)
+    fig, axes = plt.subplots(1, len(exps), figsize=(5 * len(exps), 3.6), squeeze=False)
+    for ax, exp in zip(axes[0], exps):
+        for _, g in traj[traj["experiment"] == exp].groupby(["recording_id", "track_id"]):
+            s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(g["x"]), np.diff(g["y"])))])
+            ax.plot(g["time"], s, lw=0.7, alpha=0.7)
+        ax.set(title=exp, xlabel="time [s]", ylabel="along-track distance [m]")
+    _save(fig, "along_track.png")
+
+
+def natset_pictures(params: Params, vertices: pd.DataFrame, traj: pd.DataFrame, proj: pd.DataFrame, steps: pd.DataFrame) -> None:
+    for exp in params.experiments.values():
+        methods = list(exp.methods)
+        horizon = int(steps[steps["experiment"] == exp.name].groupby("method")["step"].max().min()) + 1
+        frames = sorted({int(f * horizon) for f in FRAME_FRACTIONS})
+        fig, axes = plt.subplots(len(frames), len(methods), figsize=(4.2 * len(methods), 4.2 * len(frames)), squeeze=False)
+        data = traj[traj["experiment"] == exp.name]
+        lo, hi = data[["x", "y"]].min().to_numpy() - 10, data[["x", "y"]].max().to_numpy() + 10
+        for row, t in zip(axes, frames):
+            for ax, method in zip(row, methods):
+                _draw_map(ax, exp.map)
+                for _, g in data.groupby(["recording_id", "track_id"]):
+                    ax.plot(g["x"], g["y"], color="0.3", lw=0.3, alpha=0.4, zorder=2)
+                now = data[data["step"] == t]
+                ax.scatter(now["x"], now["y"], s=4, color="k", zorder=4)
+                v = vertices[(vertices["experiment"] == exp.name) & (vertices["method"] == method) & (vertices["step"] == t)]
+                for j, poly in v.groupby("cluster"):
+                    xy = poly.sort_values("vertex")[["x", "y"]].to_numpy()
+                    ax.fill(xy[:, 0], xy[:, 1], alpha=0.35, color=f"C{j % 10}", zorder=3)
+                cells = proj[(proj["experiment"] == exp.name) & (proj["method"] == method)]
+                for _, c in cells[cells["frame_skip"] == cells["frame_skip"].min()].groupby("reference"):
+                    ax.plot(c["ref_x"], c["ref_y"], color="c", lw=1.2, zorder=5)
+                    ax.plot(c["x"], c["y"], color="r", lw=1.2, zorder=6)
+                    at = c[c["step"] == t]
+                    ax.scatter(at["x"], at["y"], color="r", s=14, zorder=7)
+                ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", title=f"{method}, frame {t}")
+        fig.suptitle(f"{exp.name}: naturalistic set, references (cyan), projections (red)")
+        _save(fig, f"natset_{exp.name}.png")
+
+
+def natset_metrics(steps: pd.DataFrame) -> None:
+    exps = sorted(steps["experiment"].unique())
+    fig, axes = plt.subplots(3, len(exps), figsize=(5 * len(exps), 8), squeeze=False, sharex="col")
+    for col, exp in enumerate(exps):
+        for method, g in steps[steps["experiment"] == exp].groupby("method"):
+            axes[0, col].plot(g["step"], g["n_clusters"], label=method)
+            axes[1, col].plot(g["step"], g["n_points"], label=f"{method} total")
+            axes[1, col].plot(g["step"], g["n_invalid"], ls="--", label=f"{method} invalid")
+            axes[2, col].semilogy(g["step"], g["area"].clip(lower=1e-3), label=method)
+        axes[0, col].set(title=exp, ylabel="clusters k_t")
+        axes[1, col].set(ylabel="points")
+        axes[2, col].set(ylabel="total hull area [m^2]", xlabel="step")
+        axes[0, col].legend(fontsize=7)
+        axes[1, col].legend(fontsize=6)
+    _save(fig, "natset_metrics.png")
+
+
+def distances(proj: pd.DataFrame) -> pd.DataFrame:
+    base = proj[proj["frame_skip"] == proj.groupby("experiment")["frame_skip"].transform("min")]
+    exps = sorted(base["experiment"].unique())
+    fig, axes = plt.subplots(1, len(exps), figsize=(5 * len(exps), 3.6), squeeze=False)
+    for ax, exp in zip(axes[0], exps):
+        for (method, ref), g in base[base["experiment"] == exp].groupby(["method", "reference"]):
+            ax.plot(g["step"], g["distance"], label=f"{method}/{ref}", lw=0.9)
+        ax.set(title=exp, xlabel="step", ylabel="|projection - reference| [m]")
+        ax.legend(fontsize=6)
+    _save(fig, "distance.png")
+    return base[["experiment", "method", "reference", "step", "distance"]]
+
+
+def frame_skip_quality(proj: pd.DataFrame) -> pd.DataFrame:
+    """Mean distance of each frame-skip projection to the frame-skip-1 projection."""
+    keys = ["experiment", "method", "reference"]
+    one = {k: g.sort_values("step") for k, g in proj[proj["frame_skip"] == 1].groupby(keys)}
+    rows = []
+    for (exp, method, ref, fs), g in proj.groupby(keys + ["frame_skip"]):
+        base = one.get((exp, method, ref))
+        if base is None:
+            continue
+        g = g.sort_values("step")
+        d = np.hypot(g["x"].to_numpy() - base["x"].to_numpy(), g["y"].to_numpy() - base["y"].to_numpy())
+        rows.append((exp, method, ref, fs, float(np.nanmean(d))))
+    q = pd.DataFrame(rows, columns=keys + ["frame_skip", "distance_to_fs1"])
+    rb = q[q.groupby(keys)["frame_skip"].transform("nunique") > 1]
+    if len(rb):
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+        for (exp, method), g in rb.groupby(["experiment", "method"]):
+            m = g.groupby("frame_skip")["distance_to_fs1"].mean()
+            ax.plot(m.index, m.values, marker="o", label=f"{exp}/{method}")
+        ax.set(xscale="log", xlabel="frame skip", ylabel="mean distance to frame skip 1 [m]")
+        ax.set_xticks(sorted(rb["frame_skip"].unique()), labels=[str(v) for v in sorted(rb["frame_skip"].unique())])
+        ax.legend(fontsize=7)
+        _save(fig, "frame_skip_quality.png")
+    return q
+
+
+def runtime_table(solves: pd.DataFrame) -> str:
+    lines = ["| experiment | method | frame skip | reference | status | time [s] | gap | nodes | objective |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in solves.sort_values(["experiment", "method", "frame_skip", "reference"]).itertuples():
+        gap = "-" if pd.isna(r.gap) else f"{r.gap:.1e}"
+        obj = "-" if pd.isna(r.objective) else f"{r.objective:.2f}"
+        lines.append(f"| {r.experiment} | {r.method} | {r.frame_skip} | {r.reference} | {r.status} | "
+                     f"{r.solve_seconds:.3f} | {gap} | {r.nodes} | {obj} |")
+    return "\n".join(lines) + "\n"
+
+
+def run(params: Params) -> None:
+    layout.REPORTS.mkdir(parents=True, exist_ok=True)
+    traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
+    steps = read_table(layout.NATSET / "natset_steps", schemas.NATSET_STEPS)
+    vertices = read_table(layout.NATSET / "vertices", schemas.VERTICES)
+    proj = read_table(layout.PROJECTIONS, schemas.PROJECTIONS)
+    solves = read_table(layout.SOLVES, schemas.SOLVES)
+
+    along_track(traj, params)
+    natset_pictures(params, vertices, traj, proj, steps)
+    natset_metrics(steps)
+    dist = distances(proj)
+    quality = frame_skip_quality(proj)
+    atomic_write_text(layout.REPORTS / "runtime.md", "# Projection runtimes\n\n" + runtime_table(solves))
+
+    plots = layout.REPORTS / "plots"
+    plots.mkdir(exist_ok=True)
+    atomic_write_text(plots / "natset_steps.csv", steps.assign(series=steps["experiment"] + "/" + steps["method"]).to_csv(index=False))
+    atomic_write_text(plots / "distance.csv", dist.assign(series=dist["experiment"] + "/" + dist["method"] + "/" + dist["reference"]).to_csv(index=False))
+    atomic_write_text(plots / "frame_skip_quality.json", quality.to_json(orient="records", indent=1))
+
+    metrics: dict = {}
+    for (exp, method), g in steps.groupby(["experiment", "method"]):
+        m = metrics.setdefault(exp, {}).setdefault(method, {})
+        m["horizon"] = int(len(g))
+        m["cumulative_area"] = round(float(g["area"].sum()), 2)
+    for (exp, method), g in solves.groupby(["experiment", "method"]):
+        m = metrics[exp][method]
+        m["mean_distance_to_reference"] = round(float(dist[(dist["experiment"] == exp) & (dist["method"] == method)]["distance"].mean()), 3)
+        m["mean_solve_seconds"] = round(float(g["solve_seconds"].mean()), 4)
+        m["max_gap"] = float(g["gap"].max()) if g["gap"].notna().any() else None
+        m["optimal_cells"] = int((g["status"] == "optimal").sum())
+        m["projection_to_data"] = round(float(g["projection_to_data"].mean()), 3)
+        m["reference_to_data"] = round(float(g["reference_to_data"].mean()), 3)
+    atomic_write_text(layout.REPORTS / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    print(f"report: figures, runtime.md, plots/ and metrics.json in {layout.REPORTS}")

@@ -1,0 +1,77 @@
+"""`natproj project`: one trajectory into one set file, and clear errors for bad files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipelines.cli import main
+from tests.test_projection import random_problem
+
+
+@pytest.fixture
+def files(tmp_path):
+    p = random_problem(3, n_steps=6, tail=2)
+    hs = p.natset.halfspace_table().assign(experiment="toy", method="boxes")
+    ref = pd.DataFrame(p.reference, columns=["x", "vx", "y", "vy"]).assign(step=np.arange(len(p.reference)))
+    hs.to_parquet(tmp_path / "h.parquet")
+    ref.to_parquet(tmp_path / "r.parquet")
+    return tmp_path, p
+
+
+def _run(tmp_path, *extra):
+    return main(["project", "--halfspaces", str(tmp_path / "h.parquet"), "--reference", str(tmp_path / "r.parquet"),
+                 "--out", str(tmp_path / "out.parquet"), "--dt", "0.1", *extra])
+
+
+def test_projects_and_prints_one_json_line(files, capsys):
+    tmp_path, p = files
+    assert _run(tmp_path, "--frame-skip", "2") == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert {"status", "objective", "lower_bound", "gap", "solve_seconds", "nodes"} <= set(summary)
+    assert summary["status"] == "optimal"
+    out = pd.read_parquet(tmp_path / "out.parquet")
+    assert list(out.columns) == ["step", "x", "vx", "y", "vy", "ux", "uy", "cluster", "enforced"]
+    assert out["step"].tolist() == list(range(9))
+    assert out["ux"].isna().tolist() == [False] * 8 + [True]
+    assert out.loc[out["enforced"], "step"].tolist() == [2, 4, 6]
+    assert (out.loc[~out["enforced"], "cluster"] == -1).all() and (out.loc[out["enforced"], "cluster"] >= 0).all()
+
+
+def test_reference_with_a_gap(files, capsys):
+    tmp_path, _ = files
+    ref = pd.read_parquet(tmp_path / "r.parquet")
+    ref[ref["step"] != 3].to_parquet(tmp_path / "r.parquet")
+    assert _run(tmp_path) == 1
+    err = capsys.readouterr().err
+    assert "r.parquet" in err and "'step'" in err
+    assert not (tmp_path / "out.parquet").exists()
+
+
+def test_several_sets_in_one_file(files, capsys):
+    tmp_path, _ = files
+    hs = pd.read_parquet(tmp_path / "h.parquet")
+    pd.concat([hs, hs.assign(method="other")]).to_parquet(tmp_path / "h.parquet")
+    assert _run(tmp_path) == 1
+    assert "column 'method' holds several sets" in capsys.readouterr().err
+
+
+def test_missing_column(files, capsys):
+    tmp_path, _ = files
+    pd.read_parquet(tmp_path / "h.parquet").drop(columns="g_y").to_parquet(tmp_path / "h.parquet")
+    assert _run(tmp_path) == 1
+    assert "h.parquet: missing column(s) g_y" in capsys.readouterr().err
+
+
+def test_infeasible_exits_non_zero_with_the_reason(files, capsys):
+    tmp_path, _ = files
+    ref = pd.read_parquet(tmp_path / "r.parquet")
+    ref.loc[ref["step"] == 0, "vy"] = 40.0
+    ref.to_parquet(tmp_path / "r.parquet")
+    assert _run(tmp_path) == 3
+    summary = json.loads(capsys.readouterr().out.strip())
+    assert summary["status"] == "infeasible" and "step 1" in summary["message"]
+    assert not (tmp_path / "out.parquet").exists()
