@@ -46,7 +46,6 @@ stages:
       - natproj_core/hulls.py
       - natproj_core/natset.py
     params:
-      - experiments
       - natset
     outs:
       - data/natset
@@ -64,7 +63,6 @@ stages:
       - natproj_core/references.py
       - natproj_core/grid.py
     params:
-      - experiments
       - project
     outs:
       - data/projections
@@ -84,13 +82,7 @@ stages:
     params:
       - experiments
     outs:
-      - reports/along_track.png
-      - reports/natset_curved_road.png
-      - reports/natset_intersection.png
-      - reports/natset_roundabout.png
-      - reports/natset_metrics.png
-      - reports/distance.png
-      - reports/frame_skip_quality.png
+      - reports/figures
       - reports/runtime.md
     metrics:
       - reports/metrics.json:

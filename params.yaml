@@ -22,44 +22,34 @@ experiments:
     map: maps/DEU_AachenAseag-1.xml
     start_set: {circle: {center: [55.1, -113.6], radius: 4.0}}
     end_set: {circle: {center: [241.6, -31.2], radius: 4.0}}
-    methods:
-      unimodal: {strategy: unimodal}
-      kmeans2: {strategy: kmeans, k: 2}
-    frame_skips: [1]
-    references:
-      straight: {kind: straight}   # constant velocity from the data's mean initial state
   intersection:  # Exp. 2: inD location 2, eastbound through the junction and the crosswalk
     dataset: inD
     recordings: [22]
     map: maps/DEU_AachenFrankenburg-1.xml
     start_set: {circle: {center: [-5.0, -44.2], radius: 4.0}}
     end_set: {circle: {center: [157.9, -13.4], radius: 4.0}}
-    methods:
-      unimodal: {strategy: unimodal}
-      kmeans3: {strategy: kmeans, k: 3}
-    frame_skips: [1]
-    references:
-      straight: {kind: straight}
   roundabout:  # Exp. 3: rounD location 1, entering from the north arm, any exit
     dataset: rounD
     recordings: [0]
     map: maps/DEU_Kackertstrasse-1.xml
     start_set: {circle: {center: [99.3, -0.3], radius: 4.0}}
     end_set: null
-    methods:
-      unimodal: {strategy: unimodal}
-      kmeans5: {strategy: kmeans, k: 5}
-      kmeans7: {strategy: kmeans, k: 7}
-      hdbscan: {strategy: hdbscan, min_cluster_size: 3, cluster_selection_epsilon: 1.0}
-    frame_skips: [1, 2, 4, 8]
-    references:  # hand-designed, from the north arm; named by where they leave the picture
-      left: {kind: polyline, speed: 8.0, waypoints: [[108, -50], [104, -63], [95, -69], [65, -66]]}
-      down: {kind: polyline, speed: 8.0, waypoints: [[108, -50], [106, -66], [112, -80], [118, -100], [128, -138]]}
-      right: {kind: polyline, speed: 8.0, waypoints: [[108, -50], [106, -66], [116, -80], [125, -75], [140, -73], [168, -67]]}
 
 natset:
   seed: 0           # random state of the clustering at every step
   min_width: 0.1    # m; thinner clusters (stopped or lined-up cars) become rectangles this wide
+  methods:  # per experiment: name -> clustering strategy and its options
+    curved_road:
+      unimodal: {strategy: unimodal}
+      kmeans2: {strategy: kmeans, k: 2}
+    intersection:
+      unimodal: {strategy: unimodal}
+      kmeans3: {strategy: kmeans, k: 3}
+    roundabout:
+      unimodal: {strategy: unimodal}
+      kmeans5: {strategy: kmeans, k: 5}
+      kmeans7: {strategy: kmeans, k: 7}
+      hdbscan: {strategy: hdbscan, min_cluster_size: 3, cluster_selection_epsilon: 1.0}
 
 project:
   formulation: engine   # engine (the project's) or paper (CVXPY + SCIP, the baseline)
@@ -69,3 +59,18 @@ project:
   mass: 1.0
   dt: 0.08              # s; must match select.rate at 25 Hz
   steps: 150            # Ta of every reference
+  grid:  # per experiment: frame skips and references (each starts at the data's mean initial state)
+    curved_road:
+      frame_skips: [1]
+      references:
+        straight: {kind: straight}   # constant velocity from the data's mean initial state
+    intersection:
+      frame_skips: [1]
+      references:
+        straight: {kind: straight}
+    roundabout:
+      frame_skips: [1, 2, 4, 8]
+      references:  # hand-designed, from the north arm; named by where they leave the picture
+        left: {kind: polyline, speed: 8.0, waypoints: [[108, -50], [104, -63], [95, -69], [65, -66]]}
+        down: {kind: polyline, speed: 8.0, waypoints: [[108, -50], [106, -66], [112, -80], [118, -100], [128, -138]]}
+        right: {kind: polyline, speed: 8.0, waypoints: [[108, -50], [106, -66], [116, -80], [125, -75], [140, -73], [168, -67]]}

@@ -105,21 +105,26 @@ def load_params(path: str | Path = "params.yaml") -> Params:
             _build(SimRecording, r, f"{path}: simulate.recordings[{i}]")
             for i, r in enumerate(p["simulate"]["recordings"])
         )
+        methods_by_exp = p["natset"].get("methods", {})
+        grid_by_exp = p.get("project", {}).get("grid", {})
         experiments = {}
         for name, e in p["experiments"].items():
             where = f"{path}: experiments.{name}"
+            if name not in methods_by_exp:
+                raise ParamsError(f"{path}: natset.methods.{name}: every experiment needs its methods")
             methods = {
                 m: Method(spec["strategy"], {k: v for k, v in spec.items() if k != "strategy"})
-                for m, spec in e.pop("methods").items()
+                for m, spec in methods_by_exp[name].items()
             }
+            grid = grid_by_exp.get(name, {})
             refs = {
                 r: _build(ReferenceSpec, {**spec, "waypoints": tuple(map(tuple, spec.get("waypoints", ())))},
-                          f"{where}.references.{r}")
-                for r, spec in e.pop("references", {}).items()
+                          f"{path}: project.grid.{name}.references.{r}")
+                for r, spec in grid.get("references", {}).items()
             }
             e = {**e, "recordings": tuple(e["recordings"]), "end_set": e.get("end_set"), "references": refs,
-                 "frame_skips": tuple(e.get("frame_skips", (1,)))}
-            experiments[name] = _build(Experiment, {"name": name, "methods": methods, **e}, where)
+                 "frame_skips": tuple(grid.get("frame_skips", (1,))), "methods": methods, "name": name}
+            experiments[name] = _build(Experiment, e, where)
         return Params(
             raw_dir=Path(p["ingest"]["raw_dir"]),
             simulations=sims,
@@ -128,7 +133,8 @@ def load_params(path: str | Path = "params.yaml") -> Params:
             experiments=experiments,
             natset_seed=int(p["natset"]["seed"]),
             min_width=float(p["natset"]["min_width"]),
-            project=_build(ProjectConfig, p.get("project", {}), f"{path}: project"),
+            project=_build(ProjectConfig, {k: v for k, v in p.get("project", {}).items() if k != "grid"},
+                           f"{path}: project"),
         )
     except KeyError as exc:
         raise ParamsError(f"{path}: missing key {exc}") from exc

@@ -21,7 +21,7 @@ FRAME_FRACTIONS = (0.25, 0.5, 0.75)  # frames of the set pictures, as fractions 
 
 
 def _save(fig, name: str) -> None:
-    path = layout.REPORTS / name
+    path = layout.FIGURES / name
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
     plt.close(fig)
@@ -145,7 +145,7 @@ def runtime_table(solves: pd.DataFrame) -> str:
 
 
 def run(params: Params) -> None:
-    layout.REPORTS.mkdir(parents=True, exist_ok=True)
+    layout.FIGURES.mkdir(parents=True, exist_ok=True)
     traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
     steps = read_table(layout.NATSET / "natset_steps", schemas.NATSET_STEPS)
     vertices = read_table(layout.NATSET / "vertices", schemas.VERTICES)

@@ -2,33 +2,53 @@
 
 from __future__ import annotations
 
+import json
+import re
+
 import os
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 import schemas
 from natproj_core.levelx import VEHICLE_CLASSES
 from natproj_core.tableio import read_table
 from pipelines import layout
-from pipelines.cli import main
 from tests.conftest import ROOT
+
+
+FAST_GRID = {"frame_skips": [4, 8]}  # the full grid's frame skip 1 belongs to the benchmark
+
+
+def _dvc(work, *args):
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    out = subprocess.run(["dvc", *args], cwd=work, env=env, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stdout + out.stderr
+    return out.stdout + out.stderr
 
 
 @pytest.fixture(scope="module")
 def project(tmp_path_factory):
+    """The whole pipeline by `dvc repro`, in a scratch git repository holding a copy of the project."""
     work = tmp_path_factory.mktemp("project")
-    shutil.copy(ROOT / "params.yaml", work)
-    shutil.copytree(ROOT / "maps", work / "maps")
-    cwd = os.getcwd()
-    os.chdir(work)
-    try:
-        for stage in ("simulate", "ingest", "select", "slice", "natset"):
-            assert main(["stage", stage]) == 0
-        yield work
-    finally:
-        os.chdir(cwd)
+    for name in ("maps", "natproj_core", "pipelines", "schemas"):
+        shutil.copytree(ROOT / name, work / name, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(ROOT / "dvc.yaml", work)
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    params["project"]["time_limit"] = 10.0
+    params["project"]["grid"]["roundabout"].update(FAST_GRID)
+    (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    subprocess.run(["git", "init", "-q"], cwd=work, check=True)
+    _dvc(work, "init", "-q")
+    _dvc(work, "config", "core.analytics", "false")
+    log = _dvc(work, "repro")
+    assert "Running stage 'report'" in log
+    yield work
 
 
 def test_roundabout_selection(project):
@@ -95,3 +115,30 @@ def test_halfspaces_read_back_as_the_set(project):
     k7 = steps[(steps["experiment"] == "roundabout") & (steps["method"] == "kmeans7")]
     assert ns.horizon == len(k7)
     assert np.allclose([sum(h.area for h in hulls) for hulls in ns.steps], k7["area"], rtol=1e-6)
+
+
+def test_projections_and_report(project):
+    solves = read_table(project / layout.SOLVES, schemas.SOLVES)
+    rb = solves[solves["experiment"] == "roundabout"]
+    assert len(rb) == 4 * 2 * 3 and (rb["status"] == "optimal").all() and (rb["gap"] <= 1e-4).all()
+    multimodal = rb[rb["method"] != "unimodal"]
+    assert (multimodal["projection_to_data"] < multimodal["reference_to_data"]).all(), "moved toward the humans"
+    for name in ("along_track", "natset_roundabout", "natset_metrics", "distance", "frame_skip_quality"):
+        assert (project / layout.FIGURES / f"{name}.png").stat().st_size > 10_000
+    metrics = json.loads((project / "reports" / "metrics.json").read_text())
+    assert metrics["roundabout"]["kmeans7"]["optimal_cells"] == 6
+    assert "| roundabout | kmeans7 | 8 | left | optimal |" in (project / "reports" / "runtime.md").read_text()
+
+
+def test_repro_after_a_run_does_nothing(project):
+    log = _dvc(project, "repro")
+    assert "Running stage" not in log and "up to date" in log
+
+
+def test_a_frame_skip_change_reruns_only_project_and_report(project):
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    params["project"]["grid"]["roundabout"]["frame_skips"] = [8]
+    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    log = _dvc(project, "repro")
+    ran = set(re.findall(r"Running stage '([\w@.-]+)'", log))
+    assert ran == {"project", "report"}, log
