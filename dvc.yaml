@@ -98,5 +98,5 @@ stages:
           cache: false
       - reports/plots/frame_skip_quality.json:
           x: frame_skip
-          y: distance_to_fs1
+          y: distance_to_finest
           cache: false

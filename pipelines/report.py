@@ -108,9 +108,10 @@ def distances(proj: pd.DataFrame) -> pd.DataFrame:
 
 
 def frame_skip_quality(proj: pd.DataFrame) -> pd.DataFrame:
-    """Mean distance of each frame-skip projection to the frame-skip-1 projection."""
+    """Mean distance of each frame-skip projection to the finest one (frame skip 1 in the grid)."""
     keys = ["experiment", "method", "reference"]
-    one = {k: g.sort_values("step") for k, g in proj[proj["frame_skip"] == 1].groupby(keys)}
+    finest = proj[proj["frame_skip"] == proj.groupby(keys)["frame_skip"].transform("min")]
+    one = {k: g.sort_values("step") for k, g in finest.groupby(keys)}
     rows = []
     for (exp, method, ref, fs), g in proj.groupby(keys + ["frame_skip"]):
         base = one.get((exp, method, ref))
@@ -119,14 +120,14 @@ def frame_skip_quality(proj: pd.DataFrame) -> pd.DataFrame:
         g = g.sort_values("step")
         d = np.hypot(g["x"].to_numpy() - base["x"].to_numpy(), g["y"].to_numpy() - base["y"].to_numpy())
         rows.append((exp, method, ref, fs, float(np.nanmean(d))))
-    q = pd.DataFrame(rows, columns=keys + ["frame_skip", "distance_to_fs1"])
+    q = pd.DataFrame(rows, columns=keys + ["frame_skip", "distance_to_finest"])
     rb = q[q.groupby(keys)["frame_skip"].transform("nunique") > 1]
     if len(rb):
         fig, ax = plt.subplots(figsize=(5, 3.6))
         for (exp, method), g in rb.groupby(["experiment", "method"]):
-            m = g.groupby("frame_skip")["distance_to_fs1"].mean()
+            m = g.groupby("frame_skip")["distance_to_finest"].mean()
             ax.plot(m.index, m.values, marker="o", label=f"{exp}/{method}")
-        ax.set(xscale="log", xlabel="frame skip", ylabel="mean distance to frame skip 1 [m]")
+        ax.set(xscale="log", xlabel="frame skip", ylabel="mean distance to the finest frame skip [m]")
         ax.set_xticks(sorted(rb["frame_skip"].unique()), labels=[str(v) for v in sorted(rb["frame_skip"].unique())])
         ax.legend(fontsize=7)
         _save(fig, "frame_skip_quality.png")
