@@ -19,18 +19,23 @@ stages:
       - schemas/tables.py
     params:
       - ingest
+      - logs
     outs:
       - data/tracks
+      - logs/ingest
   select:
     cmd: natproj stage select
     deps:
       - data/tracks
       - natproj_core/tasks.py
+      - natproj_core/runlog.py
     params:
       - select
       - experiments
+      - logs
     outs:
       - data/trajectories
+      - logs/select
   slice:
     cmd: natproj stage slice
     deps:
@@ -47,8 +52,10 @@ stages:
       - natproj_core/natset.py
     params:
       - natset
+      - logs
     outs:
       - data/natset
+      - logs/natset
     metrics:
       - reports/natset.json:
           cache: false
@@ -64,9 +71,11 @@ stages:
       - natproj_core/grid.py
     params:
       - project
+      - logs
     outs:
       - data/projections
       - data/solves.parquet
+      - logs/project
     metrics:
       - reports/project.json:
           cache: false

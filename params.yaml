@@ -74,3 +74,9 @@ project:
         left: {kind: polyline, speed: 8.0, waypoints: [[108, -50], [104, -63], [95, -69], [65, -66]]}
         down: {kind: polyline, speed: 8.0, waypoints: [[108, -50], [106, -66], [112, -80], [118, -100], [128, -138]]}
         right: {kind: polyline, speed: 8.0, waypoints: [[108, -50], [106, -66], [116, -80], [125, -75], [140, -73], [168, -67]]}
+
+logs:
+  enabled: true     # every stage writes logs/<stage>/<stage>-<key>.rrd and .mcap
+  maps:             # the lanelet map of each dataset location, drawn under the logged tracks
+    inD: {1: maps/DEU_AachenBendplatz-1.xml, 2: maps/DEU_AachenFrankenburg-1.xml, 4: maps/DEU_AachenAseag-1.xml}
+    rounD: {0: maps/DEU_Neuweiler-1.xml, 1: maps/DEU_Kackertstrasse-1.xml}

@@ -37,6 +37,22 @@ def _cmd_project(a: argparse.Namespace) -> int:
     return 3 if summary["status"] in ("infeasible", "error") else 0
 
 
+def _cmd_view(a: argparse.Namespace) -> int:
+    import os
+    import shutil
+    import subprocess
+
+    paths = [str(p) for p in a.paths] or sorted(str(p) for p in Path("logs").glob("*/*.rrd"))
+    if not paths:
+        print("natproj view: no .rrd files (run `dvc repro` first, or pass paths)", file=sys.stderr)
+        return 1
+    command = ["rerun", *paths]
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or not shutil.which("rerun"):
+        print("no display here; on a machine with one, run:\n  " + " ".join(command))
+        return 0
+    return subprocess.call(command)
+
+
 def _cmd_stage(a: argparse.Namespace) -> None:
     from pipelines.config import load_params
 
@@ -77,6 +93,10 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--gap", type=float, default=1e-4, help="relative optimality gap (default 1e-4)")
     s.add_argument("--formulation", choices=("engine", "paper"), default="engine")
     s.set_defaults(func=_cmd_project)
+
+    s = sub.add_parser("view", help="open the run logs in the Rerun viewer")
+    s.add_argument("paths", nargs="*", type=Path, help=".rrd files (default: logs/*/*.rrd)")
+    s.set_defaults(func=_cmd_view)
 
     s = sub.add_parser("stage", help="run one pipeline stage on params.yaml (what dvc.yaml calls)")
     s.add_argument("name", choices=STAGES)

@@ -92,6 +92,8 @@ class Params:
     natset_seed: int = 0
     min_width: float = 0.1
     project: ProjectConfig = ProjectConfig()
+    logs: bool = True
+    location_maps: Mapping[tuple[str, int], str] = field(default_factory=dict)
 
 
 def load_params(path: str | Path = "params.yaml") -> Params:
@@ -133,6 +135,9 @@ def load_params(path: str | Path = "params.yaml") -> Params:
             experiments=experiments,
             natset_seed=int(p["natset"]["seed"]),
             min_width=float(p["natset"]["min_width"]),
+            logs=bool(p.get("logs", {}).get("enabled", True)),
+            location_maps={(ds, int(loc)): m for ds, locs in p.get("logs", {}).get("maps", {}).items()
+                           for loc, m in locs.items()},
             project=_build(ProjectConfig, {k: v for k, v in p.get("project", {}).items() if k != "grid"},
                            f"{path}: project"),
         )

@@ -6,9 +6,10 @@ from pathlib import Path
 
 import schemas
 from natproj_core.ingest import ingest
-from natproj_core.tableio import write_table
+from natproj_core.tableio import read_table, write_table
 from pipelines import layout
 from pipelines.config import Params
+from pipelines.logs import lane_lines, stage_log
 
 
 def ingest_to(raw: Path, out: Path, dataset: str | None = None) -> int:
@@ -20,3 +21,10 @@ def ingest_to(raw: Path, out: Path, dataset: str | None = None) -> int:
 def run(params: Params) -> None:
     n = ingest_to(params.raw_dir, layout.TRACKS)
     print(f"ingest: {n} rows from {params.raw_dir} -> {layout.TRACKS}")
+    tracks = read_table(layout.TRACKS, schemas.TRACKS)
+    for (dataset, rid), rec in tracks.groupby(["dataset", "recording_id"]):
+        loc = int(rec["location_id"].iloc[0])
+        with stage_log(params, "ingest", f"{dataset}-{rid:02d}", dataset=dataset, recording_id=rid, location_id=loc) as log:
+            if (dataset, loc) in params.location_maps:
+                log.log_map(lane_lines(params.location_maps[(dataset, loc)]))
+            log.log_tracks(rec)

@@ -5,16 +5,44 @@ from __future__ import annotations
 import json
 import time
 
+import numpy as np
 import pandas as pd
 
 import schemas
 from natproj_core.clustering import make_strategy
-from natproj_core.natset import build_natset
+from natproj_core.natset import NatSetBuild, build_natset
 from natproj_core.tableio import atomic_write_text, read_table, write_table
 from pipelines import layout
 from pipelines.config import Params
+from pipelines.logs import lane_lines, stage_log
 
 KEYS = ["experiment", "method"]
+
+
+def _summary(built: NatSetBuild, seconds: float) -> dict:
+    T = built.natset.horizon
+    return {
+        "horizon": T,
+        "horizon_reason": built.natset.horizon_reason,
+        "cumulative_area": round(float(built.steps["area"].sum()), 3),
+        "mean_area": round(float(built.steps["area"].mean()), 3) if T else 0.0,
+        "invalid_points": int(built.steps["n_invalid"].sum()),
+        "seconds": round(seconds, 3),
+    }
+
+
+def _log_natset(log, method: str, built: NatSetBuild, slices: pd.DataFrame, dt: float) -> None:
+    keys = ["step", "dataset", "recording_id", "track_id"]
+    labelled = slices.merge(built.assignments, on=keys).sort_values("step")
+    steps = labelled["step"].to_numpy()
+    cut = np.flatnonzero(np.diff(steps)) + 1
+    for xy, labels, t in zip(np.split(labelled[["x", "y"]].to_numpy(), cut), np.split(labelled["cluster"].to_numpy(), cut),
+                             steps[np.concatenate([[0], cut])] if len(steps) else []):
+        polygons = [h.vertices for h in built.natset.steps[t]]
+        log.log_natset_step(method, int(t), t * dt, xy, labels, polygons)
+    s = built.steps
+    for col in ("n_clusters", "n_points", "n_invalid", "area"):
+        log.log_series(f"metrics/{method}/{col}", s["step"], s["step"] * dt, s[col], topic="/metrics")
 
 
 def run(params: Params) -> None:
@@ -23,26 +51,21 @@ def run(params: Params) -> None:
     summary = {}
     for exp in params.experiments.values():
         sl = slices[slices["experiment"] == exp.name]
-        for method, spec in exp.methods.items():
-            start = time.perf_counter()
-            built = build_natset(sl, make_strategy(spec.strategy, **spec.options), params.natset_seed, params.min_width)
-            seconds = time.perf_counter() - start
-            key = {"experiment": exp.name, "method": method}
-            tables["halfspaces"].append(built.natset.halfspace_table().assign(**key))
-            tables["vertices"].append(built.natset.vertex_table().assign(**key))
-            tables["natset_steps"].append(built.steps.assign(**key))
-            tables["assignments"].append(built.assignments.assign(**key))
-            T = built.natset.horizon
-            summary[f"{exp.name}/{method}"] = {
-                "horizon": T,
-                "horizon_reason": built.natset.horizon_reason,
-                "cumulative_area": round(float(built.steps["area"].sum()), 3),
-                "mean_area": round(float(built.steps["area"].mean()), 3) if T else 0.0,
-                "invalid_points": int(built.steps["n_invalid"].sum()),
-                "seconds": round(seconds, 3),
-            }
-            print(f"natset: {exp.name}/{method}: T = {T} ({built.natset.horizon_reason}), "
-                  f"cumulative area {summary[f'{exp.name}/{method}']['cumulative_area']:.1f} m^2, {seconds:.2f} s")
+        with stage_log(params, "natset", exp.name, experiment=exp.name) as log:
+            log.log_map(lane_lines(exp.map))
+            for method, spec in exp.methods.items():
+                start = time.perf_counter()
+                built = build_natset(sl, make_strategy(spec.strategy, **spec.options), params.natset_seed, params.min_width)
+                seconds = time.perf_counter() - start
+                key = {"experiment": exp.name, "method": method}
+                tables["halfspaces"].append(built.natset.halfspace_table().assign(**key))
+                tables["vertices"].append(built.natset.vertex_table().assign(**key))
+                tables["natset_steps"].append(built.steps.assign(**key))
+                tables["assignments"].append(built.assignments.assign(**key))
+                summary[f"{exp.name}/{method}"] = _summary(built, seconds)
+                print(f"natset: {exp.name}/{method}: T = {built.natset.horizon} ({built.natset.horizon_reason}), "
+                      f"cumulative area {summary[f'{exp.name}/{method}']['cumulative_area']:.1f} m^2, {seconds:.2f} s")
+                _log_natset(log, method, built, sl, params.project.dt)
     for name, parts in tables.items():
         write_table(pd.concat(parts, ignore_index=True), layout.NATSET / name, schemas.ALL[name], KEYS)
     atomic_write_text(layout.NATSET_SUMMARY, json.dumps(summary, indent=2) + "\n")

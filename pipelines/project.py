@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
@@ -19,9 +20,11 @@ from natproj_core.references import feasible_start, polyline_reference, straight
 from natproj_core.tableio import TableError, atomic_write_text, read_table, write_table
 from pipelines import layout
 from pipelines.config import Experiment, Params, ReferenceSpec
+from pipelines.logs import lane_lines, stage_log
 from pipelines.progress import Progress
 
 KEY_COLUMNS = ("experiment", "method")
+CYAN, RED = (0, 200, 220), (220, 30, 30)  # references and projections, as in the paper's figures
 
 
 def read_set(path: Path) -> NatSet:
@@ -98,7 +101,14 @@ def run(params: Params) -> None:
     start = time.perf_counter()
     paths, solves = [], []
     progress = Progress("project", len(cells))
-    with make_executor() as pool:
+    with make_executor() as pool, ExitStack() as stack:
+        logs = {}
+        for exp in params.experiments.values():
+            logs[exp.name] = stack.enter_context(stage_log(params, "project", exp.name, experiment=exp.name))
+            logs[exp.name].log_map(lane_lines(exp.map))
+        for cell in cells:
+            logs[cell.experiment].log_path(f"world/projection/{cell.reference}/reference", cell.problem.reference[:, [0, 2]],
+                                           CYAN, f"/projection/{cell.reference}")
         for cell, result in pool.map(solve_cell, cells):
             data = traj[traj["experiment"] == cell.experiment]
             table = trajectory_table(cell.problem, result)
@@ -114,6 +124,7 @@ def run(params: Params) -> None:
                                        if result.states is not None else np.nan),
             })
             paths.append(table)
+            _log_cell(logs[cell.experiment], cell, result, table, params.project.dt)
             progress.step(f"{cell.experiment}/{cell.method}/fs{cell.frame_skip}/{cell.reference}: "
                           f"{result.status}, gap {result.gap:.1e}, {result.solve_seconds:.2f} s")
     solves_df = pd.DataFrame(solves)
@@ -121,6 +132,14 @@ def run(params: Params) -> None:
     write_table(solves_df, layout.SOLVES, schemas.SOLVES)
     atomic_write_text(layout.PROJECT_SUMMARY, json.dumps(_summary(solves_df, time.perf_counter() - start), indent=2) + "\n")
     progress.done()
+
+
+def _log_cell(log, cell: Cell, result, table: pd.DataFrame, dt: float) -> None:
+    name = f"{cell.reference}/{cell.method}/fs{cell.frame_skip}"
+    if result.states is not None:
+        log.log_path(f"world/projection/{name}", result.states[:, [0, 2]], RED, f"/projection/{cell.reference}")
+    log.log_series(f"metrics/distance/{name}", table["step"], table["step"] * dt, table["distance"], topic="/metrics")
+    log.log_figures(f"metrics/solve/{name}", result.summary())
 
 
 def _summary(solves: pd.DataFrame, seconds: float) -> dict:

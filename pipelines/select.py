@@ -10,6 +10,7 @@ from natproj_core.tableio import read_table, write_table
 from natproj_core.tasks import select
 from pipelines import layout
 from pipelines.config import Params
+from pipelines.logs import lane_lines, region_ring, stage_log
 
 
 def run(params: Params) -> None:
@@ -21,4 +22,9 @@ def run(params: Params) -> None:
         n = traj.groupby(["recording_id", "track_id"]).ngroups
         print(f"select: {exp.name}: {n} trajectories, {traj['step'].max() + 1 if n else 0} steps at most")
         kept.append(traj)
+        with stage_log(params, "select", exp.name, experiment=exp.name, trajectories=n) as log:
+            log.log_map(lane_lines(exp.map))
+            log.log_tracks(traj, path="world/selected", topic="/tracks")
+            log.log_regions({k: r for k, r in (("start_set", region_ring(exp.start_set)),
+                                               ("end_set", region_ring(exp.end_set))) if r is not None})
     write_table(pd.concat(kept, ignore_index=True), layout.TRAJECTORIES, schemas.TRAJECTORIES, ["experiment"])

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from natproj_core.lanelet import load_map
 from natproj_core.levelx import Recording, write_recording
@@ -30,3 +35,32 @@ def recording_dir(tmp_path, small_recording) -> Path:
     folder = tmp_path / "raw"
     write_recording(small_recording, folder)
     return folder
+
+
+FAST_GRID = {"frame_skips": [4, 8]}  # the full grid's frame skip 1 belongs to the benchmark
+
+
+def dvc(work, *args):
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    out = subprocess.run(["dvc", *args], cwd=work, env=env, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stdout + out.stderr
+    return out.stdout + out.stderr
+
+
+@pytest.fixture(scope="session")
+def project(tmp_path_factory):
+    """The whole pipeline by `dvc repro`, in a scratch git repository holding a copy of the project."""
+    work = tmp_path_factory.mktemp("project")
+    for name in ("maps", "natproj_core", "pipelines", "schemas"):
+        shutil.copytree(ROOT / name, work / name, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(ROOT / "dvc.yaml", work)
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    params["project"]["time_limit"] = 10.0
+    params["project"]["grid"]["roundabout"].update(FAST_GRID)
+    (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    subprocess.run(["git", "init", "-q"], cwd=work, check=True)
+    dvc(work, "init", "-q")
+    dvc(work, "config", "core.analytics", "false")
+    log = dvc(work, "repro")
+    assert "Running stage 'report'" in log
+    yield work

@@ -4,50 +4,15 @@ from __future__ import annotations
 
 import json
 import re
-import os
-import shutil
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
-import pytest
 import yaml
 
 import schemas
 from natproj_core.levelx import VEHICLE_CLASSES
 from natproj_core.tableio import read_table
 from pipelines import layout
-from tests.conftest import ROOT
-
-
-FAST_GRID = {"frame_skips": [4, 8]}  # the full grid's frame skip 1 belongs to the benchmark
-
-
-def _dvc(work, *args):
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    out = subprocess.run(["dvc", *args], cwd=work, env=env, capture_output=True, text=True, timeout=900)
-    assert out.returncode == 0, out.stdout + out.stderr
-    return out.stdout + out.stderr
-
-
-@pytest.fixture(scope="module")
-def project(tmp_path_factory):
-    """The whole pipeline by `dvc repro`, in a scratch git repository holding a copy of the project."""
-    work = tmp_path_factory.mktemp("project")
-    for name in ("maps", "natproj_core", "pipelines", "schemas"):
-        shutil.copytree(ROOT / name, work / name, ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copy(ROOT / "dvc.yaml", work)
-    params = yaml.safe_load((ROOT / "params.yaml").read_text())
-    params["project"]["time_limit"] = 10.0
-    params["project"]["grid"]["roundabout"].update(FAST_GRID)
-    (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    subprocess.run(["git", "init", "-q"], cwd=work, check=True)
-    _dvc(work, "init", "-q")
-    _dvc(work, "config", "core.analytics", "false")
-    log = _dvc(work, "repro")
-    assert "Running stage 'report'" in log
-    yield work
+from tests.conftest import dvc as _dvc
 
 
 def test_roundabout_selection(project):

@@ -1,0 +1,231 @@
+"""Run logs: every stage's content as a Rerun recording (.rrd) and a Foxglove MCAP file (.mcap).
+
+One `RunLog` per stage run writes both side by side, each to a temporary file renamed into place
+on close. Entity paths / topics: `world/map` (/map), `world/tracks/<class>` (/tracks),
+`world/natset/<method>/...` (/natset/<method>), `world/projection/<reference>/...`
+(/projection/<reference>), `metrics/...` (/metrics, JSON). Timelines: `frame` (step) and
+`time` (seconds).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+PALETTE = np.array([
+    [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75],
+    [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207], [174, 199, 232], [255, 187, 120],
+    [152, 223, 138],
+], dtype=np.uint8)
+NOISE = np.array([90, 90, 90], dtype=np.uint8)
+CLASS_COLORS = {"car": 0, "truck_bus": 1, "truck": 1, "bus": 1, "van": 2, "motorcycle": 4,
+                "trailer": 5, "bicycle": 3, "pedestrian": 6}
+
+_SCENE_UPDATE_SCHEMA = {
+    "title": "foxglove.SceneUpdate",
+    "type": "object",
+    "properties": {
+        "deletions": {"type": "array", "items": {"type": "object"}},
+        "entities": {"type": "array", "items": {"type": "object", "properties": {
+            "timestamp": {"type": "object"}, "frame_id": {"type": "string"}, "id": {"type": "string"},
+            "lifetime": {"type": "object"}, "frame_locked": {"type": "boolean"},
+            "metadata": {"type": "array"}, "lines": {"type": "array"}, "spheres": {"type": "array"},
+            "arrows": {"type": "array"}, "cubes": {"type": "array"}, "cylinders": {"type": "array"},
+            "triangles": {"type": "array"}, "texts": {"type": "array"}, "models": {"type": "array"},
+        }}},
+    },
+}
+
+
+def _color(rgb: np.ndarray, alpha: float = 1.0) -> dict:
+    return {"r": float(rgb[0]) / 255, "g": float(rgb[1]) / 255, "b": float(rgb[2]) / 255, "a": alpha}
+
+
+def _stamp(seconds: float) -> dict:
+    sec = int(np.floor(seconds))
+    return {"sec": sec, "nsec": int(round((seconds - sec) * 1e9))}
+
+
+def _line(points: np.ndarray, rgb: np.ndarray, thickness: float, closed: bool = False) -> dict:
+    pts = [{"x": float(x), "y": float(y), "z": 0.0} for x, y in points]
+    if closed and pts:
+        pts.append(pts[0])
+    return {"type": 0, "pose": {"position": {"x": 0, "y": 0, "z": 0}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}},
+            "thickness": thickness, "scale_invariant": False, "points": pts, "color": _color(rgb),
+            "colors": [], "indices": []}
+
+
+def _entity(eid: str, seconds: float, lines=(), spheres=()) -> dict:
+    return {"timestamp": _stamp(seconds), "frame_id": "map", "id": eid, "lifetime": {"sec": 0, "nsec": 0},
+            "frame_locked": False, "metadata": [], "arrows": [], "cubes": [], "spheres": list(spheres),
+            "cylinders": [], "lines": list(lines), "triangles": [], "texts": [], "models": []}
+
+
+def _spheres(points: np.ndarray, rgb: np.ndarray, size: float) -> list[dict]:
+    return [{"pose": {"position": {"x": float(x), "y": float(y), "z": 0.0}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}},
+             "size": {"x": size, "y": size, "z": size}, "color": _color(rgb)} for x, y in points]
+
+
+@dataclass
+class RunLog:
+    """Both log files of one stage run; use as a context manager."""
+
+    folder: Path
+    name: str  # file stem: <stage>[-<key>]
+    metadata: dict = field(default_factory=dict)
+    enabled: bool = True
+
+    def __enter__(self) -> "RunLog":
+        if not self.enabled:
+            return self
+        import rerun as rr
+        import rerun.blueprint as rrb
+        from mcap.writer import Writer
+
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.rrd, self.mcap = self.folder / f"{self.name}.rrd", self.folder / f"{self.name}.mcap"
+        self._tmp_rrd = self.folder / f".{self.name}.rrd.tmp"
+        self._tmp_mcap = self.folder / f".{self.name}.mcap.tmp"
+        # Stable per stage and key: the same run logged twice is the same recording.
+        rid = uuid.uuid5(uuid.NAMESPACE_URL, f"natproj/{self.name}")
+        self.rec = rr.RecordingStream("natproj", recording_id=rid, send_properties=False)
+        blueprint = rrb.Blueprint(rrb.Horizontal(
+            rrb.Spatial2DView(origin="world", name="scene"),
+            rrb.TimeSeriesView(origin="metrics", name="metrics"),
+            column_shares=[3, 2],
+        ), collapse_panels=True)
+        self.rec.save(self._tmp_rrd, default_blueprint=blueprint)
+        self._fh = open(self._tmp_mcap, "wb")
+        self.writer = Writer(self._fh)
+        self.writer.start(profile="", library="natproj")
+        self._scene_schema = self.writer.register_schema(
+            "foxglove.SceneUpdate", "jsonschema", json.dumps(_SCENE_UPDATE_SCHEMA).encode())
+        self._metrics_schema = self.writer.register_schema(
+            "natproj.Metrics", "jsonschema",
+            json.dumps({"type": "object", "properties": {"step": {"type": "integer"}},
+                        "additionalProperties": {"type": ["number", "string", "null"]}}).encode())
+        self._channels: dict[str, int] = {}
+        self.writer.add_metadata("natproj", {k: str(v) for k, v in {"stage_run": self.name, **self.metadata}.items()})
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if not self.enabled:
+            return
+        self.rec.flush()
+        self.rec.disconnect()
+        self.writer.finish()
+        self._fh.close()
+        if exc_type is None:
+            os.replace(self._tmp_rrd, self.rrd)
+            os.replace(self._tmp_mcap, self.mcap)
+        else:
+            for tmp in (self._tmp_rrd, self._tmp_mcap):
+                tmp.unlink(missing_ok=True)
+
+    # -- primitives ------------------------------------------------------------------------
+
+    def _channel(self, topic: str, schema: int) -> int:
+        if topic not in self._channels:
+            self._channels[topic] = self.writer.register_channel(topic, "json", schema)
+        return self._channels[topic]
+
+    def _scene(self, topic: str, seconds: float, entities: list[dict]) -> None:
+        ns = int(round(seconds * 1e9))
+        data = json.dumps({"deletions": [], "entities": entities}).encode()
+        self.writer.add_message(self._channel(topic, self._scene_schema), log_time=ns, data=data, publish_time=ns)
+
+    def _at(self, step: int, seconds: float) -> None:
+        self.rec.set_time("frame", sequence=int(step))
+        self.rec.set_time("time", duration=float(seconds))
+
+    # -- one log_<kind> per data kind ------------------------------------------------------
+
+    def log_map(self, lanes: list[np.ndarray]) -> None:
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        self.rec.log("world/map", rr.LineStrips2D(lanes, colors=[[160, 160, 160]], radii=0.08), static=True)
+        self._scene("/map", 0.0, [_entity(f"lane-{i}", 0.0, lines=[_line(p, np.array([160, 160, 160]), 0.15)])
+                                  for i, p in enumerate(lanes)])
+
+    def log_tracks(self, tracks, path: str = "world/tracks", topic: str = "/tracks") -> None:
+        """Paths per class (static), and every road user's position per frame as points."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        for cls, g in tracks.groupby("agent_class"):
+            rgb = PALETTE[CLASS_COLORS.get(cls, 7) % len(PALETTE)]
+            strips = [t[["x", "y"]].to_numpy() for _, t in g.groupby(["recording_id", "track_id"])]
+            self.rec.log(f"{path}/{cls}", rr.LineStrips2D(strips, colors=[rgb], radii=0.05), static=True)
+            self._scene(topic, 0.0, [_entity(f"{cls}-{i}", 0.0, lines=[_line(s, rgb, 0.1)]) for i, s in enumerate(strips)])
+
+    def log_regions(self, regions: dict[str, np.ndarray]) -> None:
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        for name, ring in regions.items():
+            self.rec.log(f"world/regions/{name}", rr.LineStrips2D([ring], colors=[[0, 160, 0]], radii=0.15), static=True)
+        self._scene("/regions", 0.0, [_entity(n, 0.0, lines=[_line(r, np.array([0, 160, 0]), 0.3)]) for n, r in regions.items()])
+
+    def log_natset_step(self, method: str, step: int, seconds: float, points: np.ndarray, labels: np.ndarray,
+                        polygons: list[np.ndarray]) -> None:
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        self._at(step, seconds)
+        colors = np.where(labels[:, None] >= 0, PALETTE[np.maximum(labels, 0) % len(PALETTE)], NOISE)
+        base = f"world/natset/{method}"
+        valid = labels >= 0
+        self.rec.log(f"{base}/points", rr.Points2D(points[valid], colors=colors[valid], radii=0.35))
+        self.rec.log(f"{base}/noise", rr.Points2D(points[~valid], colors=[NOISE], radii=0.3))
+        rings = [np.vstack([p, p[:1]]) for p in polygons]
+        self.rec.log(f"{base}/hulls", rr.LineStrips2D(rings, colors=PALETTE[np.arange(len(rings)) % len(PALETTE)], radii=0.1))
+        entities = [_entity(f"{method}/hull-{j}", seconds, lines=[_line(p, PALETTE[j % len(PALETTE)], 0.2, closed=True)])
+                    for j, p in enumerate(polygons)]
+        entities.append(_entity(f"{method}/points", seconds, spheres=_spheres(points, NOISE, 0.6)))
+        self._scene(f"/natset/{method}", seconds, entities)
+
+    def log_path(self, name: str, path: np.ndarray, rgb, topic: str) -> None:
+        """A whole trajectory as a static line, e.g. a reference or a projection."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        self.rec.log(name, rr.LineStrips2D([path], colors=[rgb], radii=0.12), static=True)
+        self._scene(topic, 0.0, [_entity(name, 0.0, lines=[_line(path, np.asarray(rgb), 0.25)])])
+
+    def log_series(self, path: str, steps: np.ndarray, seconds: np.ndarray, values: np.ndarray, topic: str | None = None) -> None:
+        """A per-step scalar series (k_t, area, distance, ...) in one columnar send."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        values = np.asarray(values, dtype=float)
+        rr.send_columns(path, indexes=[rr.TimeColumn("frame", sequence=np.asarray(steps, dtype=np.int64)),
+                                       rr.TimeColumn("time", duration=np.asarray(seconds, dtype=float))],
+                        columns=rr.Scalars.columns(scalars=values), recording=self.rec)
+        if topic:
+            channel = self._channel(topic, self._metrics_schema)
+            name = path.rsplit("/", 1)[-1]
+            for s, t, v in zip(steps, seconds, values):
+                ns = int(round(float(t) * 1e9))
+                msg = {"step": int(s), "series": path, name: (float(v) if np.isfinite(v) else None)}
+                self.writer.add_message(channel, log_time=ns, data=json.dumps(msg).encode(), publish_time=ns)
+
+    def log_figures(self, path: str, figures: dict) -> None:
+        """Named figures (a solve's status, gap, time, ...) as a text document and MCAP metadata."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        self.rec.log(path, rr.TextDocument(json.dumps(figures, indent=1, default=str), media_type="text/plain"), static=True)
+        self.writer.add_metadata(path, {k: str(v) for k, v in figures.items()})

@@ -1,0 +1,28 @@
+"""The run log of a stage: where it goes, and the map drawn under everything."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from natproj_core.lanelet import load_map
+from natproj_core.runlog import RunLog
+from natproj_core.tasks import Region
+from pipelines import layout
+from pipelines.config import Params
+
+
+def stage_log(params: Params, stage: str, key: str, **metadata) -> RunLog:
+    return RunLog(layout.LOGS / stage, f"{stage}-{key}", {"stage": stage, "key": key, **metadata}, enabled=params.logs)
+
+
+@lru_cache(maxsize=8)
+def lane_lines(map_path: str) -> list[np.ndarray]:
+    lmap = load_map(map_path)
+    return [b for ll in lmap.lanelets.values() for b in (ll.left, ll.right)]
+
+
+def region_ring(spec) -> np.ndarray | None:
+    region = Region.from_params(spec)
+    return None if region is None else np.asarray(region.shape.exterior.coords)
