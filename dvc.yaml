@@ -1,3 +1,5 @@
+# The experiment grid (README: "What dvc repro does"). Data outputs are persisted: each stage
+# replaces them atomically, so a killed run (or refresh) leaves the last good ones in place.
 stages:
   simulate:
     cmd: natproj stage simulate
@@ -21,7 +23,8 @@ stages:
       - ingest
       - logs
     outs:
-      - data/tracks
+      - data/tracks:
+          persist: true
       - logs/ingest
   select:
     cmd: natproj stage select
@@ -34,7 +37,8 @@ stages:
       - experiments
       - logs
     outs:
-      - data/trajectories
+      - data/trajectories:
+          persist: true
       - logs/select
   slice:
     cmd: natproj stage slice
@@ -42,7 +46,8 @@ stages:
       - data/trajectories
       - natproj_core/tasks.py
     outs:
-      - data/slices
+      - data/slices:
+          persist: true
   natset:
     cmd: natproj stage natset
     deps:
@@ -54,7 +59,8 @@ stages:
       - natset
       - logs
     outs:
-      - data/natset
+      - data/natset:
+          persist: true
       - logs/natset
     metrics:
       - reports/natset.json:
@@ -73,8 +79,10 @@ stages:
       - project
       - logs
     outs:
-      - data/projections
-      - data/solves.parquet
+      - data/projections:
+          persist: true
+      - data/solves.parquet:
+          persist: true
       - logs/project
     metrics:
       - reports/project.json:

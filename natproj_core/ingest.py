@@ -25,7 +25,7 @@ def discover(raw: str | Path, dataset: str | None = None) -> list[tuple[str, Pat
     raw = Path(raw)
     if not raw.is_dir():
         raise FileNotFoundError(f"{raw}: not a folder")
-    folders = [raw] + sorted(p for p in raw.iterdir() if p.is_dir())
+    folders = [raw] + sorted(p for p in raw.iterdir() if p.is_dir() and not p.name.startswith("."))
     folders += [p / "data" for p in folders[1:] if (p / "data").is_dir()]
     found = []
     for folder in folders:

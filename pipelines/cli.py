@@ -53,6 +53,18 @@ def _cmd_view(a: argparse.Namespace) -> int:
     return subprocess.call(command)
 
 
+def _cmd_refresh(a: argparse.Namespace) -> int:
+    from natproj_core.refresh import RefreshLocked
+    from pipelines.config import load_params
+    from pipelines.refresh import refresh
+
+    try:
+        return refresh(load_params(a.params), a.source, prune=a.prune, repro=not a.no_repro)
+    except RefreshLocked as exc:
+        print(f"natproj refresh: {exc}; exiting", file=sys.stderr)
+        return 75  # EX_TEMPFAIL: try again later
+
+
 def _cmd_stage(a: argparse.Namespace) -> None:
     from pipelines.config import load_params
 
@@ -97,6 +109,13 @@ def parser() -> argparse.ArgumentParser:
     s = sub.add_parser("view", help="open the run logs in the Rerun viewer")
     s.add_argument("paths", nargs="*", type=Path, help=".rrd files (default: logs/*/*.rrd)")
     s.set_defaults(func=_cmd_view)
+
+    s = sub.add_parser("refresh", help="take new or changed recordings from a folder in, then dvc repro")
+    s.add_argument("--source", type=Path, required=True, help="folder of NN_*.csv triplets (or inD/, rounD/ below it)")
+    s.add_argument("--prune", action="store_true", help="also drop recordings that left the source")
+    s.add_argument("--no-repro", action="store_true", help="take the data in but do not run the pipeline")
+    s.add_argument("--params", type=Path, default=Path("params.yaml"))
+    s.set_defaults(func=_cmd_refresh)
 
     s = sub.add_parser("stage", help="run one pipeline stage on params.yaml (what dvc.yaml calls)")
     s.add_argument("name", choices=STAGES)

@@ -15,3 +15,4 @@ PROJECTIONS = DATA / "projections"
 SOLVES = DATA / "solves.parquet"
 PROJECT_SUMMARY = REPORTS / "project.json"
 FIGURES = REPORTS / "figures"
+REFRESH = Path("refresh")  # lock, log.jsonl, quarantine/ and the pending marker of natproj refresh
