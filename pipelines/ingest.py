@@ -6,6 +6,7 @@ from pathlib import Path
 
 import schemas
 from natproj_core.ingest import ingest
+from natproj_core.refresh import checkpoint
 from natproj_core.tableio import read_table, write_table
 from pipelines import layout
 from pipelines.config import Params
@@ -14,6 +15,7 @@ from pipelines.logs import lane_lines, stage_log
 
 def ingest_to(raw: Path, out: Path, dataset: str | None = None) -> int:
     tracks = ingest(raw, dataset)  # validates everything before anything is written
+    checkpoint("ingest-write")
     write_table(tracks, out, schemas.TRACKS, partition_cols=["dataset", "recording_id"])
     return len(tracks)
 

@@ -14,7 +14,9 @@ from pipelines.config import Params
 
 
 def stage_log(params: Params, stage: str, key: str, **metadata) -> RunLog:
-    return RunLog(layout.LOGS / stage, f"{stage}-{key}", {"stage": stage, "key": key, **metadata}, enabled=params.logs)
+    folder = layout.LOGS / stage
+    folder.mkdir(parents=True, exist_ok=True)  # the stage's DVC output, even with logging off
+    return RunLog(folder, f"{stage}-{key}", {"stage": stage, "key": key, **metadata}, enabled=params.logs)
 
 
 @lru_cache(maxsize=8)
