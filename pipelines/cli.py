@@ -7,7 +7,7 @@ import importlib
 import sys
 from pathlib import Path
 
-STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report")
+STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report", "bench")
 
 
 def _cmd_simulate(a: argparse.Namespace) -> None:
@@ -65,6 +65,17 @@ def _cmd_refresh(a: argparse.Namespace) -> int:
         return 75  # EX_TEMPFAIL: try again later
 
 
+def _cmd_bench(a: argparse.Namespace) -> None:
+    from pipelines.bench import markdown, run_bench, write
+    from pipelines.config import load_params
+
+    result = run_bench(load_params(a.params), baseline_limit=a.baseline_time_limit,
+                       frame_skips=tuple(a.frame_skips) if a.frame_skips else None,
+                       baseline=not a.no_baseline, with_scaling=not a.no_scaling)
+    write(result)
+    print(markdown(result))
+
+
 def _cmd_stage(a: argparse.Namespace) -> None:
     from pipelines.config import load_params
 
@@ -116,6 +127,14 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--no-repro", action="store_true", help="take the data in but do not run the pipeline")
     s.add_argument("--params", type=Path, default=Path("params.yaml"))
     s.set_defaults(func=_cmd_refresh)
+
+    s = sub.add_parser("bench", help="the roundabout runtime table: engine beside the paper formulation")
+    s.add_argument("--baseline-time-limit", type=float, default=60.0, help="seconds per paper solve (default 60)")
+    s.add_argument("--frame-skips", type=int, nargs="*", help="only these frame skips (default: the grid's)")
+    s.add_argument("--no-baseline", action="store_true", help="engine only")
+    s.add_argument("--no-scaling", action="store_true", help="skip the horizon / cluster scaling table")
+    s.add_argument("--params", type=Path, default=Path("params.yaml"))
+    s.set_defaults(func=_cmd_bench)
 
     s = sub.add_parser("stage", help="run one pipeline stage on params.yaml (what dvc.yaml calls)")
     s.add_argument("name", choices=STAGES)
