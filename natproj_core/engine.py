@@ -1,10 +1,23 @@
 """The project's projection engine: branch-and-bound over hull choices with QP node bounds.
 
 Node relaxation: steps whose hull is fixed are constrained to that hull; the others to the
-convex hull of their step's union. Branching: the step whose relaxed position is farthest from
-every hull, one child per hull. Incumbents: the nearest-hull rounding of each node's solution,
-solved as a fixed-sequence QP. Nodes are explored best-bound first, so the smallest open bound
-is the global lower bound; the search stops when it is within `gap` of the incumbent.
+convex hull of their step's union. Every node QP is solved by Clarabel; its dual objective is a
+proven lower bound for the node's subtree.
+
+What makes it fast is a second, free bound. The cost is a convex quadratic, so around a node's
+optimum z* its Lagrangian is exactly  L(z*) + (z - z*)' P (z - z*) / 2,  and every point of the
+subtree costs at least that. Moving only the position at step t from y*_t to y therefore costs at
+least  (y - y*_t)' S_t (y - y*_t),  with S_t the inverse of the position block of the reduced
+Hessian's inverse (precomputed once per problem). So before solving anything:
+
+* a child "step t in hull j" is bounded by  bound + d_t(j)  (d: the S_t-distance from y*_t to
+  hull j), and children that cannot beat the incumbent are never solved;
+* the node itself is bounded by  bound + max_t min_j d_t(j), since step t must be in some hull;
+* the branching step is the one with the largest min_j d_t(j): the most decisive one.
+
+Incumbents come from rounding each node's solution to the nearest hulls and re-solving; the
+search plunges depth-first into the best child and otherwise takes the smallest bound first, so
+the smallest open bound is the global lower bound and the search stops within `gap` of the best.
 """
 
 from __future__ import annotations
@@ -15,18 +28,11 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import cho_factor, cho_solve
 from scipy.spatial import ConvexHull
 
 from natproj_core.hulls import Hull, from_vertices
 from natproj_core.projection import FEASIBILITY_TOL, ProjectionProblem, ProjectionResult, QPSolution, relative_gap
-
-
-
-@dataclass
-class _Node:
-    bound: float
-    fixed: dict[int, int]
-    sol: QPSolution
 
 
 def union_hull(hulls: tuple[Hull, ...]) -> Hull:
@@ -36,104 +42,201 @@ def union_hull(hulls: tuple[Hull, ...]) -> Hull:
     return from_vertices(pts[ConvexHull(pts).vertices])
 
 
+class _Metric:
+    """S_t-distances from the positions of a node to every hull (see the module docstring).
+
+    All hulls of all enforced steps are laid out flat, so one node's distances are a few
+    vectorised numpy operations.
+    """
+
+    def __init__(self, problem: ProjectionProblem):
+        N, dyn = problem.n_steps, problem.dynamics
+        A, B = dyn.A, dyn.B
+        # Positions y_t = L_t u + const: impulse responses of the double integrator.
+        powers = [B]
+        for _ in range(N - 1):
+            powers.append(A @ powers[-1])
+        F = np.zeros((4 * N, 2 * N))
+        for t in range(1, N + 1):
+            for k in range(t):
+                F[4 * (t - 1):4 * t, 2 * k:2 * k + 2] = powers[t - 1 - k]
+        H = F.T @ F + problem.gamma * np.eye(2 * N)
+        rows = np.ravel([[4 * (t - 1), 4 * (t - 1) + 2] for t in range(1, N + 1)])
+        L = F[rows]  # (2N, 2N): y_1..y_N
+        W = cho_solve(cho_factor(H), L.T)
+        self.steps = list(problem.enforced)
+        hull_step, edge_a, edge_b, edge_R, edge_step, facet_G, facet_h, facet_step = [], [], [], [], [], [], [], []
+        edge_start, facet_start = [], []
+        self.hull_index: dict[int, np.ndarray] = {}
+        for t in self.steps:
+            M = L[2 * (t - 1):2 * t] @ W[:, 2 * (t - 1):2 * t]
+            # y_1 is fixed by x_0: no displacement is possible there, so any other hull is infinitely far.
+            R = np.linalg.cholesky(np.linalg.inv(M)).T if np.linalg.cond(M) < 1e12 else np.eye(2) * 1e9
+            first = len(hull_step)
+            for hull in problem.hulls(t):
+                edge_start.append(len(edge_step))
+                facet_start.append(len(facet_step))
+                v = hull.vertices @ R.T
+                edge_a.append(v)
+                edge_b.append(np.roll(v, -1, axis=0))
+                edge_R += [R] * len(v)
+                edge_step += [t] * len(v)
+                facet_G.append(hull.G)
+                facet_h.append(hull.h)
+                facet_step += [t] * len(hull.h)
+                hull_step.append(t)
+            self.hull_index[t] = np.arange(first, len(hull_step))
+        self.hull_step = np.array(hull_step)
+        self.a, self.b = np.vstack(edge_a), np.vstack(edge_b)
+        self.ab = self.b - self.a
+        self.ab2 = np.maximum((self.ab**2).sum(1), 1e-300)
+        self.R = np.array(edge_R)
+        self.edge_step = np.array(edge_step) - 1
+        self.edge_start = np.array(edge_start)
+        self.G, self.h = np.vstack(facet_G), np.concatenate(facet_h)
+        self.facet_step = np.array(facet_step) - 1
+        self.facet_start = np.array(facet_start)
+
+    def distances(self, y: np.ndarray) -> np.ndarray:
+        """d_t(j) for every hull (flat order), given positions y (N + 1, 2) with y[t] at step t."""
+        yy = y[1:]
+        p = np.einsum("eij,ej->ei", self.R, yy[self.edge_step])
+        s = np.clip(((p - self.a) * self.ab).sum(1) / self.ab2, 0.0, 1.0)
+        d2 = ((self.a + s[:, None] * self.ab - p) ** 2).sum(1)
+        dist = np.minimum.reduceat(d2, self.edge_start)
+        viol = (self.G * yy[self.facet_step]).sum(1) - self.h
+        inside = np.maximum.reduceat(viol, self.facet_start) <= FEASIBILITY_TOL
+        return np.where(inside, 0.0, dist)
+
+
+@dataclass
+class _Node:
+    domains: dict[int, tuple[int, ...]]  # the hulls still allowed at each enforced step
+
+
 def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4) -> ProjectionResult:
     start = time.perf_counter()
     qp, steps = problem.qp, problem.enforced
     reason = problem.structural_infeasibility()
     if reason:
         return _finish(problem, "infeasible", None, float("inf"), 0, start, reason)
-    union = {t: union_hull(problem.hulls(t)) for t in steps}
+    metric = _Metric(problem)
+    regions: dict[tuple[int, tuple[int, ...]], Hull] = {}
+    nodes = 0
 
-    def relax(fixed: dict[int, int]) -> QPSolution:
-        cons = {}
-        for t in steps:
-            hull = problem.hulls(t)[fixed[t]] if t in fixed else union[t]
-            cons[t] = (hull.G, hull.h)
-        return qp.solve(cons)
+    def region(t: int, allowed: tuple[int, ...]) -> Hull:
+        """The convex hull of the allowed hulls of step t (cached: domains repeat across nodes)."""
+        key = (t, allowed)
+        if key not in regions:
+            regions[key] = union_hull(tuple(problem.hulls(t)[j] for j in allowed))
+        return regions[key]
 
-    def violations(sol: QPSolution, fixed: dict[int, int]) -> dict[int, tuple[float, int]]:
-        """Per free step: (distance to the nearest hull, that hull)."""
-        out = {}
-        for t in steps:
-            if t in fixed:
-                continue
-            y = sol.x[t, [0, 2]]
-            viol = np.array([h.violation(y) for h in problem.hulls(t)])
-            j = int(np.argmin(viol))
-            out[t] = (max(float(viol[j]), 0.0), j)
-        return out
+    def relax(domains: dict[int, tuple[int, ...]]) -> QPSolution:
+        nonlocal nodes
+        nodes += 1
+        return qp.solve({t: (r.G, r.h) for t in steps for r in (region(t, domains[t]),)})
 
     best_obj, best = float("inf"), None
 
-    def try_incumbent(seq: dict[int, int]) -> None:
+    def try_incumbent(seq: dict[int, int]) -> QPSolution | None:
         nonlocal best_obj, best
         cand = qp.solve_sequence(seq)
         if cand.ok and cand.objective < best_obj:
             best_obj, best = cand.objective, (cand, dict(seq))
+            return cand
+        return None
 
-    def polish(sol: QPSolution, fixed: dict[int, int]) -> None:
-        """Round to the nearest hulls, re-solve, and repeat while the rounding changes."""
+    def polish(sol: QPSolution, domains: dict[int, tuple[int, ...]]) -> None:
+        """Round to the nearest allowed hulls, re-solve, and repeat while that improves."""
         seen = set()
-        while sol is not None and sol.ok:
-            seq = {**{t: j for t, (_, j) in violations(sol, {}).items()}, **fixed}
+        while sol is not None:
+            seq = {t: min(dom, key=lambda j: problem.hulls(t)[j].violation(sol.x[t, [0, 2]])) for t, dom in domains.items()}
             key = tuple(sorted(seq.items()))
             if key in seen:
                 return
             seen.add(key)
-            before = best_obj
-            try_incumbent(seq)
-            if best_obj >= before:
-                return
-            sol = best[0]
+            sol = try_incumbent(seq)
 
-    # The position at step 1 is fixed by x_0, so its hull is known before any search.
-    fixed_root: dict[int, int] = {}
+    def cutoff() -> float:
+        return best_obj - gap * abs(best_obj) if np.isfinite(best_obj) else float("inf")
+
+    root = {t: tuple(range(len(problem.hulls(t)))) for t in steps}
     if steps and steps[0] == 1:
+        # The position at step 1 is fixed by x_0, so its hull is known before any search.
         p1 = (problem.dynamics.A @ problem.reference[0])[[0, 2]]
-        fixed_root = {1: int(np.argmin([h.violation(p1) for h in problem.hulls(1)]))}
+        root[1] = (int(np.argmin([h.violation(p1) for h in problem.hulls(1)])),)
 
-    root = relax(fixed_root)
-    nodes = 1
-    if root.ok:
-        polish(root, fixed_root)
-    if not root.ok:
-        return _finish(problem, "infeasible", None, root.bound, nodes, start,
-                       "no trajectory reaches the union of the hulls at every enforced step")
     counter = itertools.count()
-    heap: list[tuple[float, int, _Node]] = [(root.bound, next(counter), _Node(root.bound, fixed_root, root))]
-    lower = root.bound
-    status = "optimal"
-    while heap:
-        lower = heap[0][0]
+    heap: list[tuple[float, int, _Node]] = [(-np.inf, next(counter), _Node(root))]
+    status, lower = "optimal", -np.inf
+    plunge: tuple[float, _Node] | None = None
+    while heap or plunge:
+        if plunge is not None:
+            (estimate, node), plunge = plunge, None
+        else:
+            estimate, _, node = heapq.heappop(heap)
+        lower = min(estimate, heap[0][0]) if heap else estimate
         if relative_gap(best_obj, lower) <= gap:
+            lower = min(lower, best_obj)
             break
         if time.perf_counter() - start > time_limit:
             status = "time_limit"
+            heapq.heappush(heap, (estimate, next(counter), node))
             break
-        _, _, node = heapq.heappop(heap)
-        if node.bound >= best_obj:
+        if estimate >= cutoff():
             continue
-        viol = violations(node.sol, node.fixed)
-        rounded = {**node.fixed, **{t: j for t, (_, j) in viol.items()}}
-        if not viol or max(v for v, _ in viol.values()) <= FEASIBILITY_TOL:
-            try_incumbent(rounded)  # the relaxation is feasible: this subtree is solved
+        domains = node.domains
+        for _ in range(3):  # solve; drop hulls the free bound excludes; re-solve if any went
+            sol = relax(domains)
+            if not sol.ok:
+                break
+            bound = max(sol.bound, estimate)
+            if nodes == 1:
+                polish(sol, domains)
+            flat = metric.distances(sol.x[:, [0, 2]])
+            limit = cutoff()
+            tightened = {}
+            for t, dom in domains.items():
+                d = flat[metric.hull_index[t][list(dom)]]
+                tightened[t] = tuple(j for j, dj in zip(dom, d) if bound + dj < limit) if len(dom) > 1 else dom
+            if any(not dom for dom in tightened.values()):
+                sol = None  # some step has no hull left that could beat the incumbent
+                break
+            shrunk = tightened != domains
+            domains = tightened
+            if not shrunk:
+                break
+        if sol is None or not sol.ok:
+            if nodes == 1 and sol is not None:
+                return _finish(problem, "infeasible", None, np.inf, nodes, start,
+                               "no trajectory reaches the union of the hulls at every enforced step")
             continue
-        try_incumbent(rounded)
-        t_branch = max(viol, key=lambda t: viol[t][0])
-        for j in range(len(problem.hulls(t_branch))):
-            fixed = {**node.fixed, t_branch: j}
-            child = relax(fixed)
-            nodes += 1
-            if child.ok and child.bound < best_obj:
-                heapq.heappush(heap, (child.bound, next(counter), _Node(child.bound, fixed, child)))
+        dist = {t: flat[metric.hull_index[t][list(dom)]] for t, dom in domains.items() if len(dom) > 1}
+        violated = {t: d for t, d in dist.items() if d.min() > 0}
+        if not violated:
+            seq = {t: dom[int(np.argmin(dist[t]))] if t in dist else dom[0] for t, dom in domains.items()}
+            try_incumbent(seq)
+            continue
+        t_branch = max(violated, key=lambda t: violated[t].min())
+        if bound + violated[t_branch].min() >= cutoff():
+            continue
+        if nodes % 8 == 1:
+            polish(sol, domains)
+        children = sorted((bound + d, j) for j, d in zip(domains[t_branch], violated[t_branch]) if bound + d < cutoff())
+        for k, (child_bound, j) in enumerate(children):
+            child = _Node({**domains, t_branch: (j,)})
+            if k == 0:
+                plunge = (child_bound, child)  # depth first into the most promising child
+            else:
+                heapq.heappush(heap, (child_bound, next(counter), child))
     else:
         lower = best_obj  # every node closed
     if best is None:
         if status == "time_limit":
             return _finish(problem, "time_limit", None, lower, nodes, start, "no feasible hull sequence found in time")
-        return _finish(problem, "infeasible", None, lower, nodes, start, "no hull sequence admits a dynamically feasible trajectory")
-    sol, seq = best
-    return _finish(problem, status, (sol, seq), min(lower, best_obj), nodes, start)
+        return _finish(problem, "infeasible", None, lower, nodes, start,
+                       "no hull sequence admits a dynamically feasible trajectory")
+    return _finish(problem, status, best, min(lower, best_obj), nodes, start)
 
 
 def _finish(problem, status, best, lower, nodes, start, message="") -> ProjectionResult:
