@@ -200,7 +200,7 @@ def _drive(route: Route, driver: _Driver, rng: np.random.Generator, stop_p: dict
 
     s, v = 0.0, float(v_prof[0])
     out_s: list[float] = []
-    while s < route.length:
+    while s < route.length and len(out_s) < 250_000:  # 10000 s at 25 Hz: a stuck vehicle leaves
         out_s.append(s)
         v_lim = float(np.interp(s, s_grid, v_prof))
         if stops:  # the next stop, in closed form: constant deceleration to rest at s_stop

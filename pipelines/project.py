@@ -17,7 +17,7 @@ from natproj_core.grid import Cell, distance_to_data, solve_cell, trajectory_tab
 from natproj_core.natset import NatSet
 from natproj_core.projection import ProjectionProblem
 from natproj_core.references import feasible_start, polyline_reference, straight_reference
-from natproj_core.tableio import TableError, atomic_write_text, read_table, write_table
+from natproj_core.tableio import TableError, atomic_write_text, conform, read_table, write_table
 from pipelines import layout
 from pipelines.config import Experiment, Params, ReferenceSpec
 from pipelines.logs import lane_lines, stage_log
@@ -29,16 +29,20 @@ CYAN, RED = (0, 200, 220), (220, 30, 30)  # references and projections, as in th
 
 def read_set(path: Path) -> NatSet:
     """One set from a half-space table; key columns may be present if they hold a single value."""
-    df = pd.read_parquet(path) if Path(path).exists() else None
-    if df is None:
+    path = Path(path)
+    if not path.exists():
         raise TableError(f"{path}: no such file")
+    try:
+        df = pd.read_parquet(path)
+    except (OSError, ValueError) as exc:
+        raise TableError(f"{path}: not a readable Parquet table ({exc})") from exc
     for key in KEY_COLUMNS:
         if key in df.columns and df[key].nunique() > 1:
             values = ", ".join(map(str, sorted(df[key].unique())[:5]))
             raise TableError(f"{path}: column '{key}' holds several sets ({values}); pass a file with one set")
-    read_table(path, schemas.HALFSPACE_SET)  # validates columns and types
+    table = conform(df, schemas.HALFSPACE_SET, str(path)).to_pandas()
     try:
-        return NatSet.from_tables(df[list(schemas.HALFSPACE_SET.names)])
+        return NatSet.from_tables(table)
     except ValueError as exc:
         raise TableError(f"{path}: {exc}") from exc
 
