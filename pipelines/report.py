@@ -54,8 +54,10 @@ def natset_pictures(params: Params, vertices: pd.DataFrame, traj: pd.DataFrame, 
         frames = sorted({int(f * horizon) for f in FRAME_FRACTIONS})
         fig, axes = plt.subplots(len(frames), len(methods), figsize=(4.2 * len(methods), 4.2 * len(frames)), squeeze=False)
         data = traj[traj["experiment"] == exp.name]
-        lo, hi = data[["x", "y"]].min().to_numpy() - 10, data[["x", "y"]].max().to_numpy() + 10
         for row, t in zip(axes, frames):
+            # Zoom to where the humans are at this frame, so that small polygons stay visible.
+            now_xy = data.loc[data["step"] == t, ["x", "y"]]
+            lo, hi = now_xy.min().to_numpy() - 15, now_xy.max().to_numpy() + 15
             for ax, method in zip(row, methods):
                 _draw_map(ax, exp.map)
                 for _, g in data.groupby(["recording_id", "track_id"]):
