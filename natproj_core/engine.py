@@ -56,10 +56,9 @@ class _Metric:
         powers = [B]
         for _ in range(N - 1):
             powers.append(A @ powers[-1])
-        F = np.zeros((4 * N, 2 * N))
-        for t in range(1, N + 1):
-            for k in range(t):
-                F[4 * (t - 1):4 * t, 2 * k:2 * k + 2] = powers[t - 1 - k]
+        lag = np.arange(N)[:, None] - np.arange(N)[None, :]  # block (t-1, k) is A^(t-1-k) B for k < t
+        blocks = np.where((lag >= 0)[:, :, None, None], np.stack(powers)[np.clip(lag, 0, N - 1)], 0.0)
+        F = blocks.transpose(0, 2, 1, 3).reshape(4 * N, 2 * N)
         H = F.T @ F + problem.gamma * np.eye(2 * N)
         rows = np.ravel([[4 * (t - 1), 4 * (t - 1) + 2] for t in range(1, N + 1)])
         L = F[rows]  # (2N, 2N): y_1..y_N
