@@ -14,7 +14,11 @@ from dataclasses import asdict
 import numpy as np
 
 import schemas
-from natproj_core.benchmark import run_side_by_side, scaling, sequence_qp_floor
+from natproj_core.benchmark import exponent, run_side_by_side, sequence_qp_floor
+from natproj_core.clustering import KMeans
+from natproj_core.natset import build_natset
+from natproj_core.projection import ProjectionProblem
+from pipelines.project import make_reference
 from natproj_core.solve import project
 from natproj_core.tableio import atomic_write_text, read_table
 from pipelines import layout
@@ -64,8 +68,40 @@ def run_bench(params: Params, baseline_limit: float = 60.0, frame_skips: tuple[i
         "fs1_max_seconds": max(fs1) if fs1 else None,
     }
     if with_scaling:
-        result["scaling"] = scaling(time_limit=cfg.time_limit, gap=cfg.gap)
+        result["scaling"] = scaling(params, cells)
     return result
+
+
+HORIZONS = (50, 100, 150, 200, 300, 400)
+CLUSTERS = (1, 3, 5, 7, 9, 11, 13)
+
+
+def scaling(params: Params, cells) -> dict:
+    """Engine time against the reference horizon (HDBSCAN set, frame skip 1) and against the
+    number of k-means clusters (150 steps, frame skip 4), on the roundabout data."""
+    cfg, exp = params.project, params.experiments[EXPERIMENT]
+    base = next(c for c in cells if c.method == "hdbscan" and c.reference == "left")
+    spec = exp.references["left"]
+    x0 = base.problem.reference[0]
+    out: dict = {"horizon": [], "clusters": []}
+    for n in HORIZONS:
+        ref = make_reference(spec, x0, n, cfg.dt)
+        p = ProjectionProblem(ref, base.problem.natset, frame_skip=1, gamma=cfg.gamma, dynamics=base.problem.dynamics)
+        r = project(p, "engine", cfg.time_limit, cfg.gap)
+        out["horizon"].append({"steps": n, "clusters": "hdbscan", "frame_skip": 1, "enforced": len(p.enforced),
+                               "seconds": r.solve_seconds, "status": r.status, "gap": r.gap, "nodes": r.nodes})
+    slices = read_table(layout.SLICES, schemas.SLICES)
+    slices = slices[slices["experiment"] == EXPERIMENT]
+    for k in CLUSTERS:
+        natset = build_natset(slices, KMeans(k=k), params.natset_seed, params.min_width).natset
+        p = ProjectionProblem(base.problem.reference, natset, frame_skip=4, gamma=cfg.gamma, dynamics=base.problem.dynamics)
+        r = project(p, "engine", cfg.time_limit, cfg.gap)
+        out["clusters"].append({"steps": p.n_steps, "clusters": k, "frame_skip": 4, "enforced": len(p.enforced),
+                                "seconds": r.solve_seconds, "status": r.status, "gap": r.gap, "nodes": r.nodes})
+    solved = [r for r in out["horizon"] if r["status"] == "optimal"]
+    if len(solved) >= 2:
+        out["horizon_exponent"] = exponent([r["steps"] for r in solved], [r["seconds"] for r in solved])
+    return out
 
 
 def markdown(result: dict) -> str:
@@ -98,12 +134,16 @@ def markdown(result: dict) -> str:
               f"{e['all_within_gap']}; frame skip 1 median {e['fs1_median_seconds']} s, worst {e['fs1_max_seconds']} s."]
     if "scaling" in result:
         s = result["scaling"]
-        lines += ["", "## Scaling (synthetic fanning lanes)", "", "| steps | clusters | engine [s] | status | nodes |",
-                  "|---|---|---|---|---|"]
+        lines += ["", "## Scaling (roundabout data, reference left)", "",
+                  "| steps | clusters | frame skip | enforced steps | engine [s] | status | gap | nodes |",
+                  "|---|---|---|---|---|---|---|---|"]
         for r in s["horizon"] + s["clusters"]:
-            lines.append(f"| {r['steps']} | {r['clusters']} | {r['seconds']:.3f} | {r['status']} | {r['nodes']} |")
+            lines.append(f"| {r['steps']} | {r['clusters']} | {r['frame_skip']} | {r['enforced']} | {r['seconds']:.3f} | "
+                         f"{r['status']} | {r['gap']:.1e} | {r['nodes']} |")
+        unsolved = sum(r["status"] != "optimal" for r in s["horizon"])
         if "horizon_exponent" in s:
-            lines += ["", f"Engine time grows as steps^{s['horizon_exponent']:.2f} over the horizon table."]
+            lines += ["", f"Engine time grows as steps^{s['horizon_exponent']:.2f} over the solved rows of the "
+                      f"horizon table; {unsolved} of its {len(s['horizon'])} rows hit the time limit."]
     return "\n".join(lines) + "\n"
 
 
