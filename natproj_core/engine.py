@@ -15,6 +15,10 @@ Hessian's inverse (precomputed once per problem). So before solving anything:
 * the node itself is bounded by  bound + max_t min_j d_t(j), since step t must be in some hull;
 * the branching step is the one with the largest min_j d_t(j): the most decisive one.
 
+The same bound tightens a node's domains: a hull j of step t with  bound + d_t(j)  past the
+incumbent is dropped for the whole subtree (reduced-cost fixing), the union of the hulls left is
+the tighter relaxation, and the node is re-solved while that removes hulls.
+
 Incumbents come from rounding each node's solution to the nearest hulls and re-solving; the
 search plunges depth-first into the best child and otherwise takes the smallest bound first, so
 the smallest open bound is the global lower bound and the search stops within `gap` of the best.
@@ -189,7 +193,8 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
             sol = relax(domains)
             if not sol.ok:
                 break
-            bound = max(sol.bound, estimate)
+            # The free bound adds to this QP's own bound, never to the inherited estimate.
+            bound = sol.bound
             if nodes == 1:
                 polish(sol, domains)
             flat = metric.distances(sol.x[:, [0, 2]])
@@ -217,11 +222,12 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
             try_incumbent(seq)
             continue
         t_branch = max(violated, key=lambda t: violated[t].min())
-        if bound + violated[t_branch].min() >= cutoff():
+        if max(estimate, bound + violated[t_branch].min()) >= cutoff():
             continue
         if nodes % 8 == 1:
             polish(sol, domains)
-        children = sorted((bound + d, j) for j, d in zip(domains[t_branch], violated[t_branch]) if bound + d < cutoff())
+        children = sorted((max(estimate, bound + d), j) for j, d in zip(domains[t_branch], violated[t_branch])
+                          if max(estimate, bound + d) < cutoff())
         for k, (child_bound, j) in enumerate(children):
             child = _Node({**domains, t_branch: (j,)})
             if k == 0:
