@@ -18,7 +18,8 @@ def _box(cx, cy, w, h):
     return from_vertices(np.array([[cx - w, cy - h], [cx + w, cy - h], [cx + w, cy + h], [cx - w, cy + h]]))
 
 
-def random_problem(seed: int, n_steps: int = 8, max_hulls: int = 3, frame_skip: int = 1, tail: int = 0) -> ProjectionProblem:
+def random_problem(seed: int, n_steps: int = 8, max_hulls: int = 3, frame_skip: int = 1, tail: int = 0,
+                   min_hulls: int = 1) -> ProjectionProblem:
     """A reference weaving through a few boxes per step; step 1 always holds p_1."""
     rng = np.random.default_rng(seed)
     dyn = DoubleIntegrator(dt=0.1)
@@ -28,7 +29,7 @@ def random_problem(seed: int, n_steps: int = 8, max_hulls: int = 3, frame_skip: 
     ref[0] = x0
     steps = []
     for k in range(n_steps + 1):
-        n = rng.integers(1, max_hulls + 1)
+        n = rng.integers(min_hulls, max_hulls + 1)
         centers = [(0.5 * k + rng.normal(0, 0.5), rng.uniform(-4, 4)) for _ in range(n)]
         hulls = [_box(cx, cy, rng.uniform(0.2, 1.0), rng.uniform(0.2, 1.0)) for cx, cy in centers]
         if k == 1:
@@ -118,3 +119,13 @@ def test_isolated_solve_returns_the_result():
     p = random_problem(6, n_steps=4)
     r = project(p, "engine", isolate=True)
     assert r.status == "optimal" and np.isclose(r.objective, brute_force(p)[0], rtol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_engine_matches_brute_force_with_13_hulls(seed):
+    p = random_problem(100 + seed, n_steps=3, max_hulls=13, min_hulls=13, tail=2)
+    assert [len(p.hulls(t)) for t in p.enforced] == [13, 13, 13]
+    best, _ = brute_force(p)
+    r = project(p, "engine", gap=1e-9)
+    assert r.status == "optimal" and abs(r.objective - best) <= 1e-6 * best and r.objective >= best * (1 - 1e-9)
+    _check_trajectory(p, r)
