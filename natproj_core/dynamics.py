@@ -6,10 +6,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-STATE = ("x", "vx", "y", "vy")
-CONTROL = ("ux", "uy")
-POSITION = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])  # C: state -> hull state y
-
 
 @dataclass(frozen=True)
 class DoubleIntegrator:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,9 @@ NON_DRIVABLE_TYPES = frozenset(
 PEDESTRIAN_TYPES = frozenset({"sidewalk", "crosswalk"})
 VEHICLE_USERS = frozenset({"vehicle", "car"})
 MIN_ROUTE_LENGTH = 20.0  # m; shorter dead-end stubs are map artefacts, not routes
+STOP_GAP = 2.5  # m from a stop line or lanelet start to where a car's centre stops
+CROSSWALK_AFTER_JUNCTION = 3.0  # m into the lane leaving a junction, for maps without crosswalks
+CROSSWALK_GAP = 3.5  # m from a crosswalk to where a car's centre stops
 
 
 class MapError(ValueError):
@@ -83,7 +87,7 @@ class LaneletMap:
     lanelets: dict[int, Lanelet]
     _routes: dict[int, list[Route]] = field(default_factory=dict, repr=False)
 
-    @property
+    @cached_property
     def drivable(self) -> dict[int, Lanelet]:
         return {i: ll for i, ll in self.lanelets.items() if ll.drivable}
 
@@ -129,7 +133,7 @@ class LaneletMap:
                 t = np.gradient(c, axis=0)
                 t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
                 roadside.append(c + 1.5 * np.column_stack([t[:, 1], -t[:, 0]]))
-        return list(self._inferred_crosswalks().values()) + roadside
+        return list(self._inferred_crosswalks.values()) + roadside
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         pts = np.vstack([np.vstack([ll.left, ll.right]) for ll in self.lanelets.values()])
@@ -137,6 +141,11 @@ class LaneletMap:
 
     # -- construction -----------------------------------------------------------------------
 
+    @cached_property
+    def _has_pedestrian_lanelets(self) -> bool:
+        return any(ll.types & PEDESTRIAN_TYPES for ll in self.lanelets.values())
+
+    @cached_property
     def _inferred_crosswalks(self) -> dict[int, np.ndarray]:
         """Maps without crosswalk lanelets: assume one across each lane leaving a junction.
 
@@ -150,7 +159,7 @@ class LaneletMap:
             c, s = _resample(ll.center, 0.25)
             if s[-1] < 4.0:
                 continue
-            k = int(np.searchsorted(s, 3.0))
+            k = int(np.searchsorted(s, CROSSWALK_AFTER_JUNCTION))
             tangent = _unit(c[min(k + 1, len(c) - 1)] - c[max(k - 1, 0)])
             normal = np.array([-tangent[1], tangent[0]])
             half = 0.5 * ll.width + 1.0
@@ -177,26 +186,25 @@ class LaneletMap:
 
     def _conflicts(self, ids: tuple[int, ...], raw: np.ndarray, raw_s: np.ndarray) -> tuple[ConflictPoint, ...]:
         lls = self.lanelets
-        crosswalks = self._inferred_crosswalks() if not any(
-            ll.types & PEDESTRIAN_TYPES for ll in lls.values()) else {}
+        crosswalks = {} if self._has_pedestrian_lanelets else self._inferred_crosswalks
         starts = _lanelet_start_s(ids, lls)
         points: list[ConflictPoint] = []
         for k, i in enumerate(ids):
             ll = lls[i]
             if ll.stop_line is not None:
                 s_line = float(_project(raw, ll.stop_line.mean(axis=0)))
-                points.append(ConflictPoint(s_line - 2.5, "stop_line"))
+                points.append(ConflictPoint(s_line - STOP_GAP, "stop_line"))
             elif k > 0 and ll.is_intersection and not any(lls[j].is_intersection for j in ids[:k]):
                 # Only the first junction: a car on a roundabout ring does not stop at each arm.
-                points.append(ConflictPoint(starts[k] - 2.5, "junction"))
+                points.append(ConflictPoint(starts[k] - STOP_GAP, "junction"))
             if k > 0 and len([p for p in ll.predecessors if p in self.drivable]) > 1:
                 if _turn_angle(lls[ids[k - 1]], ll) > np.radians(10):
-                    points.append(ConflictPoint(starts[k] - 2.5, "merge"))
+                    points.append(ConflictPoint(starts[k] - STOP_GAP, "merge"))
             if i in crosswalks:
-                points.append(ConflictPoint(starts[k] + 3.0 - 3.5, "crosswalk"))
+                points.append(ConflictPoint(starts[k] + CROSSWALK_AFTER_JUNCTION - CROSSWALK_GAP, "crosswalk"))
         for walk in (ll.center for ll in lls.values() if ll.types & PEDESTRIAN_TYPES):
             for s_cross in _crossings(raw, walk):
-                points.append(ConflictPoint(s_cross - 3.5, "crosswalk"))
+                points.append(ConflictPoint(s_cross - CROSSWALK_GAP, "crosswalk"))
         length = raw_s[-1]
         kept = sorted((p for p in points if 3.0 < p.s < length - 3.0), key=lambda p: p.s)
         merged: list[ConflictPoint] = []

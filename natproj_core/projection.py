@@ -17,7 +17,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from natproj_core.dynamics import POSITION, DoubleIntegrator
+from natproj_core.dynamics import DoubleIntegrator
 from natproj_core.hulls import Hull
 from natproj_core.natset import NatSet
 
