@@ -31,3 +31,31 @@ def test_dask_cluster_gives_the_process_pool_results(monkeypatch):
             remote = _table(dask_pool)
     assert remote == local
     assert all(status == "optimal" for _, status, _, _ in local)
+
+
+def test_grid_on_a_dask_cluster_gives_the_same_results_table(project, tmp_path, monkeypatch):
+    """The project stage of the scratch pipeline, re-run on a LocalCluster, against its process-pool run."""
+    import shutil
+
+    import pandas as pd
+
+    import schemas
+    from natproj_core.tableio import read_table
+    from pipelines import layout
+    from pipelines.cli import main
+
+    work = tmp_path / "dask"
+    for name in ("natset", "trajectories"):
+        shutil.copytree(project / "data" / name, work / "data" / name)
+    shutil.copytree(project / "maps", work / "maps")
+    shutil.copy(project / "params.yaml", work)
+    monkeypatch.chdir(work)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+        monkeypatch.setenv("NATPROJ_DASK_SCHEDULER", cluster.scheduler_address)
+        assert main(["stage", "project"]) == 0
+    cols = ["experiment", "method", "frame_skip", "reference", "status", "objective", "nodes"]
+
+    def table(root):
+        return read_table(root / layout.SOLVES, schemas.SOLVES)[cols].sort_values(cols[:4]).reset_index(drop=True)
+
+    pd.testing.assert_frame_equal(table(work), table(project))
