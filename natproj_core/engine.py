@@ -17,7 +17,7 @@ Hessian's inverse (precomputed once per problem). So before solving anything:
 
 The same bound tightens a node's domains: a hull j of step t with  bound + d_t(j)  past the
 incumbent is dropped for the whole subtree (reduced-cost fixing), the union of the hulls left is
-the tighter relaxation, and the node is re-solved while that removes hulls.
+the tighter relaxation of its children.
 
 Incumbents come from rounding each node's solution to the nearest hulls and re-solving; the
 search plunges depth-first into the best child and otherwise takes the smallest bound first, so
@@ -188,34 +188,26 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
             break
         if estimate >= cutoff():
             continue
-        domains = node.domains
-        for _ in range(3):  # solve; drop hulls the free bound excludes; re-solve if any went
-            sol = relax(domains)
-            if not sol.ok:
-                break
-            # The free bound adds to this QP's own bound, never to the inherited estimate.
-            bound = sol.bound
+        sol = relax(node.domains)
+        if not sol.ok:
             if nodes == 1:
-                polish(sol, domains)
-            flat = metric.distances(sol.x[:, [0, 2]])
-            limit = cutoff()
-            tightened = {}
-            for t, dom in domains.items():
-                d = flat[metric.hull_index[t][list(dom)]]
-                tightened[t] = tuple(j for j, dj in zip(dom, d) if bound + dj < limit) if len(dom) > 1 else dom
-            if any(not dom for dom in tightened.values()):
-                sol = None  # some step has no hull left that could beat the incumbent
-                break
-            shrunk = tightened != domains
-            domains = tightened
-            if not shrunk:
-                break
-        if sol is None or not sol.ok:
-            if nodes == 1 and sol is not None:
                 return _finish(problem, "infeasible", None, np.inf, nodes, start,
                                "no trajectory reaches the union of the hulls at every enforced step")
             continue
-        dist = {t: flat[metric.hull_index[t][list(dom)]] for t, dom in domains.items() if len(dom) > 1}
+        # The free bound adds to this QP's own bound, never to the inherited estimate.
+        bound = sol.bound
+        if nodes == 1:
+            polish(sol, node.domains)
+        # Drop, for the whole subtree, the hulls the free bound shows cannot beat the incumbent.
+        # (Re-solving the node with the tighter domains cost more time than it saved.)
+        flat = metric.distances(sol.x[:, [0, 2]])
+        limit = cutoff()
+        domains = {t: tuple(j for j, dj in zip(dom, flat[metric.hull_index[t][list(dom)]]) if bound + dj < limit)
+                   if len(dom) > 1 else dom for t, dom in node.domains.items()}
+        if any(not dom for dom in domains.values()):
+            continue  # some step has no hull left that could beat the incumbent
+        # Every step the QP did not pin to one hull must lie in one of its (tightened) allowed hulls.
+        dist = {t: flat[metric.hull_index[t][list(domains[t])]] for t, dom in node.domains.items() if len(dom) > 1}
         violated = {t: d for t, d in dist.items() if d.min() > 0}
         if not violated:
             seq = {t: dom[int(np.argmin(dist[t]))] if t in dist else dom[0] for t, dom in domains.items()}
