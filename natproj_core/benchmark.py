@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from natproj_core.projection import ProjectionProblem
+from natproj_core.projection import ProjectionProblem, ProjectionResult
 from natproj_core.solve import project
 
 
@@ -26,15 +26,17 @@ class BenchRow:
     nodes: int
 
 
-def run_side_by_side(problem: ProjectionProblem, keys: dict, baseline_limit: float, engine_limit: float,
-                     gap: float, baseline: bool = True) -> list[BenchRow]:
+    @classmethod
+    def of(cls, keys: dict, formulation: str, r: ProjectionResult) -> "BenchRow":
+        return cls(keys["method"], keys["frame_skip"], keys["reference"], formulation, r.status,
+                   r.solve_seconds, r.objective, r.lower_bound, r.gap, r.nodes)
+
+
+def run_side_by_side(problem: ProjectionProblem, baseline_limit: float, engine_limit: float,
+                     gap: float, baseline: bool = True) -> dict[str, ProjectionResult]:
     """The engine, then the paper formulation, on the same instance, one after the other."""
-    rows = []
-    for formulation, limit in (("engine", engine_limit), ("paper", baseline_limit)) if baseline else (("engine", engine_limit),):
-        r = project(problem, formulation, time_limit=limit, gap=gap)
-        rows.append(BenchRow(keys["method"], keys["frame_skip"], keys["reference"], formulation, r.status,
-                             r.solve_seconds, r.objective, r.lower_bound, r.gap, r.nodes))
-    return rows
+    runs = [("engine", engine_limit)] + ([("paper", baseline_limit)] if baseline else [])
+    return {f: project(problem, f, time_limit=limit, gap=gap) for f, limit in runs}
 
 
 def sequence_qp_floor(problem: ProjectionProblem, hulls: dict[int, int], repeats: int = 5) -> float:

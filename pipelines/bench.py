@@ -14,16 +14,15 @@ from dataclasses import asdict
 import numpy as np
 
 import schemas
-from natproj_core.benchmark import exponent, run_side_by_side, sequence_qp_floor
+from natproj_core.benchmark import BenchRow, exponent, run_side_by_side, sequence_qp_floor
 from natproj_core.clustering import KMeans
 from natproj_core.natset import build_natset
 from natproj_core.projection import ProjectionProblem
-from pipelines.project import make_reference
 from natproj_core.solve import project
 from natproj_core.tableio import atomic_write_text, read_table
 from pipelines import layout
 from pipelines.config import Params
-from pipelines.project import experiment_cells
+from pipelines.project import experiment_cells, make_reference
 
 EXPERIMENT = "roundabout"
 
@@ -44,12 +43,11 @@ def run_bench(params: Params, baseline_limit: float = 60.0, frame_skips: tuple[i
     rows, floors = [], {}
     start = time.perf_counter()
     for i, cell in enumerate(cells):
-        got = run_side_by_side(cell.problem, cell.key, baseline_limit, cfg.time_limit, cfg.gap, baseline)
+        results = run_side_by_side(cell.problem, baseline_limit, cfg.time_limit, cfg.gap, baseline)
+        got = [BenchRow.of(cell.key, f, r) for f, r in results.items()]
         rows += got
-        engine = got[0]
-        if engine.status == "optimal":
-            seq = project(cell.problem, "engine", cfg.time_limit, cfg.gap).hulls
-            floors[(cell.method, cell.frame_skip, cell.reference)] = sequence_qp_floor(cell.problem, seq)
+        if results["engine"].status == "optimal":
+            floors[(cell.method, cell.frame_skip, cell.reference)] = sequence_qp_floor(cell.problem, results["engine"].hulls)
         print(f"bench: {i + 1}/{len(cells)} {cell.method} fs{cell.frame_skip} {cell.reference}: "
               + ", ".join(f"{r.formulation} {r.status} {r.seconds:.2f} s" for r in got), flush=True)
     result = {

@@ -44,6 +44,13 @@ TRACKS = _schema(
     _f("length", pa.float64(), "m"),
 )
 
+_STATE = (
+    _f("x", pa.float64(), "m"),
+    _f("vx", pa.float64(), "m/s"),
+    _f("y", pa.float64(), "m"),
+    _f("vy", pa.float64(), "m/s"),
+)
+
 TRAJECTORIES = _schema(
     "trajectories",
     "Trajectories kept by an experiment's task filter, re-timed to step 0 and downsampled.",
@@ -53,10 +60,7 @@ TRAJECTORIES = _schema(
     _f("agent_class", pa.string()),
     _f("step", pa.int32(), doc="0 at the trajectory's first kept frame"),
     _f("time", pa.float64(), "s", "step * dt"),
-    _f("x", pa.float64(), "m"),
-    _f("vx", pa.float64(), "m/s"),
-    _f("y", pa.float64(), "m"),
-    _f("vy", pa.float64(), "m/s"),
+    *_STATE,
 )
 
 SLICES = _schema(
@@ -116,13 +120,6 @@ ASSIGNMENTS = _schema(
     *_KEYS_RECORDING,
     _f("track_id", pa.int32()),
     _f("cluster", pa.int32()),
-)
-
-_STATE = (
-    _f("x", pa.float64(), "m"),
-    _f("vx", pa.float64(), "m/s"),
-    _f("y", pa.float64(), "m"),
-    _f("vy", pa.float64(), "m/s"),
 )
 
 REFERENCE = _schema(
