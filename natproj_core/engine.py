@@ -15,9 +15,21 @@ Hessian's inverse (precomputed once per problem). So before solving anything:
 * the node itself is bounded by  bound + max_t min_j d_t(j), since step t must be in some hull;
 * the branching step is the one with the largest min_j d_t(j): the most decisive one.
 
-The same bound tightens a node's domains: a hull j of step t with  bound + d_t(j)  past the
-incumbent is dropped for the whole subtree (reduced-cost fixing), the union of the hulls left is
-the tighter relaxation of its children.
+A third bound sums over all steps at once. With the node's polygon multipliers lambda_t and
+g_t = G_t' lambda_t, every trajectory of the subtree costs at least
+
+    L(z*) + sum_t min_{j allowed} min_{y in hull j} ||y - y*_t||^2 + lambda_t' (h_t - G_t y),
+
+because (z - z*)' P (z - z*) / 2 is at least the sum of the squared position moves and the
+multiplier term is what leaving the region's boundary costs. Each inner minimum is a squared
+Euclidean distance from the shifted point y*_t + g_t / 2 to hull j, less ||g_t||^2 / 4: the
+Lagrangian dual of the step's disjunction at the node's multipliers. It prunes nodes and, per
+(step, hull), bounds the child that fixes it.
+
+Both bounds tighten a node's domains: a hull j of step t whose child bound is past the
+incumbent is dropped for the whole subtree (reduced-cost fixing), and the union of the hulls
+left is the tighter relaxation of its children. The hulls of all steps sit in one flat array,
+so a node's bookkeeping is a few vectorised numpy operations.
 
 Incumbents come from rounding each node's solution to the nearest hulls and re-solving; the
 search plunges depth-first into the best child and otherwise takes the smallest bound first, so
@@ -29,7 +41,6 @@ from __future__ import annotations
 import heapq
 import itertools
 import time
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
@@ -47,11 +58,8 @@ def union_hull(hulls: tuple[Hull, ...]) -> Hull:
 
 
 class _Metric:
-    """S_t-distances from the positions of a node to every hull (see the module docstring).
-
-    All hulls of all enforced steps are laid out flat, so one node's distances are a few
-    vectorised numpy operations.
-    """
+    """Distances from the positions of a node to every hull, in the S_t metric (see the module
+    docstring) and Euclidean; all hulls of all enforced steps laid out flat, step by step."""
 
     def __init__(self, problem: ProjectionProblem):
         N, dyn = problem.n_steps, problem.dynamics
@@ -68,7 +76,7 @@ class _Metric:
         L = F[rows]  # (2N, 2N): y_1..y_N
         W = cho_solve(cho_factor(H), L.T)
         self.steps = list(problem.enforced)
-        hull_step, edge_a, edge_b, edge_R, edge_step, facet_G, facet_h, facet_step = [], [], [], [], [], [], [], []
+        hull_step, verts, edge_R, edge_step, facet_G, facet_h, facet_step = [], [], [], [], [], [], []
         edge_start, facet_start = [], []
         self.hull_index: dict[int, np.ndarray] = {}
         for t in self.steps:
@@ -79,42 +87,68 @@ class _Metric:
             for hull in problem.hulls(t):
                 edge_start.append(len(edge_step))
                 facet_start.append(len(facet_step))
-                v = hull.vertices @ R.T
-                edge_a.append(v)
-                edge_b.append(np.roll(v, -1, axis=0))
-                edge_R += [R] * len(v)
-                edge_step += [t] * len(v)
+                verts.append(hull.vertices)
+                edge_R += [R] * len(hull.vertices)
+                edge_step += [t] * len(hull.vertices)
                 facet_G.append(hull.G)
                 facet_h.append(hull.h)
                 facet_step += [t] * len(hull.h)
                 hull_step.append(t)
             self.hull_index[t] = np.arange(first, len(hull_step))
-        self.hull_step = np.array(hull_step)
-        self.a, self.b = np.vstack(edge_a), np.vstack(edge_b)
-        self.ab = self.b - self.a
-        self.ab2 = np.maximum((self.ab**2).sum(1), 1e-300)
-        self.R = np.array(edge_R)
+        self.hull_t = np.array(hull_step)  # the step of each flat hull
+        self.step_start = np.array([self.hull_index[t][0] for t in self.steps] + [len(hull_step)])
+        self.step_pos = np.repeat(np.arange(len(self.steps)), np.diff(self.step_start))
         self.edge_step = np.array(edge_step) - 1
         self.edge_start = np.array(edge_start)
         self.G, self.h = np.vstack(facet_G), np.concatenate(facet_h)
         self.facet_step = np.array(facet_step) - 1
         self.facet_start = np.array(facet_start)
+        a = np.vstack(verts)
+        b = np.vstack([np.roll(v, -1, axis=0) for v in verts])
+        self.R = np.array(edge_R)
+        self._plain = self._edges(a, b)
+        self._scaled = self._edges(np.einsum("eij,ej->ei", self.R, a), np.einsum("eij,ej->ei", self.R, b))
+
+    @staticmethod
+    def _edges(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ab = b - a
+        return a, ab, np.maximum((ab**2).sum(1), 1e-300)
+
+    def _squared(self, p: np.ndarray, edges, outside: np.ndarray) -> np.ndarray:
+        a, ab, ab2 = edges
+        s = np.clip(((p - a) * ab).sum(1) / ab2, 0.0, 1.0)
+        d2 = ((a + s[:, None] * ab - p) ** 2).sum(1)
+        return np.where(outside, np.minimum.reduceat(d2, self.edge_start), 0.0)
+
+    def _outside(self, yy: np.ndarray) -> np.ndarray:
+        return self._violations(yy) > FEASIBILITY_TOL
+
+    def step_min(self, v: np.ndarray) -> np.ndarray:
+        """The least of v (flat) over the hulls of each enforced step."""
+        return np.minimum.reduceat(v, self.step_start[:-1])
+
+    def argmin(self, v: np.ndarray) -> np.ndarray:
+        """For each enforced step, the flat index of its hull with the least v."""
+        order = np.lexsort((v, self.step_pos))
+        return order[self.step_start[:-1]]
+
+    def violations(self, y: np.ndarray) -> np.ndarray:
+        """max (G y_t - h) of every hull (flat order), given positions y (N + 1, 2): <= 0 inside."""
+        return self._violations(y[1:])
+
+    def _violations(self, yy: np.ndarray) -> np.ndarray:
+        return np.maximum.reduceat((self.G * yy[self.facet_step]).sum(1) - self.h, self.facet_start)
 
     def distances(self, y: np.ndarray) -> np.ndarray:
         """d_t(j) for every hull (flat order), given positions y (N + 1, 2) with y[t] at step t."""
         yy = y[1:]
         p = np.einsum("eij,ej->ei", self.R, yy[self.edge_step])
-        s = np.clip(((p - self.a) * self.ab).sum(1) / self.ab2, 0.0, 1.0)
-        d2 = ((self.a + s[:, None] * self.ab - p) ** 2).sum(1)
-        dist = np.minimum.reduceat(d2, self.edge_start)
-        viol = (self.G * yy[self.facet_step]).sum(1) - self.h
-        inside = np.maximum.reduceat(viol, self.facet_start) <= FEASIBILITY_TOL
-        return np.where(inside, 0.0, dist)
+        return self._squared(p, self._scaled, self._outside(yy))
 
-
-@dataclass
-class _Node:
-    domains: dict[int, tuple[int, ...]]  # the hulls still allowed at each enforced step
+    def euclidean(self, c: np.ndarray) -> np.ndarray:
+        """Squared Euclidean distances from c[t] to every hull of step t (flat order)."""
+        cc = c[1:]
+        return self._squared(cc[self.edge_step], self._plain, self._outside(cc))
 
 
 def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4) -> ProjectionResult:
@@ -123,109 +157,124 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
     reason = problem.structural_infeasibility()
     if reason:
         return _finish(problem, "infeasible", None, float("inf"), 0, start, reason)
+    if not steps:
+        sol = qp.solve({})
+        return _finish(problem, "optimal", (sol, {}), sol.objective, 1, start)
     metric = _Metric(problem)
-    regions: dict[tuple[int, tuple[int, ...]], Hull] = {}
+    first = metric.step_start  # flat index of each enforced step's first hull
+    of_step = metric.step_pos  # for each flat hull, the position of its step in `steps`
+    regions: dict[tuple[int, bytes], Hull] = {}
     nodes = 0
 
-    def region(t: int, allowed: tuple[int, ...]) -> Hull:
-        """The convex hull of the allowed hulls of step t (cached: domains repeat across nodes)."""
-        key = (t, allowed)
-        if key not in regions:
-            regions[key] = union_hull(tuple(problem.hulls(t)[j] for j in allowed))
-        return regions[key]
-
-    def relax(domains: dict[int, tuple[int, ...]]) -> QPSolution:
+    def relax(mask: np.ndarray) -> QPSolution:
+        """The node QP: each step in the convex hull of its allowed hulls (cached: domains repeat)."""
         nonlocal nodes
         nodes += 1
-        return qp.solve({t: (r.G, r.h) for t in steps for r in (region(t, domains[t]),)})
+        cons = {}
+        for k, t in enumerate(steps):
+            allowed = mask[first[k]:first[k + 1]]
+            key = (k, allowed.tobytes())
+            if key not in regions:
+                regions[key] = union_hull(tuple(h for h, a in zip(problem.hulls(t), allowed) if a))
+            cons[t] = (regions[key].G, regions[key].h)
+        return qp.solve(cons)
 
     best_obj, best = float("inf"), None
+    tried: set[bytes] = set()
 
-    def try_incumbent(seq: dict[int, int]) -> QPSolution | None:
+    def try_incumbent(choice: np.ndarray) -> QPSolution | None:
+        """Solve the QP of one hull per step (flat indices); keep it if it is the best so far."""
         nonlocal best_obj, best
+        key = choice.tobytes()
+        if key in tried:
+            return None
+        tried.add(key)
+        seq = {t: int(j - first[k]) for k, (t, j) in enumerate(zip(steps, choice))}
         cand = qp.solve_sequence(seq)
         if cand.ok and cand.objective < best_obj:
-            best_obj, best = cand.objective, (cand, dict(seq))
+            best_obj, best = cand.objective, (cand, seq)
             return cand
         return None
 
-    def polish(sol: QPSolution, domains: dict[int, tuple[int, ...]]) -> None:
+    def polish(sol: QPSolution, mask: np.ndarray) -> None:
         """Round to the nearest allowed hulls, re-solve, and repeat while that improves."""
-        seen = set()
         while sol is not None:
-            seq = {t: min(dom, key=lambda j: problem.hulls(t)[j].violation(sol.x[t, [0, 2]])) for t, dom in domains.items()}
-            key = tuple(sorted(seq.items()))
-            if key in seen:
-                return
-            seen.add(key)
-            sol = try_incumbent(seq)
+            sol = try_incumbent(metric.argmin(np.where(mask, metric.violations(sol.x[:, [0, 2]]), np.inf)))
 
     def cutoff() -> float:
         return best_obj - gap * abs(best_obj) if np.isfinite(best_obj) else float("inf")
 
-    root = {t: tuple(range(len(problem.hulls(t)))) for t in steps}
+    root = np.ones(len(of_step), dtype=bool)
     if steps and steps[0] == 1:
         # The position at step 1 is fixed by x_0, so its hull is known before any search.
         p1 = (problem.dynamics.A @ problem.reference[0])[[0, 2]]
-        root[1] = (int(np.argmin([h.violation(p1) for h in problem.hulls(1)])),)
+        root[first[0]:first[1]] = False
+        root[first[0] + int(np.argmin([h.violation(p1) for h in problem.hulls(1)]))] = True
 
     counter = itertools.count()
-    heap: list[tuple[float, int, _Node]] = [(-np.inf, next(counter), _Node(root))]
+    heap: list[tuple[float, int, np.ndarray]] = [(-np.inf, next(counter), root)]
     status, lower = "optimal", -np.inf
-    plunge: tuple[float, _Node] | None = None
+    plunge: tuple[float, np.ndarray] | None = None
     while heap or plunge:
         if plunge is not None:
-            (estimate, node), plunge = plunge, None
+            (estimate, mask), plunge = plunge, None
         else:
-            estimate, _, node = heapq.heappop(heap)
+            estimate, _, mask = heapq.heappop(heap)
         lower = min(estimate, heap[0][0]) if heap else estimate
         if relative_gap(best_obj, lower) <= gap:
             lower = min(lower, best_obj)
             break
         if time.perf_counter() - start > time_limit:
             status = "time_limit"
-            heapq.heappush(heap, (estimate, next(counter), node))
+            heapq.heappush(heap, (estimate, next(counter), mask))
             break
         if estimate >= cutoff():
             continue
-        sol = relax(node.domains)
+        sol = relax(mask)
         if not sol.ok:
             if nodes == 1:
                 return _finish(problem, "infeasible", None, np.inf, nodes, start,
                                "no trajectory reaches the union of the hulls at every enforced step")
             continue
-        # The free bound adds to this QP's own bound, never to the inherited estimate.
-        bound = sol.bound
         if nodes == 1:
-            polish(sol, node.domains)
-        # Drop, for the whole subtree, the hulls the free bound shows cannot beat the incumbent.
-        # (Re-solving the node with the tighter domains cost more time than it saved.)
-        flat = metric.distances(sol.x[:, [0, 2]])
+            polish(sol, mask)
+        # Free bounds (module docstring), added to this QP's own bound, never to the inherited estimate.
+        bound, y = sol.bound, sol.x[:, [0, 2]]
+        single = bound + metric.distances(y)
+        term = metric.euclidean(y + sol.pull / 2) - (sol.pull[metric.hull_t] ** 2).sum(1) / 4
+        least = metric.step_min(np.where(mask, term, np.inf))
+        total = bound + least.sum()
         limit = cutoff()
-        domains = {t: tuple(j for j, dj in zip(dom, flat[metric.hull_index[t][list(dom)]]) if bound + dj < limit)
-                   if len(dom) > 1 else dom for t, dom in node.domains.items()}
-        if any(not dom for dom in domains.values()):
+        if total >= limit:
+            continue
+        child = np.maximum(single, total - least[of_step] + term)  # bound of "this step in this hull"
+        # Drop, for the whole subtree, the hulls the free bounds show cannot beat the incumbent.
+        free = np.add.reduceat(mask, first[:-1])[of_step] > 1
+        tight = mask & (~free | (child < limit))
+        if (np.add.reduceat(tight, first[:-1]) == 0).any():
             continue  # some step has no hull left that could beat the incumbent
         # Every step the QP did not pin to one hull must lie in one of its (tightened) allowed hulls.
-        dist = {t: flat[metric.hull_index[t][list(domains[t])]] for t, dom in node.domains.items() if len(dom) > 1}
-        violated = {t: d for t, d in dist.items() if d.min() > 0}
-        if not violated:
-            seq = {t: dom[int(np.argmin(dist[t]))] if t in dist else dom[0] for t, dom in domains.items()}
-            try_incumbent(seq)
+        gap_to = np.where(tight, single - bound, np.inf)
+        miss = np.where(free, gap_to, 0.0)
+        worst = metric.step_min(miss)
+        if worst.max() <= 0:
+            try_incumbent(metric.argmin(gap_to))
             continue
-        t_branch = max(violated, key=lambda t: violated[t].min())
-        if max(estimate, bound + violated[t_branch].min()) >= cutoff():
-            continue
+        k = int(np.argmax(worst))  # branch on the step farthest from its allowed hulls
         if nodes % 8 == 1:
-            polish(sol, domains)
-        children = sorted((max(estimate, bound + d), j) for j, d in zip(domains[t_branch], violated[t_branch])
-                          if max(estimate, bound + d) < cutoff())
-        for k, (child_bound, j) in enumerate(children):
-            child = _Node({**domains, t_branch: (j,)})
-            if k == 0:
-                plunge = (child_bound, child)  # depth first into the most promising child
+            polish(sol, tight)
+        js = np.flatnonzero(tight[first[k]:first[k + 1]]) + first[k]
+        children = sorted((max(estimate, float(child[j])), int(j)) for j in js)
+        for i, (child_bound, j) in enumerate(children):
+            if child_bound >= cutoff():
+                break
+            sub = tight.copy()
+            sub[first[k]:first[k + 1]] = False
+            sub[j] = True
+            if i == 0:
+                plunge = (child_bound, sub)  # depth first into the most promising child
             else:
-                heapq.heappush(heap, (child_bound, next(counter), child))
+                heapq.heappush(heap, (child_bound, next(counter), sub))
     else:
         lower = best_obj  # every node closed
     if best is None:

@@ -27,6 +27,7 @@ FEASIBILITY_TOL = 1e-7  # m; a position this close to a hull counts as inside
 _SETTINGS = clarabel.DefaultSettings()
 _SETTINGS.verbose = False
 _SETTINGS.max_threads = 1
+_SETTINGS.equilibrate_enable = False  # measured: fewer iterations on these well-scaled QPs (deviation form)
 
 
 @dataclass(frozen=True)
@@ -133,76 +134,105 @@ class QPSolution:
     x: np.ndarray | None
     u: np.ndarray | None
     status: str
+    pull: np.ndarray | None = None  # (N + 1, 2): G_t' lambda_t, the polygon multipliers summed per step
 
 
 class SequenceQP:
-    """The sparse QP with the position at chosen steps constrained to chosen polygons.
+    """The QP with the position at chosen steps constrained to chosen polygons, in positions only.
 
-    Variables z = [x_1 .. x_N, u_0 .. u_{N-1}]; x_0 is fixed to the reference's first state.
+    The double integrator is flat in its position: with p_0, p_1 = p_0 + dt v_0 fixed by x_0, the
+    positions p_2 .. p_{N+1} determine every velocity v_t = (p_{t+1} - p_t) / dt and control
+    u_t = M (v_{t+1} - v_t) / dt. So the QP has no equality constraints at all, a banded Hessian
+    and one polygon row block per constrained step: a KKT system less than half the size of the
+    state-and-control form. Variables are deviations from the reference positions (extended to
+    N + 1 by its last velocity), so the objective has a small constant and the solver's relative
+    tolerances act on the cost itself.
     """
 
     def __init__(self, problem: ProjectionProblem):
         self.problem = problem
         N, dyn = problem.n_steps, problem.dynamics
         self.N = N
-        self.nx, self.nu = 4 * N, 2 * N
         ref = problem.reference
-        self.P = sp.block_diag([2.0 * sp.eye(self.nx), 2.0 * problem.gamma * sp.eye(self.nu)], format="csc")
-        self.q = np.concatenate([-2.0 * ref[1:].ravel(), np.zeros(self.nu)])
-        self.const = float((ref[1:] ** 2).sum())
-        # Dynamics: x_{t+1} - A x_t - B u_t = 0 (t = 0: right-hand side A x_0).
-        A, B = dyn.A, dyn.B
-        eye_x = sp.eye(self.nx)
-        shift = sp.kron(sp.eye(N, k=-1), A)  # x_t feeds x_{t+1}
-        eq = sp.hstack([eye_x - shift, -sp.kron(sp.eye(N), B)]).tocoo()
-        self._eq = (eq.row, eq.col, eq.data)
-        self.beq = np.zeros(self.nx)
-        self.beq[:4] = A @ ref[0]
-        rows, rhs = [], []
+        pos = ref[:, [0, 2]]
+        self._anchor = np.vstack([pos, pos[-1] + dyn.dt * ref[-1, [1, 3]]])  # (N + 2, 2)
+        self._anchor[1] = pos[0] + dyn.dt * ref[0, [1, 3]]  # p_1 is fixed by x_0
+        # Affine maps from the N + 2 positions p_0 .. p_{N+1} (one coordinate) to p_1..p_N, v_1..v_N, u_0..u_{N-1}.
+        n = N + 2
+        Ep = sp.eye(N, n, k=1, format="csc")
+        Ev = ((sp.eye(N, n, k=2) - sp.eye(N, n, k=1)) / dyn.dt).tocsc()
+        Eu = (dyn.mass * (sp.eye(N, n, k=2) - 2 * sp.eye(N, n, k=1) + sp.eye(N, n)) / dyn.dt**2).tocsc()
+        self._maps = (Ep, Ev, Eu)
+        g = problem.gamma
+        Hfull = (Ep.T @ Ep + Ev.T @ Ev + g * Eu.T @ Eu).tocsc()
+        free = slice(2, n)
+        self.P = sp.kron(2.0 * Hfull[free, free], sp.eye(2), format="csc")
+        # Residuals of the anchor trajectory against the reference, one column per coordinate.
+        a = self._anchor
+        rp, rv = Ep @ a - pos[1:], Ev @ a - ref[1:, [1, 3]]
+        ru = Eu @ a
+        self.q = 2.0 * (Ep[:, free].T @ rp + Ev[:, free].T @ rv + g * Eu[:, free].T @ ru).ravel()
+        self.const = float((rp**2).sum() + (rv**2).sum() + g * (ru**2).sum())
+        self._Eu = Eu[:, free]
+        self._box = None
         if problem.u_max is not None:
-            box = sp.hstack([sp.csr_matrix((2 * self.nu, self.nx)), sp.vstack([sp.eye(self.nu), -sp.eye(self.nu)])])
-            rows.append(box)
-            rhs.append(np.full(2 * self.nu, problem.u_max))
-        self.box_rows = sp.vstack(rows, format="csc") if rows else None
-        self.box_rhs = np.concatenate(rhs) if rhs else np.zeros(0)
+            # |u| <= u_max on each component: u = Eu_free w + Eu a, per coordinate.
+            U = sp.kron(self._Eu, sp.eye(2)).tocoo()
+            ub = (ru).ravel()
+            self._box = (sp.vstack([U, -U]).tocoo(), np.concatenate([problem.u_max - ub, problem.u_max + ub]))
 
     def solve(self, constraints: dict[int, tuple[np.ndarray, np.ndarray]]) -> QPSolution:
         """Solve with y_t in {G y <= h} for each (t: (G, h)) of `constraints`."""
-        # One COO assembly for all rows: per-row scipy blocks would cost more than the solve.
-        n_var = self.nx + self.nu
-        rows, cols, vals, rhs = [self._eq[0]], [self._eq[1]], [self._eq[2]], [self.beq]
-        r0 = self.nx
-        for t, (G, h) in sorted(constraints.items()):
-            m = len(G)
-            r = np.arange(r0, r0 + m)
+        p1 = self._anchor[1]
+        if 1 in constraints and (constraints[1][0] @ p1 - constraints[1][1]).max() > FEASIBILITY_TOL:
+            return QPSolution(False, float("inf"), float("inf"), None, None, "PrimalInfeasible")
+        steps = sorted(t for t in constraints if t >= 2)  # p_1 is a constant, checked above
+        n_var = 2 * self.N
+        rows, cols, vals, rhs = [], [], [], []
+        m = 0
+        if steps:
+            G = np.vstack([constraints[t][0] for t in steps])
+            h = np.concatenate([constraints[t][1] for t in steps])
+            row_step = np.repeat(steps, [len(constraints[t][1]) for t in steps])
+            m = len(h)
+            r = np.arange(m)
+            col = 2 * (row_step - 2)
             rows += [r, r]
-            cols += [np.full(m, 4 * (t - 1)), np.full(m, 4 * (t - 1) + 2)]
+            cols += [col, col + 1]
             vals += [G[:, 0], G[:, 1]]
-            rhs.append(h)
-            r0 += m
-        if self.box_rows is not None:
-            box = self.box_rows.tocoo()
-            rows.append(box.row + r0)
+            rhs.append(h - (G * self._anchor[row_step]).sum(1))
+        if self._box is not None:
+            box, brhs = self._box
+            rows.append(box.row + m)
             cols.append(box.col)
             vals.append(box.data)
-            rhs.append(self.box_rhs)
-            r0 += box.shape[0]
-        A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r0, n_var))
-        b = np.concatenate(rhs)
-        cones = [clarabel.ZeroConeT(self.nx)]
-        if r0 > self.nx:
-            cones.append(clarabel.NonnegativeConeT(r0 - self.nx))
-        solver = clarabel.DefaultSolver(self.P, self.q, A, b, cones, _SETTINGS)
-        sol = solver.solve()
+            rhs.append(brhs)
+        b = np.concatenate(rhs) if rhs else np.zeros(0)
+        A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))) if rows
+                          else ([], ([], [])), shape=(len(b), n_var))
+        cones = [clarabel.NonnegativeConeT(len(b))] if len(b) else []
+        sol = clarabel.DefaultSolver(self.P, self.q, A, b, cones, _SETTINGS).solve()
         status = str(sol.status)
         if status not in ("Solved", "AlmostSolved"):
             return QPSolution(False, float("inf"), float("inf") if "Infeasible" in status else -float("inf"), None, None, status)
-        z = np.asarray(sol.x)
-        x = np.vstack([self.problem.reference[0], z[: self.nx].reshape(self.N, 4)])
-        u = z[self.nx:].reshape(self.N, 2)
+        x, u = self._trajectory(np.asarray(sol.x).reshape(self.N, 2))
         obj = self.problem.objective(x, u)
         bound = min(float(sol.obj_val_dual) + self.const, obj)
-        return QPSolution(True, obj, bound, x, u, status)
+        pull = np.zeros((self.N + 1, 2))
+        if m:
+            lam = np.maximum(np.asarray(sol.z)[:m], 0.0)
+            np.add.at(pull, row_step, G * lam[:, None])
+        return QPSolution(True, obj, bound, x, u, status, pull)
+
+    def _trajectory(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States x_0..x_N and controls from the position deviations w of p_2..p_{N+1}."""
+        p = self._anchor.copy()
+        p[2:] += w
+        dyn = self.problem.dynamics
+        v = np.diff(p, axis=0) / dyn.dt  # v_0 .. v_N
+        u = dyn.mass * np.diff(v, axis=0) / dyn.dt  # u_0 .. u_{N-1}
+        x = np.column_stack([p[:-1, 0], v[:, 0], p[:-1, 1], v[:, 1]])
+        return x, u
 
     def solve_sequence(self, hulls: dict[int, int]) -> QPSolution:
         p = self.problem
