@@ -214,13 +214,15 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
     counter = itertools.count()
     heap: list[tuple[float, int, np.ndarray]] = [(-np.inf, next(counter), root)]
     status, lower = "optimal", -np.inf
+    # The least bound of everything pruned within the gap: the certificate is min(open, pruned).
+    pruned = np.inf
     plunge: tuple[float, np.ndarray] | None = None
     while heap or plunge:
         if plunge is not None:
             (estimate, mask), plunge = plunge, None
         else:
             estimate, _, mask = heapq.heappop(heap)
-        lower = min(estimate, heap[0][0]) if heap else estimate
+        lower = min(estimate, heap[0][0], pruned) if heap else min(estimate, pruned)
         if relative_gap(best_obj, lower) <= gap:
             lower = min(lower, best_obj)
             break
@@ -229,6 +231,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
             heapq.heappush(heap, (estimate, next(counter), mask))
             break
         if estimate >= cutoff():
+            pruned = min(pruned, estimate)
             continue
         sol = relax(mask)
         if not sol.ok:
@@ -246,11 +249,14 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         total = bound + least.sum()
         limit = cutoff()
         if total >= limit:
+            pruned = min(pruned, total)
             continue
         child = np.maximum(single, total - least[of_step] + term)  # bound of "this step in this hull"
         # Drop, for the whole subtree, the hulls the free bounds show cannot beat the incumbent.
         free = np.add.reduceat(mask, first[:-1])[of_step] > 1
         tight = mask & (~free | (child < limit))
+        if (mask & ~tight).any():
+            pruned = min(pruned, float(child[mask & ~tight].min()))
         if (np.add.reduceat(tight, first[:-1]) == 0).any():
             continue  # some step has no hull left that could beat the incumbent
         # Every step the QP did not pin to one hull must lie in one of its (tightened) allowed hulls.
@@ -267,6 +273,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         children = sorted((max(estimate, float(child[j])), int(j)) for j in js)
         for i, (child_bound, j) in enumerate(children):
             if child_bound >= cutoff():
+                pruned = min(pruned, child_bound)
                 break
             sub = tight.copy()
             sub[first[k]:first[k + 1]] = False
@@ -276,7 +283,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
             else:
                 heapq.heappush(heap, (child_bound, next(counter), sub))
     else:
-        lower = best_obj  # every node closed
+        lower = pruned  # every node closed
     if best is None:
         if status == "time_limit":
             return _finish(problem, "time_limit", None, lower, nodes, start, "no feasible hull sequence found in time")
