@@ -151,6 +151,9 @@ class _Metric:
         return self._squared(cc[self.edge_step], self._plain, self._outside(cc))
 
 
+TRACE = False
+
+
 def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4) -> ProjectionResult:
     start = time.perf_counter()
     qp, steps = problem.qp, problem.enforced
@@ -193,6 +196,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         cand = qp.solve_sequence(seq)
         if cand.ok and cand.objective < best_obj:
             best_obj, best = cand.objective, (cand, seq)
+            if TRACE: print("inc", nodes, round(best_obj, 2), round(time.perf_counter() - start, 2), "lower", lower)
             return cand
         return None
 

@@ -166,7 +166,8 @@ class SequenceQP:
         g = problem.gamma
         Hfull = (Ep.T @ Ep + Ev.T @ Ev + g * Eu.T @ Eu).tocsc()
         free = slice(2, n)
-        self.P = sp.kron(2.0 * Hfull[free, free], sp.eye(2), format="csc")
+        # Clarabel reads only the upper triangle of P.
+        self.P = sp.triu(sp.kron(2.0 * Hfull[free, free], sp.eye(2), format="csc"), format="csc")
         # Residuals of the anchor trajectory against the reference, one column per coordinate.
         a = self._anchor
         rp, rv = Ep @ a - pos[1:], Ev @ a - ref[1:, [1, 3]]
