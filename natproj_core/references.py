@@ -26,6 +26,25 @@ def polyline_reference(x0: np.ndarray, waypoints: np.ndarray, speed: float, n_st
     return ref
 
 
+def offset_reference(states: np.ndarray, offset: float) -> np.ndarray:
+    """A recorded trajectory (states [px, vx, py, vy]) moved `offset` m to the left of its heading:
+    a planner's path that follows human motion but not where the humans drove."""
+    states = np.asarray(states, dtype=float)
+    v = states[:, [1, 3]]
+    speed = np.linalg.norm(v, axis=1)
+    # Where the car stands still the heading is the last one it had (or the next, at the start).
+    moving = speed > 0.1
+    if not moving.any():
+        raise ValueError("the trajectory never moves, so it has no heading to offset against")
+    idx = np.maximum.accumulate(np.where(moving, np.arange(len(v)), -1))
+    idx = np.where(idx < 0, np.argmax(moving), idx)
+    heading = v[idx] / speed[idx, None]
+    out = states.copy()
+    out[:, 0] -= offset * heading[:, 1]
+    out[:, 2] += offset * heading[:, 0]
+    return out
+
+
 def straight_reference(x0: np.ndarray, n_steps: int, dt: float) -> np.ndarray:
     """Constant velocity from x0: the curved-road experiment's reference."""
     t = dt * np.arange(n_steps + 1)

@@ -18,6 +18,7 @@ from natproj_core.benchmark import BenchRow, exponent, run_side_by_side, sequenc
 from natproj_core.clustering import KMeans
 from natproj_core.natset import build_natset
 from natproj_core.projection import ProjectionProblem
+from natproj_core.references import feasible_start, offset_reference
 from natproj_core.solve import project
 from natproj_core.tableio import atomic_write_text, read_table
 from pipelines import layout
@@ -66,39 +67,61 @@ def run_bench(params: Params, baseline_limit: float = 60.0, frame_skips: tuple[i
         "fs1_max_seconds": max(fs1) if fs1 else None,
     }
     if with_scaling:
-        result["scaling"] = scaling(params, cells)
+        result["scaling"] = scaling(params, cells, traj[traj["experiment"] == EXPERIMENT])
     return result
 
 
 HORIZONS = (50, 100, 150, 200, 300, 400)
 CLUSTERS = (1, 3, 5, 7, 9, 11, 13)
+HORIZON_SET = "kmeans7"  # the grid's hardest set
+HUMAN_OFFSET = 2.0  # m to the left of the recorded human: a plausible planner path, not a human one
 
 
-def scaling(params: Params, cells) -> dict:
-    """Engine time against the reference horizon (HDBSCAN set, frame skip 1) and against the
-    number of k-means clusters (150 steps, frame skip 4), on the roundabout data."""
+def scaling(params: Params, cells, traj) -> dict:
+    """Engine time against the horizon (7-means set, frame skip 1) and against the number of
+    k-means clusters (150 steps, frame skip 4), on the roundabout data.
+
+    Two references for the horizon: the longest recorded human trajectory moved sideways, which
+    stays with the traffic for as long as it is recorded, and the grid's `left` reference, whose
+    route ends after about 150 steps and which then drives straight on, away from every human.
+    """
     cfg, exp = params.project, params.experiments[EXPERIMENT]
-    base = next(c for c in cells if c.method == "hdbscan" and c.reference == "left")
-    spec = exp.references["left"]
-    x0 = base.problem.reference[0]
-    out: dict = {"horizon": [], "clusters": []}
-    for n in HORIZONS:
-        ref = make_reference(spec, x0, n, cfg.dt)
-        p = ProjectionProblem(ref, base.problem.natset, frame_skip=1, gamma=cfg.gamma, dynamics=base.problem.dynamics)
-        r = project(p, "engine", cfg.time_limit, cfg.gap)
-        out["horizon"].append({"steps": n, "clusters": "hdbscan", "frame_skip": 1, "enforced": len(p.enforced),
-                               "seconds": r.solve_seconds, "status": r.status, "gap": r.gap, "nodes": r.nodes})
+    base = next((c for c in cells if c.method == HORIZON_SET and c.reference == "left"), None)
+    if base is None:
+        raise ValueError(f"the benchmark's horizon table needs the {HORIZON_SET!r} set of {EXPERIMENT!r} "
+                         "(params.yaml natset.methods) and its 'left' reference")
+    natset, dyn = base.problem.natset, base.problem.dynamics
+    longest = traj.groupby(["recording_id", "track_id"]).size().idxmax()
+    human = traj.set_index(["recording_id", "track_id"]).loc[longest].sort_values("step")
+    human_ref = offset_reference(human[["x", "vx", "y", "vy"]].to_numpy(), HUMAN_OFFSET)
+    human_ref[0] = feasible_start(human_ref[0], [natset.steps[1]], cfg.dt)
+    references = {
+        f"human +{HUMAN_OFFSET:g} m": lambda n: human_ref[:n + 1] if n < len(human_ref) else None,
+        "left": lambda n: make_reference(exp.references["left"], base.problem.reference[0], n, cfg.dt),
+    }
+    out: dict = {"horizon": [], "clusters": [], "horizon_exponent": {}}
+    for name, reference in references.items():
+        for n in HORIZONS:
+            ref = reference(n)
+            if ref is None:
+                continue
+            p = ProjectionProblem(ref, natset, frame_skip=1, gamma=cfg.gamma, dynamics=dyn)
+            r = project(p, "engine", cfg.time_limit, cfg.gap)
+            out["horizon"].append({"steps": n, "reference": name, "clusters": HORIZON_SET, "frame_skip": 1,
+                                   "enforced": len(p.enforced), "seconds": r.solve_seconds, "status": r.status,
+                                   "gap": r.gap, "nodes": r.nodes, "objective": r.objective})
+        solved = [r for r in out["horizon"] if r["reference"] == name and r["status"] == "optimal"]
+        if len(solved) >= 2:
+            out["horizon_exponent"][name] = exponent([r["steps"] for r in solved], [r["seconds"] for r in solved])
     slices = read_table(layout.SLICES, schemas.SLICES)
     slices = slices[slices["experiment"] == EXPERIMENT]
     for k in CLUSTERS:
         natset = build_natset(slices, KMeans(k=k), params.natset_seed, params.min_width).natset
-        p = ProjectionProblem(base.problem.reference, natset, frame_skip=4, gamma=cfg.gamma, dynamics=base.problem.dynamics)
+        p = ProjectionProblem(base.problem.reference, natset, frame_skip=4, gamma=cfg.gamma, dynamics=dyn)
         r = project(p, "engine", cfg.time_limit, cfg.gap)
-        out["clusters"].append({"steps": p.n_steps, "clusters": k, "frame_skip": 4, "enforced": len(p.enforced),
-                                "seconds": r.solve_seconds, "status": r.status, "gap": r.gap, "nodes": r.nodes})
-    solved = [r for r in out["horizon"] if r["status"] == "optimal"]
-    if len(solved) >= 2:
-        out["horizon_exponent"] = exponent([r["steps"] for r in solved], [r["seconds"] for r in solved])
+        out["clusters"].append({"steps": p.n_steps, "reference": "left", "clusters": k, "frame_skip": 4,
+                                "enforced": len(p.enforced), "seconds": r.solve_seconds, "status": r.status,
+                                "gap": r.gap, "nodes": r.nodes, "objective": r.objective})
     return out
 
 
@@ -132,16 +155,17 @@ def markdown(result: dict) -> str:
               f"{e['all_within_gap']}; frame skip 1 median {e['fs1_median_seconds']} s, worst {e['fs1_max_seconds']} s."]
     if "scaling" in result:
         s = result["scaling"]
-        lines += ["", "## Scaling (roundabout data, reference left)", "",
-                  "| steps | clusters | frame skip | enforced steps | engine [s] | status | gap | nodes |",
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += ["", "## Scaling (roundabout data)", "",
+                  "| reference | steps | clusters | frame skip | enforced steps | engine [s] | status | gap | nodes | objective |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for r in s["horizon"] + s["clusters"]:
-            lines.append(f"| {r['steps']} | {r['clusters']} | {r['frame_skip']} | {r['enforced']} | {r['seconds']:.3f} | "
-                         f"{r['status']} | {r['gap']:.1e} | {r['nodes']} |")
-        unsolved = sum(r["status"] != "optimal" for r in s["horizon"])
-        if "horizon_exponent" in s:
-            lines += ["", f"Engine time grows as steps^{s['horizon_exponent']:.2f} over the solved rows of the "
-                      f"horizon table; {unsolved} of its {len(s['horizon'])} rows hit the time limit."]
+            lines.append(f"| {r['reference']} | {r['steps']} | {r['clusters']} | {r['frame_skip']} | {r['enforced']} | "
+                         f"{r['seconds']:.3f} | {r['status']} | {r['gap']:.1e} | {r['nodes']} | {r['objective']:.1f} |")
+        for name, slope in s["horizon_exponent"].items():
+            rows = [r for r in s["horizon"] if r["reference"] == name]
+            unsolved = sum(r["status"] != "optimal" for r in rows)
+            lines += ["", f"Reference {name}: engine time grows as steps^{slope:.2f} over the solved rows of the "
+                      f"horizon table; {unsolved} of its {len(rows)} rows hit the time limit."]
     return "\n".join(lines) + "\n"
 
 

@@ -1,0 +1,55 @@
+"""The benchmark: its table on the pipeline's own data, and the references of its scaling table."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from natproj_core.benchmark import exponent
+from natproj_core.references import offset_reference
+
+
+def test_offset_reference_moves_left_of_the_heading_and_keeps_it_when_stopped():
+    t = np.arange(6) * 0.1
+    states = np.column_stack([5 * t, np.full(6, 5.0), np.zeros(6), np.zeros(6)])  # east at 5 m/s
+    states[3:, 1] = 0.0  # then standing still
+    out = offset_reference(states, 2.0)
+    np.testing.assert_allclose(out[:, 2], 2.0)  # left of east is north, also while stopped
+    np.testing.assert_allclose(out[:, [0, 1, 3]], states[:, [0, 1, 3]])
+    with pytest.raises(ValueError, match="never moves"):
+        offset_reference(np.zeros((3, 4)), 1.0)
+
+
+def test_exponent_reads_the_growth_rate():
+    n = np.array([50, 100, 200, 400])
+    assert exponent(n, 0.01 * n) == pytest.approx(1.0)
+    assert exponent(n, 1e-4 * n**2) == pytest.approx(2.0)
+
+
+def test_bench_on_the_pipeline_data(project):
+    """Engine and paper formulation side by side on the roundabout cells at frame skip 8."""
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    out = subprocess.run(["natproj", "bench", "--frame-skips", "8", "--baseline-time-limit", "1", "--no-scaling"],
+                         cwd=project, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout + out.stderr
+    result = json.loads((project / "reports" / "bench.json").read_text())
+    rows = result["rows"]
+    engine = [r for r in rows if r["formulation"] == "engine"]
+    paper = [r for r in rows if r["formulation"] == "paper"]
+    assert len(engine) == len(paper) == 12  # 4 methods x 3 references
+    assert all(r["status"] == "optimal" and r["gap"] <= 1e-4 and r["frame_skip"] == 8 for r in engine)
+    for e in engine:
+        p = next(r for r in paper if (r["method"], r["reference"]) == (e["method"], e["reference"]))
+        if p["status"] == "optimal":  # both certified: the same optimum, within the two gaps
+            assert abs(p["objective"] - e["objective"]) <= 2e-4 * e["objective"] + 1e-6
+        assert p["status"] in ("optimal", "time_limit", "error")
+    assert len(result["sequence_qp_floor"]) == 12
+    md = (project / "reports" / "bench.md").read_text()
+    assert "| method | frame skip | reference | engine [s] |" in md
+    assert md.count("\n| ") >= 13 and "ratio" in md
