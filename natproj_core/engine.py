@@ -169,7 +169,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
     regions: dict[tuple[int, bytes], Hull] = {}
     nodes = 0
 
-    def relax(mask: np.ndarray) -> QPSolution:
+    def relax(mask: np.ndarray, cutoff: float) -> QPSolution:
         """The node QP: each step in the convex hull of its allowed hulls (cached: domains repeat)."""
         nonlocal nodes
         nodes += 1
@@ -180,7 +180,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
             if key not in regions:
                 regions[key] = union_hull(tuple(h for h, a in zip(problem.hulls(t), allowed) if a))
             cons[t] = (regions[key].G, regions[key].h)
-        return qp.solve(cons)
+        return qp.solve(cons, cutoff)
 
     best_obj, best = float("inf"), None
     tried: set[bytes] = set()
@@ -237,7 +237,10 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         if estimate >= cutoff():
             pruned = min(pruned, estimate)
             continue
-        sol = relax(mask)
+        sol = relax(mask, cutoff())
+        if sol.status == "cutoff":
+            pruned = min(pruned, sol.bound)
+            continue
         if not sol.ok:
             if nodes == 1:
                 return _finish(problem, "infeasible", None, np.inf, nodes, start,

@@ -17,6 +17,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
+from natproj_core.banded import BandedQP
 from natproj_core.dynamics import DoubleIntegrator
 from natproj_core.hulls import Hull
 from natproj_core.natset import NatSet
@@ -175,6 +176,7 @@ class SequenceQP:
         self.q = 2.0 * (Ep[:, free].T @ rp + Ev[:, free].T @ rv + g * Eu[:, free].T @ ru).ravel()
         self.const = float((rp**2).sum() + (rv**2).sum() + g * (ru**2).sum())
         self._Eu = Eu[:, free]
+        self._banded = BandedQP(np.vstack([np.pad(self.P.diagonal(k), (k, 0)) for k in range(4, -1, -1)]), self.q)
         self._box = None
         if problem.u_max is not None:
             # |u| <= u_max on each component: u = Eu_free w + Eu a, per coordinate.
@@ -182,12 +184,43 @@ class SequenceQP:
             ub = (ru).ravel()
             self._box = (sp.vstack([U, -U]).tocoo(), np.concatenate([problem.u_max - ub, problem.u_max + ub]))
 
-    def solve(self, constraints: dict[int, tuple[np.ndarray, np.ndarray]]) -> QPSolution:
-        """Solve with y_t in {G y <= h} for each (t: (G, h)) of `constraints`."""
+    def solve(self, constraints: dict[int, tuple[np.ndarray, np.ndarray]], cutoff: float = np.inf) -> QPSolution:
+        """Solve with y_t in {G y <= h} for each (t: (G, h)) of `constraints`.
+
+        With a finite cutoff the solve may stop early with status "cutoff" once its lower bound
+        reaches it (then only `bound` is meaningful).
+        """
         p1 = self._anchor[1]
         if 1 in constraints and (constraints[1][0] @ p1 - constraints[1][1]).max() > FEASIBILITY_TOL:
             return QPSolution(False, float("inf"), float("inf"), None, None, "PrimalInfeasible")
         steps = sorted(t for t in constraints if t >= 2)  # p_1 is a constant, checked above
+        if self._box is None:
+            sol = self._solve_banded(constraints, steps, cutoff)
+            if sol is not None:
+                return sol
+        return self._solve_clarabel(constraints, steps)
+
+    def _solve_banded(self, constraints, steps, cutoff) -> QPSolution | None:
+        """The structured interior-point path (no control box); None if it did not converge."""
+        if steps:
+            G = np.vstack([constraints[t][0] for t in steps])
+            h = np.concatenate([constraints[t][1] for t in steps])
+            row_step = np.repeat(steps, [len(constraints[t][1]) for t in steps])
+        else:
+            G, h, row_step = np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=int)
+        res = self._banded.solve(row_step - 2, G, h - (G * self._anchor[row_step]).sum(1), cutoff - self.const)
+        bound = res.bound + self.const
+        if res.status == "cutoff":
+            return QPSolution(True, float("inf"), bound, None, None, "cutoff")
+        if res.status != "solved":
+            return None
+        x, u = self._trajectory(res.x.reshape(self.N, 2))
+        obj = self.problem.objective(x, u)
+        pull = np.zeros((self.N + 1, 2))
+        np.add.at(pull, row_step, G * res.z[:, None])
+        return QPSolution(True, obj, min(bound, obj), x, u, "Solved", pull)
+
+    def _solve_clarabel(self, constraints, steps) -> QPSolution:
         n_var = 2 * self.N
         rows, cols, vals, rhs = [], [], [], []
         m = 0
