@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
+from scipy.linalg.blas import dsbmv
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 
 STEP_FRACTION = 0.99  # of the way to the boundary of s, z >= 0
@@ -49,81 +49,81 @@ class BandedQP:
         if self.u < 1:
             raise ValueError("the Hessian band must hold the 2 x 2 blocks of the rows")
         self._chol_P = _factor(ab)
-        n, u = self.n, self.u
-        offsets = list(range(-u, u + 1))
-        self._P = sp.diags([ab[u - abs(k), abs(k):] for k in offsets], offsets, shape=(n, n), format="csr")
-
-    def _dual(self, z: np.ndarray, Gt: sp.csr_matrix, h: np.ndarray) -> float:
-        r = self.q + Gt @ z
-        return float(-0.5 * r @ _solve(self._chol_P, r) - h @ z)
-
-    def rows(self, block: np.ndarray, G: np.ndarray) -> sp.csr_matrix:
-        """The rows as a sparse matrix over w."""
-        m = len(block)
-        return sp.csr_matrix((G.ravel(), np.column_stack([2 * block, 2 * block + 1]).ravel(),
-                              np.arange(0, 2 * m + 1, 2)), shape=(m, self.n))
 
     def solve(self, block: np.ndarray, G: np.ndarray, h: np.ndarray, cutoff: float = np.inf,
               max_iter: int = 60) -> BandedResult:
-        """Rows G[r] . w[2 block[r] : 2 block[r] + 2] <= h[r]; stop early once the bound >= cutoff."""
-        q, u, P = self.q, self.u, self._P
-        Gs = self.rows(block, G)
-        Gt = Gs.T.tocsr()
+        """Rows G[r] . w[2 block[r] : 2 block[r] + 2] <= h[r] (block sorted); stop early once the
+        bound reaches `cutoff`. Mehrotra's predictor-corrector on  P x + q + G'z = 0,
+        G x + s = h,  s o z = mu,  with one banded factorisation per iteration."""
+        q, u, n = self.q, self.u, self.n
+        nb, m = n // 2, len(h)
+        i0, i1 = 2 * block, 2 * block + 1
+        g0, g1 = np.ascontiguousarray(G[:, 0]), np.ascontiguousarray(G[:, 1])
+        g00, g11, g01 = g0 * g0, g1 * g1, g0 * g1
 
-        def newton_matrix(d):
+        def Gx(x):
+            return g0 * x[i0] + g1 * x[i1]
+
+        def Gtv(v):
+            out = np.empty(n)
+            out[0::2] = np.bincount(block, v * g0, nb)
+            out[1::2] = np.bincount(block, v * g1, nb)
+            return out
+
+        def factor(d):
+            """P + G' diag(d) G: the rows add a 2 x 2 block per position."""
             ab = self.ab.copy()
-            nb = self.n // 2
-            ab[u, 0::2] += np.bincount(block, weights=d * G[:, 0] ** 2, minlength=nb)
-            ab[u, 1::2] += np.bincount(block, weights=d * G[:, 1] ** 2, minlength=nb)
-            ab[u - 1, 1::2] += np.bincount(block, weights=d * G[:, 0] * G[:, 1], minlength=nb)
+            ab[u, 0::2] += np.bincount(block, d * g00, nb)
+            ab[u, 1::2] += np.bincount(block, d * g11, nb)
+            ab[u - 1, 1::2] += np.bincount(block, d * g01, nb)
             return _factor(ab)
 
-        def objective(x):
-            return 0.5 * x @ (P @ x) + q @ x
-
-        m = len(h)
         if m == 0:
             x = _solve(self._chol_P, -q)
-            f = objective(x)
+            f = 0.5 * x @ self._times_P(x) + q @ x
             return BandedResult("solved", x, np.zeros(0), f, f, 0)
         # Start (as CVXOPT does) from the least-squares point of P x + q = 0, G x = h, shifted inside.
-        chol = newton_matrix(np.ones(m))
-        x = _solve(chol, -q + Gt @ h)
-        r = Gs @ x - h
-        s, z = -r, r.copy()
-        s += max(0.0, -s.min()) + 1.0
-        z += max(0.0, -z.min()) + 1.0
+        x = _solve(factor(np.ones(m)), Gtv(h) - q)
+        r = Gx(x) - h
+        s = -r + max(0.0, r.max()) + 1.0
+        z = r + max(0.0, -r.min()) + 1.0
         best = -np.inf
         for it in range(1, max_iter + 1):
-            r_d = P @ x + q + Gt @ z
-            r_p = Gs @ x + s - h
-            best = max(best, self._dual(z, Gt, h))
-            f = objective(x)
+            qz = q + Gtv(z)
+            Px = self._times_P(x)
+            r_d, r_p = Px + qz, Gx(x) + s - h
+            best = max(best, float(-0.5 * qz @ _solve(self._chol_P, qz) - h @ z))  # g(z)
+            f = float(0.5 * x @ Px + q @ x)
             if best >= cutoff:
                 return BandedResult("cutoff", x, z, f, best, it)
             if np.abs(r_p).max() <= FEAS_TOL and f - best <= GAP_TOL * max(1.0, abs(f)):
                 return BandedResult("solved", x, z, f, best, it)
             mu = s @ z / m
-            chol = newton_matrix(z / s)
-
-            def direction(r_c):
-                dx = _solve(chol, -r_d - Gt @ ((-r_c + z * r_p) / s))
-                ds = -r_p - Gs @ dx
-                return dx, ds, (-r_c - z * ds) / s
-
-            dx, ds, dz = direction(s * z)
+            d = z / s
+            chol = factor(d)
+            # Affine direction (r_c = s o z), then the corrected one; dz = -(r_c / s) - d ds.
+            c = -z
+            dx = _solve(chol, -r_d - Gtv(d * r_p + c))
+            ds = -r_p - Gx(dx)
+            dz = c - d * ds
             a = min(1.0, _max_step(s, ds, z, dz))
             sigma = (((s + a * ds) @ (z + a * dz)) / m / mu) ** 3
-            dx, ds, dz = direction(s * z + ds * dz - sigma * mu)
+            c = -z - (ds * dz - sigma * mu) / s
+            dx = _solve(chol, -r_d - Gtv(d * r_p + c))
+            ds = -r_p - Gx(dx)
+            dz = c - d * ds
             a = min(1.0, STEP_FRACTION * _max_step(s, ds, z, dz))
             x, s, z = x + a * dx, s + a * ds, z + a * dz
-        return BandedResult("max_iter", x, z, objective(x), best, max_iter)
+        return BandedResult("max_iter", x, z, float(0.5 * x @ self._times_P(x) + q @ x), best, max_iter)
+
+    def _times_P(self, x: np.ndarray) -> np.ndarray:
+        return dsbmv(self.u, 1.0, self.ab, x)
 
 
 def _max_step(s: np.ndarray, ds: np.ndarray, z: np.ndarray, dz: np.ndarray) -> float:
     """The largest step in (0, inf) keeping s + a ds >= 0 and z + a dz >= 0."""
-    with np.errstate(divide="ignore"):
-        return float(min(np.where(ds < 0, -s / ds, np.inf).min(), np.where(dz < 0, -z / dz, np.inf).min()))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return float(min(np.min(-s / ds, where=ds < 0, initial=np.inf), np.min(-z / dz, where=dz < 0, initial=np.inf)))
 
 
 def _factor(ab: np.ndarray) -> np.ndarray:
