@@ -51,9 +51,11 @@ class BandedQP:
         self._chol_P = _factor(ab)
 
     def solve(self, block: np.ndarray, G: np.ndarray, h: np.ndarray, cutoff: float = np.inf,
-              max_iter: int = 60) -> BandedResult:
+              max_iter: int = 60, warm: tuple[np.ndarray, np.ndarray] | None = None,
+              floor: float = 0.1) -> BandedResult:
         """Rows G[r] . w[2 block[r] : 2 block[r] + 2] <= h[r] (block sorted); stop early once the
-        bound reaches `cutoff`. Mehrotra's predictor-corrector on  P x + q + G'z = 0,
+        bound reaches `cutoff`. `warm` = (x, z) starts from a related solution, slacks and
+        multipliers lifted to at least `floor` so the iterates are well inside. Mehrotra's predictor-corrector on  P x + q + G'z = 0,
         G x + s = h,  s o z = mu,  with one banded factorisation per iteration."""
         q, u, n = self.q, self.u, self.n
         nb, m = n // 2, len(h)
@@ -83,10 +85,14 @@ class BandedQP:
             f = 0.5 * x @ self._times_P(x) + q @ x
             return BandedResult("solved", x, np.zeros(0), f, f, 0)
         # Start (as CVXOPT does) from the least-squares point of P x + q = 0, G x = h, shifted inside.
-        x = _solve(factor(np.ones(m)), Gtv(h) - q)
-        r = Gx(x) - h
-        s = -r + max(0.0, r.max()) + 1.0
-        z = r + max(0.0, -r.min()) + 1.0
+        if warm is None:
+            x = _solve(factor(np.ones(m)), Gtv(h) - q)
+            r = Gx(x) - h
+            s = -r + max(0.0, r.max()) + 1.0
+            z = r + max(0.0, -r.min()) + 1.0
+        else:
+            x, z = warm[0], np.maximum(warm[1], floor)
+            s = np.maximum(h - Gx(x), floor)
         best = -np.inf
         for it in range(1, max_iter + 1):
             qz = q + Gtv(z)

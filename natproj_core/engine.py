@@ -169,7 +169,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
     regions: dict[tuple[int, bytes], Hull] = {}
     nodes = 0
 
-    def relax(mask: np.ndarray, cutoff: float) -> QPSolution:
+    def relax(mask: np.ndarray, cutoff: float, warm: QPSolution | None) -> QPSolution:
         """The node QP: each step in the convex hull of its allowed hulls (cached: domains repeat)."""
         nonlocal nodes
         nodes += 1
@@ -180,7 +180,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
             if key not in regions:
                 regions[key] = union_hull(tuple(h for h, a in zip(problem.hulls(t), allowed) if a))
             cons[t] = (regions[key].G, regions[key].h)
-        return qp.solve(cons, cutoff)
+        return qp.solve(cons, cutoff, warm)
 
     best_obj, best = float("inf"), None
     tried: set[bytes] = set()
@@ -216,28 +216,29 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         root[first[0] + int(np.argmin([h.violation(p1) for h in problem.hulls(1)]))] = True
 
     counter = itertools.count()
-    heap: list[tuple[float, int, np.ndarray]] = [(-np.inf, next(counter), root)]
+    # Open nodes: (bound, tie-break, allowed hulls, the parent's solution to warm-start from).
+    heap: list[tuple[float, int, np.ndarray, QPSolution | None]] = [(-np.inf, next(counter), root, None)]
     status, lower = "optimal", -np.inf
     # The least bound of everything pruned within the gap: the certificate is min(open, pruned).
     pruned = np.inf
-    plunge: tuple[float, np.ndarray] | None = None
+    plunge: tuple[float, np.ndarray, QPSolution] | None = None
     while heap or plunge:
         if plunge is not None:
-            (estimate, mask), plunge = plunge, None
+            (estimate, mask, parent), plunge = plunge, None
         else:
-            estimate, _, mask = heapq.heappop(heap)
+            estimate, _, mask, parent = heapq.heappop(heap)
         lower = min(estimate, heap[0][0], pruned) if heap else min(estimate, pruned)
         if relative_gap(best_obj, lower) <= gap:
             lower = min(lower, best_obj)
             break
         if time.perf_counter() - start > time_limit:
             status = "time_limit"
-            heapq.heappush(heap, (estimate, next(counter), mask))
+            heapq.heappush(heap, (estimate, next(counter), mask, parent))
             break
         if estimate >= cutoff():
             pruned = min(pruned, estimate)
             continue
-        sol = relax(mask, cutoff())
+        sol = relax(mask, cutoff(), parent)
         if sol.status == "cutoff":
             pruned = min(pruned, sol.bound)
             continue
@@ -286,9 +287,9 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
             sub[first[k]:first[k + 1]] = False
             sub[j] = True
             if i == 0:
-                plunge = (child_bound, sub)  # depth first into the most promising child
+                plunge = (child_bound, sub, sol)  # depth first into the most promising child
             else:
-                heapq.heappush(heap, (child_bound, next(counter), sub))
+                heapq.heappush(heap, (child_bound, next(counter), sub, sol))
     else:
         lower = pruned  # every node closed
     if best is None:

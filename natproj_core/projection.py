@@ -24,6 +24,7 @@ from natproj_core.natset import NatSet
 
 STATUSES = ("optimal", "time_limit", "infeasible", "error")
 FEASIBILITY_TOL = 1e-7  # m; a position this close to a hull counts as inside
+WARM_FLOOR = 0.1  # least slack and multiplier of a warm start (measured: fewer iterations than 1e-2 or 1)
 
 _SETTINGS = clarabel.DefaultSettings()
 _SETTINGS.verbose = False
@@ -136,6 +137,7 @@ class QPSolution:
     u: np.ndarray | None
     status: str
     pull: np.ndarray | None = None  # (N + 1, 2): G_t' lambda_t, the polygon multipliers summed per step
+    warm: tuple | None = field(default=None, repr=False)  # what a related solve can start from
 
 
 class SequenceQP:
@@ -184,31 +186,41 @@ class SequenceQP:
             ub = (ru).ravel()
             self._box = (sp.vstack([U, -U]).tocoo(), np.concatenate([problem.u_max - ub, problem.u_max + ub]))
 
-    def solve(self, constraints: dict[int, tuple[np.ndarray, np.ndarray]], cutoff: float = np.inf) -> QPSolution:
+    def solve(self, constraints: dict[int, tuple[np.ndarray, np.ndarray]], cutoff: float = np.inf,
+              warm: QPSolution | None = None) -> QPSolution:
         """Solve with y_t in {G y <= h} for each (t: (G, h)) of `constraints`.
 
         With a finite cutoff the solve may stop early with status "cutoff" once its lower bound
-        reaches it (then only `bound` is meaningful).
+        reaches it (then only `bound` is meaningful). `warm`: the solution of a related problem
+        (a parent node) to start from; multipliers carry over where a step keeps its polygon.
         """
         p1 = self._anchor[1]
         if 1 in constraints and (constraints[1][0] @ p1 - constraints[1][1]).max() > FEASIBILITY_TOL:
             return QPSolution(False, float("inf"), float("inf"), None, None, "PrimalInfeasible")
         steps = sorted(t for t in constraints if t >= 2)  # p_1 is a constant, checked above
         if self._box is None:
-            sol = self._solve_banded(constraints, steps, cutoff)
+            sol = self._solve_banded(constraints, steps, cutoff, warm)
             if sol is not None:
                 return sol
         return self._solve_clarabel(constraints, steps)
 
-    def _solve_banded(self, constraints, steps, cutoff) -> QPSolution | None:
+    def _solve_banded(self, constraints, steps, cutoff, warm) -> QPSolution | None:
         """The structured interior-point path (no control box); None if it did not converge."""
         if steps:
             G = np.vstack([constraints[t][0] for t in steps])
             h = np.concatenate([constraints[t][1] for t in steps])
-            row_step = np.repeat(steps, [len(constraints[t][1]) for t in steps])
+            counts = [len(constraints[t][1]) for t in steps]
+            row_step = np.repeat(steps, counts)
         else:
-            G, h, row_step = np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=int)
-        res = self._banded.solve(row_step - 2, G, h - (G * self._anchor[row_step]).sum(1), cutoff - self.const)
+            G, h, row_step, counts = np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=int), []
+        start = None
+        if warm is not None and warm.warm is not None:
+            w, z_of = warm.warm
+            # A step that keeps its polygon keeps its multipliers; a new polygon starts from scratch.
+            start = (w, np.concatenate([z_of[t][1] if t in z_of and z_of[t][0] is constraints[t][0]
+                                        else np.full(k, WARM_FLOOR) for t, k in zip(steps, counts)]))
+        res = self._banded.solve(row_step - 2, G, h - (G * self._anchor[row_step]).sum(1), cutoff - self.const,
+                                 warm=start, floor=WARM_FLOOR)
         bound = res.bound + self.const
         if res.status == "cutoff":
             return QPSolution(True, float("inf"), bound, None, None, "cutoff")
@@ -218,7 +230,8 @@ class SequenceQP:
         obj = self.problem.objective(x, u)
         pull = np.zeros((self.N + 1, 2))
         np.add.at(pull, row_step, G * res.z[:, None])
-        return QPSolution(True, obj, min(bound, obj), x, u, "Solved", pull)
+        z_of = dict(zip(steps, zip((constraints[t][0] for t in steps), np.split(res.z, np.cumsum(counts)[:-1]))))
+        return QPSolution(True, obj, min(bound, obj), x, u, "Solved", pull, (res.x, z_of))
 
     def _solve_clarabel(self, constraints, steps) -> QPSolution:
         n_var = 2 * self.N
