@@ -26,7 +26,7 @@ from scipy.linalg.blas import dsbmv
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 
 STEP_FRACTION = 0.99  # of the way to the boundary of s, z >= 0
-GAP_TOL = 1e-8  # relative duality gap at which a QP counts as solved (its bound is rigorous anyway)
+GAP_TOL = 1e-6  # relative duality gap at which a QP counts as solved (its bound is rigorous anyway)
 FEAS_TOL = 1e-9  # m, primal residual (hull membership is checked to 1e-7)
 
 
@@ -38,6 +38,7 @@ class BandedResult:
     objective: float  # w'Pw/2 + q'w at x
     bound: float  # g(z): a lower bound on the QP's optimum
     iterations: int
+    center: np.ndarray  # argmin of the Lagrangian at z, -P^-1 (q + G'z): where the bound's quadratic growth is centred
 
 
 class BandedQP:
@@ -83,7 +84,7 @@ class BandedQP:
         if m == 0:
             x = _solve(self._chol_P, -q)
             f = 0.5 * x @ self._times_P(x) + q @ x
-            return BandedResult("solved", x, np.zeros(0), f, f, 0)
+            return BandedResult("solved", x, np.zeros(0), f, f, 0, x)
         # Start (as CVXOPT does) from the least-squares point of P x + q = 0, G x = h, shifted inside.
         if warm is None:
             x = _solve(factor(np.ones(m)), Gtv(h) - q)
@@ -93,17 +94,18 @@ class BandedQP:
         else:
             x, z = warm[0], np.maximum(warm[1], floor)
             s = np.maximum(h - Gx(x), floor)
-        best = -np.inf
+        g, center = -np.inf, x
         for it in range(1, max_iter + 1):
             qz = q + Gtv(z)
             Px = self._times_P(x)
             r_d, r_p = Px + qz, Gx(x) + s - h
-            best = max(best, float(-0.5 * qz @ _solve(self._chol_P, qz) - h @ z))  # g(z)
+            center = -_solve(self._chol_P, qz)
+            g = float(0.5 * qz @ center - h @ z)  # g(z)
             f = float(0.5 * x @ Px + q @ x)
-            if best >= cutoff:
-                return BandedResult("cutoff", x, z, f, best, it)
-            if np.abs(r_p).max() <= FEAS_TOL and f - best <= GAP_TOL * max(1.0, abs(f)):
-                return BandedResult("solved", x, z, f, best, it)
+            if g >= cutoff:
+                return BandedResult("cutoff", x, z, f, g, it, center)
+            if np.abs(r_p).max() <= FEAS_TOL and f - g <= GAP_TOL * max(1.0, abs(f)):
+                return BandedResult("solved", x, z, f, g, it, center)
             mu = s @ z / m
             d = z / s
             chol = factor(d)
@@ -120,7 +122,7 @@ class BandedQP:
             dz = c - d * ds
             a = min(1.0, STEP_FRACTION * _max_step(s, ds, z, dz))
             x, s, z = x + a * dx, s + a * ds, z + a * dz
-        return BandedResult("max_iter", x, z, float(0.5 * x @ self._times_P(x) + q @ x), best, max_iter)
+        return BandedResult("max_iter", x, z, float(0.5 * x @ self._times_P(x) + q @ x), g, max_iter, center)
 
     def _times_P(self, x: np.ndarray) -> np.ndarray:
         return dsbmv(self.u, 1.0, self.ab, x)

@@ -250,7 +250,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         if nodes == 1:
             polish(sol, mask)
         # Free bounds (module docstring), added to this QP's own bound, never to the inherited estimate.
-        bound, y = sol.bound, sol.x[:, [0, 2]]
+        bound, y = sol.bound, sol.center
         single = bound + metric.distances(y)
         term = metric.euclidean(y + sol.pull / 2) - (sol.pull[metric.hull_t] ** 2).sum(1) / 4
         least = metric.step_min(np.where(mask, term, np.inf))

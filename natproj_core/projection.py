@@ -138,6 +138,9 @@ class QPSolution:
     status: str
     pull: np.ndarray | None = None  # (N + 1, 2): G_t' lambda_t, the polygon multipliers summed per step
     warm: tuple | None = field(default=None, repr=False)  # what a related solve can start from
+    # Positions (N + 1, 2) of the Lagrangian's minimiser at the multipliers behind `bound`: the
+    # centre of the bound's exact quadratic growth (the optimum itself, up to the tolerance).
+    center: np.ndarray | None = None
 
 
 class SequenceQP:
@@ -231,7 +234,9 @@ class SequenceQP:
         pull = np.zeros((self.N + 1, 2))
         np.add.at(pull, row_step, G * res.z[:, None])
         z_of = dict(zip(steps, zip((constraints[t][0] for t in steps), np.split(res.z, np.cumsum(counts)[:-1]))))
-        return QPSolution(True, obj, min(bound, obj), x, u, "Solved", pull, (res.x, z_of))
+        center = self._anchor[:-1].copy()
+        center[2:] += res.center.reshape(self.N, 2)[:-1]
+        return QPSolution(True, obj, min(bound, obj), x, u, "Solved", pull, (res.x, z_of), center)
 
     def _solve_clarabel(self, constraints, steps) -> QPSolution:
         n_var = 2 * self.N
@@ -269,7 +274,7 @@ class SequenceQP:
         if m:
             lam = np.maximum(np.asarray(sol.z)[:m], 0.0)
             np.add.at(pull, row_step, G * lam[:, None])
-        return QPSolution(True, obj, bound, x, u, status, pull)
+        return QPSolution(True, obj, bound, x, u, status, pull, center=x[:, [0, 2]])
 
     def _trajectory(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """States x_0..x_N and controls from the position deviations w of p_2..p_{N+1}."""
