@@ -45,11 +45,11 @@ class BandedQP:
     """P in LAPACK's upper banded storage: ab[u + i - j, j] = P[i, j] for i <= j."""
 
     def __init__(self, ab: np.ndarray, q: np.ndarray):
-        self.ab, self.q = ab, q
+        self.ab, self.q = np.asfortranarray(ab), q
         self.u, self.n = ab.shape[0] - 1, ab.shape[1]
         if self.u < 1:
             raise ValueError("the Hessian band must hold the 2 x 2 blocks of the rows")
-        self._chol_P = _factor(ab)
+        self._chol_P = _factor(self.ab.copy(order="F"))
 
     def solve(self, block: np.ndarray, G: np.ndarray, h: np.ndarray, cutoff: float = np.inf,
               max_iter: int = 60, warm: tuple[np.ndarray, np.ndarray] | None = None,
@@ -59,27 +59,26 @@ class BandedQP:
         multipliers lifted to at least `floor` so the iterates are well inside. Mehrotra's predictor-corrector on  P x + q + G'z = 0,
         G x + s = h,  s o z = mu,  with one banded factorisation per iteration."""
         q, u, n = self.q, self.u, self.n
-        nb, m = n // 2, len(h)
-        i0, i1 = 2 * block, 2 * block + 1
+        m = len(h)
+        c0, c1 = 2 * block, 2 * block + 1  # the two entries of w each row touches
         g0, g1 = np.ascontiguousarray(G[:, 0]), np.ascontiguousarray(G[:, 1])
-        g00, g11, g01 = g0 * g0, g1 * g1, g0 * g1
+        flat = np.column_stack([c0, c1]).ravel()
+        # Where each row's 2 x 2 block G_r' G_r lands in the band (Fortran order, as LAPACK keeps
+        # it): two diagonal entries (band row u) and the one above them (band row u - 1).
+        band_at = np.column_stack([u + (u + 1) * c0, u + (u + 1) * c1, u - 1 + (u + 1) * c1]).ravel()
+        outer = np.column_stack([g0 * g0, g1 * g1, g0 * g1])
+        band = self.ab.ravel(order="F")
 
         def Gx(x):
-            return g0 * x[i0] + g1 * x[i1]
+            return g0 * x[c0] + g1 * x[c1]
 
         def Gtv(v):
-            out = np.empty(n)
-            out[0::2] = np.bincount(block, v * g0, nb)
-            out[1::2] = np.bincount(block, v * g1, nb)
-            return out
+            return np.bincount(flat, (v[:, None] * G).ravel(), n)
 
         def factor(d):
             """P + G' diag(d) G: the rows add a 2 x 2 block per position."""
-            ab = self.ab.copy()
-            ab[u, 0::2] += np.bincount(block, d * g00, nb)
-            ab[u, 1::2] += np.bincount(block, d * g11, nb)
-            ab[u - 1, 1::2] += np.bincount(block, d * g01, nb)
-            return _factor(ab)
+            added = band + np.bincount(band_at, (d[:, None] * outer).ravel(), (u + 1) * n)
+            return _factor(added.reshape(u + 1, n, order="F"))
 
         if m == 0:
             x = _solve(self._chol_P, -q)
@@ -129,14 +128,14 @@ class BandedQP:
 
 
 def _max_step(s: np.ndarray, ds: np.ndarray, z: np.ndarray, dz: np.ndarray) -> float:
-    """The largest step in (0, inf) keeping s + a ds >= 0 and z + a dz >= 0."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return float(min(np.min(-s / ds, where=ds < 0, initial=np.inf), np.min(-z / dz, where=dz < 0, initial=np.inf)))
+    """The largest step in (0, inf) keeping s + a ds >= 0 and z + a dz >= 0 (s, z > 0)."""
+    rate = max(float((-ds / s).max()), float((-dz / z).max()))  # how fast the nearest boundary approaches
+    return 1.0 / rate if rate > 0 else np.inf
 
 
 def _factor(ab: np.ndarray) -> np.ndarray:
     """Banded Cholesky (LAPACK pbtrf, upper storage), without scipy's input checks."""
-    c, info = dpbtrf(ab, lower=0)
+    c, info = dpbtrf(ab, lower=0, overwrite_ab=1)
     if info != 0:
         raise np.linalg.LinAlgError(f"banded Cholesky failed (pbtrf info {info})")
     return c
