@@ -77,12 +77,14 @@ class _Metric:
         W = cho_solve(cho_factor(H), L.T)
         self.steps = list(problem.enforced)
         hull_step, verts, edge_R, edge_step, facet_G, facet_h, facet_step = [], [], [], [], [], [], []
+        self.R = np.zeros((N, 2, 2))  # per step (index t - 1); zero where nothing is enforced
         edge_start, facet_start = [], []
         self.hull_index: dict[int, np.ndarray] = {}
         for t in self.steps:
             M = L[2 * (t - 1):2 * t] @ W[:, 2 * (t - 1):2 * t]
             # y_1 is fixed by x_0: no displacement is possible there, so any other hull is infinitely far.
             R = np.linalg.cholesky(np.linalg.inv(M)).T if np.linalg.cond(M) < 1e12 else np.eye(2) * 1e9
+            self.R[t - 1] = R
             first = len(hull_step)
             for hull in problem.hulls(t):
                 edge_start.append(len(edge_step))
@@ -105,19 +107,21 @@ class _Metric:
         self.facet_start = np.array(facet_start)
         a = np.vstack(verts)
         b = np.vstack([np.roll(v, -1, axis=0) for v in verts])
-        self.R = np.array(edge_R)
+        edge_R = np.array(edge_R)
         self._plain = self._edges(a, b)
-        self._scaled = self._edges(np.einsum("eij,ej->ei", self.R, a), np.einsum("eij,ej->ei", self.R, b))
+        self._scaled = self._edges(np.einsum("eij,ej->ei", edge_R, a), np.einsum("eij,ej->ei", edge_R, b))
 
     @staticmethod
     def _edges(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ab = b - a
-        return a, ab, np.maximum((ab**2).sum(1), 1e-300)
+        return a, ab, np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
 
     def _squared(self, p: np.ndarray, edges, outside: np.ndarray) -> np.ndarray:
         a, ab, ab2 = edges
-        s = np.clip(((p - a) * ab).sum(1) / ab2, 0.0, 1.0)
-        d2 = ((a + s[:, None] * ab - p) ** 2).sum(1)
+        pa = p - a
+        s = np.clip(np.einsum("ij,ij->i", pa, ab) / ab2, 0.0, 1.0)
+        off = s[:, None] * ab - pa
+        d2 = np.einsum("ij,ij->i", off, off)
         return np.where(outside, np.minimum.reduceat(d2, self.edge_start), 0.0)
 
     def _outside(self, yy: np.ndarray) -> np.ndarray:
@@ -137,12 +141,12 @@ class _Metric:
         return self._violations(y[1:])
 
     def _violations(self, yy: np.ndarray) -> np.ndarray:
-        return np.maximum.reduceat((self.G * yy[self.facet_step]).sum(1) - self.h, self.facet_start)
+        return np.maximum.reduceat(np.einsum("ij,ij->i", self.G, yy[self.facet_step]) - self.h, self.facet_start)
 
     def distances(self, y: np.ndarray) -> np.ndarray:
         """d_t(j) for every hull (flat order), given positions y (N + 1, 2) with y[t] at step t."""
         yy = y[1:]
-        p = np.einsum("eij,ej->ei", self.R, yy[self.edge_step])
+        p = np.einsum("tij,tj->ti", self.R, yy)[self.edge_step]
         return self._squared(p, self._scaled, self._outside(yy))
 
     def euclidean(self, c: np.ndarray) -> np.ndarray:

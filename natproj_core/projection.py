@@ -209,19 +209,22 @@ class SequenceQP:
 
     def _solve_banded(self, constraints, steps, cutoff, warm) -> QPSolution | None:
         """The structured interior-point path (no control box); None if it did not converge."""
-        if steps:
-            G = np.vstack([constraints[t][0] for t in steps])
-            h = np.concatenate([constraints[t][1] for t in steps])
-            counts = [len(constraints[t][1]) for t in steps]
-            row_step = np.repeat(steps, counts)
-        else:
-            G, h, row_step, counts = np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=int), []
+        polygons = [constraints[t][0] for t in steps]
+        counts = np.array([len(G) for G in polygons], dtype=int)
+        G = np.vstack(polygons) if steps else np.zeros((0, 2))
+        h = np.concatenate([constraints[t][1] for t in steps]) if steps else np.zeros(0)
+        row_step = np.repeat(np.array(steps, dtype=int), counts)
+        offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int)
+        ids = np.zeros(self.N + 2, dtype=np.int64)  # which polygon each step has (0: none)
+        ids[steps] = [id(P) for P in polygons]
         start = None
         if warm is not None and warm.warm is not None:
-            w, z_of = warm.warm
+            w, z_prev, ids_prev, offsets_prev = warm.warm
             # A step that keeps its polygon keeps its multipliers; a new polygon starts from scratch.
-            start = (w, np.concatenate([z_of[t][1] if t in z_of and z_of[t][0] is constraints[t][0]
-                                        else np.full(k, WARM_FLOOR) for t, k in zip(steps, counts)]))
+            keep = np.repeat(ids_prev[steps] == ids[steps], counts)
+            src = np.repeat(offsets_prev[steps] - offsets, counts) + np.arange(len(h))
+            z0 = np.where(keep, z_prev[np.where(keep, src, 0)], WARM_FLOOR) if len(h) else z_prev[:0]
+            start = (w, z0)
         res = self._banded.solve(row_step - 2, G, h - (G * self._anchor[row_step]).sum(1), cutoff - self.const,
                                  warm=start, floor=WARM_FLOOR)
         bound = res.bound + self.const
@@ -231,12 +234,12 @@ class SequenceQP:
             return None
         x, u = self._trajectory(res.x.reshape(self.N, 2))
         obj = self.problem.objective(x, u)
-        pull = np.zeros((self.N + 1, 2))
-        np.add.at(pull, row_step, G * res.z[:, None])
-        z_of = dict(zip(steps, zip((constraints[t][0] for t in steps), np.split(res.z, np.cumsum(counts)[:-1]))))
+        pull = np.column_stack([np.bincount(row_step, G[:, k] * res.z, self.N + 1) for k in (0, 1)])
+        step_offsets = np.zeros(self.N + 2, dtype=int)
+        step_offsets[steps] = offsets
         center = self._anchor[:-1].copy()
         center[2:] += res.center.reshape(self.N, 2)[:-1]
-        return QPSolution(True, obj, min(bound, obj), x, u, "Solved", pull, (res.x, z_of), center)
+        return QPSolution(True, obj, min(bound, obj), x, u, "Solved", pull, (res.x, res.z, ids, step_offsets), center)
 
     def _solve_clarabel(self, constraints, steps) -> QPSolution:
         n_var = 2 * self.N
