@@ -108,6 +108,7 @@ class _Metric:
         a = np.vstack(verts)
         b = np.vstack([np.roll(v, -1, axis=0) for v in verts])
         edge_R = np.array(edge_R)
+        self.R_inv = np.linalg.inv(self.R + (self.R == 0).all(axis=(1, 2))[:, None, None] * np.eye(2))
         self._plain = self._edges(a, b)
         self._scaled = self._edges(np.einsum("eij,ej->ei", edge_R, a), np.einsum("eij,ej->ei", edge_R, b))
 
@@ -143,11 +144,22 @@ class _Metric:
     def _violations(self, yy: np.ndarray) -> np.ndarray:
         return np.maximum.reduceat(np.einsum("ij,ij->i", self.G, yy[self.facet_step]) - self.h, self.facet_start)
 
-    def distances(self, y: np.ndarray) -> np.ndarray:
-        """d_t(j) for every hull (flat order), given positions y (N + 1, 2) with y[t] at step t."""
+    def distances(self, y: np.ndarray, pull: np.ndarray | None = None) -> np.ndarray:
+        """d_t(j) for every hull (flat order), given positions y (N + 1, 2) with y[t] at step t.
+
+        With the node's multipliers `pull` (g_t per step), the least over hull j of
+        (y - y_t)' S_t (y - y_t) + g_t' (y_t - y): leaving the region's boundary costs too.
+        """
         yy = y[1:]
-        p = np.einsum("tij,tj->ti", self.R, yy)[self.edge_step]
-        return self._squared(p, self._scaled, self._outside(yy))
+        if pull is None:
+            p = np.einsum("tij,tj->ti", self.R, yy)
+            return self._squared(p[self.edge_step], self._scaled, self._outside(yy))
+        # In the coordinates v = R y the cost is ||v - c||^2 - ||R^-T g / 2||^2, c = R y_t + R^-T g / 2.
+        shift = np.einsum("tji,tj->ti", self.R_inv, pull[1:]) / 2
+        c = np.einsum("tij,tj->ti", self.R, yy) + shift
+        inner = np.einsum("tij,tj->ti", self.R_inv, c)  # c back in positions, for the inside test
+        d = self._squared(c[self.edge_step], self._scaled, self._outside(inner))
+        return d - np.einsum("ij,ij->i", shift, shift)[self.edge_step[self.edge_start]]
 
     def euclidean(self, c: np.ndarray) -> np.ndarray:
         """Squared Euclidean distances from c[t] to every hull of step t (flat order)."""
@@ -255,7 +267,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
             polish(sol, mask)
         # Free bounds (module docstring), added to this QP's own bound, never to the inherited estimate.
         bound, y = sol.bound, sol.center
-        single = bound + metric.distances(y)
+        single = bound + metric.distances(y, sol.pull)
         term = metric.euclidean(y + sol.pull / 2) - (sol.pull[metric.hull_t] ** 2).sum(1) / 4
         least = metric.step_min(np.where(mask, term, np.inf))
         total = bound + least.sum()
@@ -272,7 +284,9 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         if (np.add.reduceat(tight, first[:-1]) == 0).any():
             continue  # some step has no hull left that could beat the incumbent
         # Every step the QP did not pin to one hull must lie in one of its (tightened) allowed hulls.
-        gap_to = np.where(tight, single - bound, np.inf)
+        # (Measured: branching on the pure S_t-distance beats branching on the bound with the
+        # multiplier term, which serves the bounds above.)
+        gap_to = np.where(tight, metric.distances(y), np.inf)
         miss = np.where(free, gap_to, 0.0)
         worst = metric.step_min(miss)
         if worst.max() <= 0:
