@@ -1,30 +1,31 @@
 """The project's projection engine: branch-and-bound over hull choices with QP node bounds.
 
 Node relaxation: steps whose hull is fixed are constrained to that hull; the others to the
-convex hull of their step's union. Every node QP is solved by Clarabel; its dual objective is a
-proven lower bound for the node's subtree.
+convex hull of their step's union. Every node QP is solved by the banded interior-point method
+of `natproj_core.banded` (positions-only form, warm-started from the parent node); the dual
+function at its multipliers is a proven lower bound for the node's subtree, and the solve stops
+as soon as that bound reaches the incumbent's cutoff.
 
-What makes it fast is a second, free bound. The cost is a convex quadratic, so around a node's
-optimum z* its Lagrangian is exactly  L(z*) + (z - z*)' P (z - z*) / 2,  and every point of the
-subtree costs at least that. Moving only the position at step t from y*_t to y therefore costs at
-least  (y - y*_t)' S_t (y - y*_t),  with S_t the inverse of the position block of the reduced
-Hessian's inverse (precomputed once per problem). So before solving anything:
+What makes it fast is a second, free bound. The cost is a convex quadratic, so around the
+Lagrangian's minimiser z* at the node's multipliers the Lagrangian is exactly
+L(z*) + (z - z*)' P (z - z*) / 2, and every point of the subtree costs at least that. Moving
+only the position at step t from y*_t to y therefore costs at least
+(y - y*_t)' S_t (y - y*_t) + g_t' (y*_t - y),  with S_t the inverse of the position block of the
+reduced Hessian's inverse (precomputed once per problem) and g_t = G_t' lambda_t the step's
+polygon multipliers (what leaving the region's boundary costs). So before solving anything:
 
-* a child "step t in hull j" is bounded by  bound + d_t(j)  (d: the S_t-distance from y*_t to
-  hull j), and children that cannot beat the incumbent are never solved;
-* the node itself is bounded by  bound + max_t min_j d_t(j), since step t must be in some hull;
-* the branching step is the one with the largest min_j d_t(j): the most decisive one.
+* a child "step t in hull j" is bounded by  bound + d_t(j)  (d: the least of that over hull j),
+  and children that cannot beat the incumbent are never solved;
+* the branching step is the one farthest (in S_t) from its allowed hulls: the most decisive one.
 
-A third bound sums over all steps at once. With the node's polygon multipliers lambda_t and
-g_t = G_t' lambda_t, every trajectory of the subtree costs at least
+A third bound sums over all steps at once: every trajectory of the subtree costs at least
 
     L(z*) + sum_t min_{j allowed} min_{y in hull j} ||y - y*_t||^2 + lambda_t' (h_t - G_t y),
 
-because (z - z*)' P (z - z*) / 2 is at least the sum of the squared position moves and the
-multiplier term is what leaving the region's boundary costs. Each inner minimum is a squared
-Euclidean distance from the shifted point y*_t + g_t / 2 to hull j, less ||g_t||^2 / 4: the
-Lagrangian dual of the step's disjunction at the node's multipliers. It prunes nodes and, per
-(step, hull), bounds the child that fixes it.
+because (z - z*)' P (z - z*) / 2 is at least the sum of the squared position moves. Each inner
+minimum is a squared Euclidean distance from the shifted point y*_t + g_t / 2 to hull j, less
+||g_t||^2 / 4: the Lagrangian dual of the step's disjunction at the node's multipliers. It
+prunes nodes and, per (step, hull), bounds the child that fixes it.
 
 Both bounds tighten a node's domains: a hull j of step t whose child bound is past the
 incumbent is dropped for the whole subtree (reduced-cost fixing), and the union of the hulls
@@ -34,6 +35,7 @@ so a node's bookkeeping is a few vectorised numpy operations.
 Incumbents come from rounding each node's solution to the nearest hulls and re-solving; the
 search plunges depth-first into the best child and otherwise takes the smallest bound first, so
 the smallest open bound is the global lower bound and the search stops within `gap` of the best.
+The bound reported is the least of everything still open or pruned within the gap.
 """
 
 from __future__ import annotations

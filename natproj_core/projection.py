@@ -5,7 +5,8 @@
          y_t = C x_t in one hull of step t, for every enforced step t = dphi, 2 dphi, ... <= min(T-1, Ta).
 
 With the hull of every enforced step fixed ("a hull sequence") the problem is a sparse convex QP,
-solved here with Clarabel; both engines use it for incumbents and for the final trajectory.
+solved here by the banded interior-point method of `natproj_core.banded` (by Clarabel when a
+control box couples the steps); both engines use it for incumbents and the final trajectory.
 """
 
 from __future__ import annotations
