@@ -169,7 +169,6 @@ class SequenceQP:
         Ep = sp.eye(N, n, k=1, format="csc")
         Ev = ((sp.eye(N, n, k=2) - sp.eye(N, n, k=1)) / dyn.dt).tocsc()
         Eu = (dyn.mass * (sp.eye(N, n, k=2) - 2 * sp.eye(N, n, k=1) + sp.eye(N, n)) / dyn.dt**2).tocsc()
-        self._maps = (Ep, Ev, Eu)
         g = problem.gamma
         Hfull = (Ep.T @ Ep + Ev.T @ Ev + g * Eu.T @ Eu).tocsc()
         free = slice(2, n)
@@ -181,14 +180,12 @@ class SequenceQP:
         ru = Eu @ a
         self.q = 2.0 * (Ep[:, free].T @ rp + Ev[:, free].T @ rv + g * Eu[:, free].T @ ru).ravel()
         self.const = float((rp**2).sum() + (rv**2).sum() + g * (ru**2).sum())
-        self._Eu = Eu[:, free]
         self._banded = BandedQP(np.vstack([np.pad(self.P.diagonal(k), (k, 0)) for k in range(4, -1, -1)]), self.q)
         self._box = None
         if problem.u_max is not None:
             # |u| <= u_max on each component: u = Eu_free w + Eu a, per coordinate.
-            U = sp.kron(self._Eu, sp.eye(2)).tocoo()
-            ub = (ru).ravel()
-            self._box = (sp.vstack([U, -U]).tocoo(), np.concatenate([problem.u_max - ub, problem.u_max + ub]))
+            U = sp.kron(Eu[:, free], sp.eye(2)).tocoo()
+            self._box = (sp.vstack([U, -U]).tocoo(), np.concatenate([problem.u_max - ru.ravel(), problem.u_max + ru.ravel()]))
 
     def solve(self, constraints: dict[int, tuple[np.ndarray, np.ndarray]], cutoff: float = np.inf,
               warm: QPSolution | None = None) -> QPSolution:
@@ -208,13 +205,19 @@ class SequenceQP:
                 return sol
         return self._solve_clarabel(constraints, steps)
 
-    def _solve_banded(self, constraints, steps, cutoff, warm) -> QPSolution | None:
-        """The structured interior-point path (no control box); None if it did not converge."""
+    def _rows(self, constraints, steps):
+        """All polygon rows, step by step: normals, right-hand sides in deviation variables, the
+        step of each row and the number of rows per step."""
         polygons = [constraints[t][0] for t in steps]
         counts = np.array([len(G) for G in polygons], dtype=int)
         G = np.vstack(polygons) if steps else np.zeros((0, 2))
         h = np.concatenate([constraints[t][1] for t in steps]) if steps else np.zeros(0)
         row_step = np.repeat(np.array(steps, dtype=int), counts)
+        return polygons, G, h - np.einsum("ij,ij->i", G, self._anchor[row_step]), row_step, counts
+
+    def _solve_banded(self, constraints, steps, cutoff, warm) -> QPSolution | None:
+        """The structured interior-point path (no control box); None if it did not converge."""
+        polygons, G, h, row_step, counts = self._rows(constraints, steps)
         offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int)
         ids = np.zeros(self.N + 2, dtype=np.int64)  # which polygon each step has (0: none)
         ids[steps] = [id(P) for P in polygons]
@@ -226,8 +229,7 @@ class SequenceQP:
             src = np.repeat(offsets_prev[steps] - offsets, counts) + np.arange(len(h))
             z0 = np.where(keep, z_prev[np.where(keep, src, 0)], WARM_FLOOR) if len(h) else z_prev[:0]
             start = (w, z0)
-        res = self._banded.solve(row_step - 2, G, h - (G * self._anchor[row_step]).sum(1), cutoff - self.const,
-                                 warm=start, floor=WARM_FLOOR)
+        res = self._banded.solve(row_step - 2, G, h, cutoff - self.const, warm=start, floor=WARM_FLOOR)
         bound = res.bound + self.const
         if res.status == "cutoff":
             return QPSolution(True, float("inf"), bound, None, None, "cutoff")
@@ -235,7 +237,7 @@ class SequenceQP:
             return None
         x, u = self._trajectory(res.x.reshape(self.N, 2))
         obj = self.problem.objective(x, u)
-        pull = np.column_stack([np.bincount(row_step, G[:, k] * res.z, self.N + 1) for k in (0, 1)])
+        pull = np.column_stack([np.bincount(row_step, G[:, k] * res.z, self.N + 1) for k in (0, 1)])  # G_t' z_t
         step_offsets = np.zeros(self.N + 2, dtype=int)
         step_offsets[steps] = offsets
         center = self._anchor[:-1].copy()
@@ -243,29 +245,17 @@ class SequenceQP:
         return QPSolution(True, obj, min(bound, obj), x, u, "Solved", pull, (res.x, res.z, ids, step_offsets), center)
 
     def _solve_clarabel(self, constraints, steps) -> QPSolution:
-        n_var = 2 * self.N
-        rows, cols, vals, rhs = [], [], [], []
-        m = 0
-        if steps:
-            G = np.vstack([constraints[t][0] for t in steps])
-            h = np.concatenate([constraints[t][1] for t in steps])
-            row_step = np.repeat(steps, [len(constraints[t][1]) for t in steps])
-            m = len(h)
-            r = np.arange(m)
-            col = 2 * (row_step - 2)
-            rows += [r, r]
-            cols += [col, col + 1]
-            vals += [G[:, 0], G[:, 1]]
-            rhs.append(h - (G * self._anchor[row_step]).sum(1))
+        _, G, h, row_step, _ = self._rows(constraints, steps)
+        m, col = len(h), 2 * (row_step - 2)
+        rows, cols, vals, rhs = [np.arange(m), np.arange(m)], [col, col + 1], [G[:, 0], G[:, 1]], [h]
         if self._box is not None:
             box, brhs = self._box
             rows.append(box.row + m)
             cols.append(box.col)
             vals.append(box.data)
             rhs.append(brhs)
-        b = np.concatenate(rhs) if rhs else np.zeros(0)
-        A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))) if rows
-                          else ([], ([], [])), shape=(len(b), n_var))
+        b = np.concatenate(rhs)
+        A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(len(b), 2 * self.N))
         cones = [clarabel.NonnegativeConeT(len(b))] if len(b) else []
         sol = clarabel.DefaultSolver(self.P, self.q, A, b, cones, _SETTINGS).solve()
         status = str(sol.status)
@@ -274,10 +264,8 @@ class SequenceQP:
         x, u = self._trajectory(np.asarray(sol.x).reshape(self.N, 2))
         obj = self.problem.objective(x, u)
         bound = min(float(sol.obj_val_dual) + self.const, obj)
-        pull = np.zeros((self.N + 1, 2))
-        if m:
-            lam = np.maximum(np.asarray(sol.z)[:m], 0.0)
-            np.add.at(pull, row_step, G * lam[:, None])
+        lam = np.maximum(np.asarray(sol.z)[:m], 0.0)
+        pull = np.column_stack([np.bincount(row_step, G[:, k] * lam, self.N + 1) for k in (0, 1)])
         return QPSolution(True, obj, bound, x, u, status, pull, center=x[:, [0, 2]])
 
     def _trajectory(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
