@@ -51,6 +51,12 @@ class BandedQP:
             raise ValueError("the Hessian band must hold the 2 x 2 blocks of the rows")
         self._chol_P = _factor(self.ab.copy(order="F"))
 
+    def inverse_blocks(self) -> np.ndarray:
+        """The 2 x 2 diagonal blocks of P^-1, (n / 2, 2, 2): one banded solve with n right-hand sides."""
+        inv = _solve(self._chol_P, np.eye(self.n))
+        k = np.arange(0, self.n, 2)
+        return np.stack([inv[k, k], inv[k, k + 1], inv[k + 1, k], inv[k + 1, k + 1]], axis=-1).reshape(-1, 2, 2)
+
     def solve(self, block: np.ndarray, G: np.ndarray, h: np.ndarray, cutoff: float = np.inf,
               max_iter: int = 60, warm: tuple[np.ndarray, np.ndarray] | None = None,
               floor: float = 0.1) -> BandedResult:

@@ -45,7 +45,6 @@ import itertools
 import time
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
 from scipy.spatial import ConvexHull
 
 from natproj_core.hulls import Hull, from_vertices
@@ -64,28 +63,16 @@ class _Metric:
     docstring) and Euclidean; all hulls of all enforced steps laid out flat, step by step."""
 
     def __init__(self, problem: ProjectionProblem):
-        N, dyn = problem.n_steps, problem.dynamics
-        A, B = dyn.A, dyn.B
-        # Positions y_t = L_t u + const: impulse responses of the double integrator.
-        powers = [B]
-        for _ in range(N - 1):
-            powers.append(A @ powers[-1])
-        lag = np.arange(N)[:, None] - np.arange(N)[None, :]  # block (t-1, k) is A^(t-1-k) B for k < t
-        blocks = np.where((lag >= 0)[:, :, None, None], np.stack(powers)[np.clip(lag, 0, N - 1)], 0.0)
-        F = blocks.transpose(0, 2, 1, 3).reshape(4 * N, 2 * N)
-        H = F.T @ F + problem.gamma * np.eye(2 * N)
-        rows = np.ravel([[4 * (t - 1), 4 * (t - 1) + 2] for t in range(1, N + 1)])
-        L = F[rows]  # (2N, 2N): y_1..y_N
-        W = cho_solve(cho_factor(H), L.T)
+        N = problem.n_steps
+        cov = problem.qp.position_covariance()
         self.steps = list(problem.enforced)
         hull_step, verts, edge_R, edge_step, facet_G, facet_h, facet_step = [], [], [], [], [], [], []
         self.R = np.zeros((N, 2, 2))  # per step (index t - 1); zero where nothing is enforced
         edge_start, facet_start = [], []
         self.hull_index: dict[int, np.ndarray] = {}
         for t in self.steps:
-            M = L[2 * (t - 1):2 * t] @ W[:, 2 * (t - 1):2 * t]
             # y_1 is fixed by x_0: no displacement is possible there, so any other hull is infinitely far.
-            R = np.linalg.cholesky(np.linalg.inv(M)).T if np.linalg.cond(M) < 1e12 else np.eye(2) * 1e9
+            R = np.linalg.cholesky(np.linalg.inv(cov[t])).T if t >= 2 else np.eye(2) * 1e9
             self.R[t - 1] = R
             first = len(hull_step)
             for hull in problem.hulls(t):

@@ -205,6 +205,14 @@ class SequenceQP:
                 return sol
         return self._solve_clarabel(constraints, steps)
 
+    def position_covariance(self) -> np.ndarray:
+        """(N + 1, 2, 2): for each step, the inverse of what moving its position alone costs per
+        unit (the position block of the cost Hessian's inverse); zero at steps 0 and 1, which
+        x_0 fixes."""
+        out = np.zeros((self.N + 1, 2, 2))
+        out[2:] = 2.0 * self._banded.inverse_blocks()[:-1]  # the cost's Hessian is P / 2
+        return out
+
     def _rows(self, constraints, steps):
         """All polygon rows, step by step: normals, right-hand sides in deviation variables, the
         step of each row and the number of rows per step."""
