@@ -97,7 +97,8 @@ class _Metric:
         a = np.vstack(verts)
         b = np.vstack([np.roll(v, -1, axis=0) for v in verts])
         edge_R = np.array(edge_R)
-        self.R_inv = np.linalg.inv(self.R + (self.R == 0).all(axis=(1, 2))[:, None, None] * np.eye(2))
+        unused = (self.R == 0).all(axis=(1, 2))  # steps not enforced: any invertible stand-in will do
+        self.R_inv = np.linalg.inv(self.R + unused[:, None, None] * np.eye(2))
         self._plain = self._edges(a, b)
         self._scaled = self._edges(np.einsum("eij,ej->ei", edge_R, a), np.einsum("eij,ej->ei", edge_R, b))
 
@@ -156,9 +157,6 @@ class _Metric:
         return self._squared(cc[self.edge_step], self._plain, self._outside(cc))
 
 
-TRACE = False
-
-
 def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4) -> ProjectionResult:
     start = time.perf_counter()
     qp, steps = problem.qp, problem.enforced
@@ -201,7 +199,6 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         cand = qp.solve_sequence(seq)
         if cand.ok and cand.objective < best_obj:
             best_obj, best = cand.objective, (cand, seq)
-            if TRACE: print("inc", nodes, round(best_obj, 2), round(time.perf_counter() - start, 2), "lower", lower)
             return cand
         return None
 
