@@ -56,7 +56,11 @@ def test_engine_matches_brute_force(seed):
     assert r.status == "optimal"
     assert r.objective >= best * (1 - 1e-9)
     assert abs(r.objective - best) <= 1e-6 * best
+    assert r.lower_bound <= best * (1 + 1e-9)  # the certificate never claims more than the truth
     _check_trajectory(p, r)
+    # At the default gap the certificate still brackets the optimum, within that gap.
+    r = project(p, "engine")
+    assert r.lower_bound <= best * (1 + 1e-9) and r.objective >= best * (1 - 1e-9) and r.gap <= 1e-4
 
 
 @pytest.mark.parametrize("seed", [0, 3, 7])
@@ -128,4 +132,5 @@ def test_engine_matches_brute_force_with_13_hulls(seed):
     best, _ = brute_force(p)
     r = project(p, "engine", gap=1e-9)
     assert r.status == "optimal" and abs(r.objective - best) <= 1e-6 * best and r.objective >= best * (1 - 1e-9)
+    assert r.lower_bound <= best * (1 + 1e-9)
     _check_trajectory(p, r)
