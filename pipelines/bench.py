@@ -151,8 +151,10 @@ def markdown(result: dict) -> str:
             + (f"{_fmt_time(p['seconds'], p['status'], limit)} | {p['status']} | {p['gap']:.1e} | " if p else "- | - | - | ")
             + f"{ratio} | {'-' if floor is None else f'{floor:.4f}'} |")
     e = result["engine"]
+    fs1 = (f"frame skip 1 median {e['fs1_median_seconds']:.3f} s, worst {e['fs1_max_seconds']:.3f} s"
+           if e["fs1_median_seconds"] is not None else "no frame skip 1 cells")
     lines += ["", f"Engine: {e['cells']} cells in {e['total_seconds']:.1f} s; every cell within the gap: "
-              f"{e['all_within_gap']}; frame skip 1 median {e['fs1_median_seconds']} s, worst {e['fs1_max_seconds']} s."]
+              f"{e['all_within_gap']}; {fs1}."]
     if "scaling" in result:
         s = result["scaling"]
         lines += ["", "## Scaling (roundabout data)", "",
