@@ -61,9 +61,11 @@ class BandedQP:
               max_iter: int = 60, warm: tuple[np.ndarray, np.ndarray] | None = None,
               floor: float = 0.1) -> BandedResult:
         """Rows G[r] . w[2 block[r] : 2 block[r] + 2] <= h[r] (block sorted); stop early once the
-        bound reaches `cutoff`. `warm` = (x, z) starts from a related solution, slacks and
-        multipliers lifted to at least `floor` so the iterates are well inside. Mehrotra's predictor-corrector on  P x + q + G'z = 0,
-        G x + s = h,  s o z = mu,  with one banded factorisation per iteration."""
+        bound reaches `cutoff`. `warm` = (x, z) starts from a related solution, its slacks and
+        multipliers lifted to at least `floor` so that the iterates start well inside.
+
+        Mehrotra's predictor-corrector on  P x + q + G'z = 0,  G x + s = h,  s o z = mu,  with one
+        banded factorisation per iteration."""
         q, u, n = self.q, self.u, self.n
         m = len(h)
         c0, c1 = 2 * block, 2 * block + 1  # the two entries of w each row touches
