@@ -72,6 +72,7 @@ stages:
       - data/trajectories
       - natproj_core/projection.py
       - natproj_core/engine.py
+      - natproj_core/banded.py
       - natproj_core/baseline.py
       - natproj_core/references.py
       - natproj_core/grid.py

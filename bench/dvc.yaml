@@ -8,6 +8,9 @@ stages:
       - data/natset
       - data/trajectories
       - natproj_core/engine.py
+      - natproj_core/banded.py
+      - natproj_core/references.py
+      - pipelines/bench.py
       - natproj_core/baseline.py
       - natproj_core/projection.py
       - natproj_core/benchmark.py
