@@ -59,10 +59,12 @@ class BandedQP:
 
     def solve(self, block: np.ndarray, G: np.ndarray, h: np.ndarray, cutoff: float = np.inf,
               max_iter: int = 60, warm: tuple[np.ndarray, np.ndarray] | None = None,
-              floor: float = 0.1) -> BandedResult:
+              floor: float = 0.1, offset: float = 0.0) -> BandedResult:
         """Rows G[r] . w[2 block[r] : 2 block[r] + 2] <= h[r] (block sorted); stop early once the
         bound reaches `cutoff`. `warm` = (x, z) starts from a related solution, its slacks and
-        multipliers lifted to at least `floor` so that the iterates start well inside.
+        multipliers lifted to at least `floor` so that the iterates start well inside. The
+        relative gap is measured on the objective plus `offset` (the caller's constant), the cost
+        that matters, however large the constant.
 
         Mehrotra's predictor-corrector on  P x + q + G'z = 0,  G x + s = h,  s o z = mu,  with one
         banded factorisation per iteration."""
@@ -111,7 +113,7 @@ class BandedQP:
             f = float(0.5 * x @ Px + q @ x)
             if g >= cutoff:
                 return BandedResult("cutoff", x, z, f, g, it, center)
-            if np.abs(r_p).max() <= FEAS_TOL and f - g <= GAP_TOL * max(1.0, abs(f)):
+            if np.abs(r_p).max() <= FEAS_TOL and f - g <= GAP_TOL * max(1.0, abs(f + offset)):
                 return BandedResult("solved", x, z, f, g, it, center)
             mu = s @ z / m
             d = z / s

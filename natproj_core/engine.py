@@ -270,13 +270,17 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         if (np.add.reduceat(tight, first[:-1]) == 0).any():
             continue  # some step has no hull left that could beat the incumbent
         # Every step the QP did not pin to one hull must lie in one of its (tightened) allowed hulls.
-        # (Measured: branching on the pure S_t-distance beats branching on the bound with the
-        # multiplier term, which serves the bounds above.)
-        gap_to = np.where(tight, metric.distances(y), np.inf)
+        # Bounds are centred on the Lagrangian minimiser; membership is the QP's own (feasible)
+        # solution's, so a closed node's sequence attains its bound. (Measured: branching on the
+        # pure S_t-distance beats branching on the bound with the multiplier term.)
+        gap_to = np.where(tight, metric.distances(sol.x[:, [0, 2]]), np.inf)
         miss = np.where(free, gap_to, 0.0)
         worst = metric.step_min(miss)
         if worst.max() <= 0:
+            # The relaxation's optimum lies in one allowed hull per step: that sequence is the
+            # subtree's best, up to the QP's tolerance, which the bound keeps in the certificate.
             try_incumbent(metric.argmin(gap_to))
+            pruned = min(pruned, bound)
             continue
         k = int(np.argmax(worst))  # branch on the step farthest from its allowed hulls
         if nodes % 8 == 1:

@@ -237,7 +237,8 @@ class SequenceQP:
             src = np.repeat(offsets_prev[steps] - offsets, counts) + np.arange(len(h))
             z0 = np.where(keep, z_prev[np.where(keep, src, 0)], WARM_FLOOR) if len(h) else z_prev[:0]
             start = (w, z0)
-        res = self._banded.solve(row_step - 2, G, h, cutoff - self.const, warm=start, floor=WARM_FLOOR)
+        res = self._banded.solve(row_step - 2, G, h, cutoff - self.const, warm=start, floor=WARM_FLOOR,
+                                 offset=self.const)
         bound = res.bound + self.const
         if res.status == "cutoff":
             return QPSolution(True, float("inf"), bound, None, None, "cutoff")
