@@ -246,7 +246,7 @@ class SequenceQP:
             return None
         x, u = self._trajectory(res.x.reshape(self.N, 2))
         obj = self.problem.objective(x, u)
-        pull = np.column_stack([np.bincount(row_step, G[:, k] * res.z, self.N + 1) for k in (0, 1)])  # G_t' z_t
+        pull = self._per_step(row_step, G, res.z)
         step_offsets = np.zeros(self.N + 2, dtype=int)
         step_offsets[steps] = offsets
         center = self._anchor[:-1].copy()
@@ -273,9 +273,12 @@ class SequenceQP:
         x, u = self._trajectory(np.asarray(sol.x).reshape(self.N, 2))
         obj = self.problem.objective(x, u)
         bound = min(float(sol.obj_val_dual) + self.const, obj)
-        lam = np.maximum(np.asarray(sol.z)[:m], 0.0)
-        pull = np.column_stack([np.bincount(row_step, G[:, k] * lam, self.N + 1) for k in (0, 1)])
+        pull = self._per_step(row_step, G, np.maximum(np.asarray(sol.z)[:m], 0.0))
         return QPSolution(True, obj, bound, x, u, status, pull, center=x[:, [0, 2]])
+
+    def _per_step(self, row_step: np.ndarray, G: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """(N + 1, 2): G_t' z_t, each step's polygon multipliers summed into one vector."""
+        return np.column_stack([np.bincount(row_step, G[:, k] * z, self.N + 1) for k in (0, 1)])
 
     def _trajectory(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """States x_0..x_N and controls from the position deviations w of p_2..p_{N+1}."""

@@ -116,8 +116,8 @@ def scaling(params: Params, cells, traj) -> dict:
     slices = read_table(layout.SLICES, schemas.SLICES)
     slices = slices[slices["experiment"] == EXPERIMENT]
     for k in CLUSTERS:
-        natset = build_natset(slices, KMeans(k=k), params.natset_seed, params.min_width).natset
-        p = ProjectionProblem(base.problem.reference, natset, frame_skip=4, gamma=cfg.gamma, dynamics=dyn)
+        kset = build_natset(slices, KMeans(k=k), params.natset_seed, params.min_width).natset
+        p = ProjectionProblem(base.problem.reference, kset, frame_skip=4, gamma=cfg.gamma, dynamics=dyn)
         r = project(p, "engine", cfg.time_limit, cfg.gap)
         out["clusters"].append({"steps": p.n_steps, "reference": "left", "clusters": k, "frame_skip": 4,
                                 "enforced": len(p.enforced), "seconds": r.solve_seconds, "status": r.status,
