@@ -27,6 +27,19 @@ minimum is a squared Euclidean distance from the shifted point y*_t + g_t / 2 to
 ||g_t||^2 / 4: the Lagrangian dual of the step's disjunction at the node's multipliers. It
 prunes nodes and, per (step, hull), bounds the child that fixes it.
 
+The sum treats every step on its own, so it lets consecutive steps sit in hulls far apart. The
+growth term also holds the velocity cost sum_t ||(d_{t+1} - d_t) / dt||^2 of the moves d_t = y_t - y*_t,
+and between enforced steps t < t' (frame skip f) that is at least ||d_t' - d_t||^2 / (f dt^2). With
+y_t in hull i and y_t' in hull j, d_t' - d_t = (y_t' - y_t) - (y*_t' - y*_t) and y_t' - y_t lies in the
+Minkowski difference of the two hulls, so the move costs at least W dist^2(y*_t' - y*_t, H_j - H_i).
+The least over hull sequences of the node terms plus these transition terms is a shortest path
+through the time-layered graph of hulls (the trellis of the Graphs-of-Convex-Sets relaxation, with
+each edge bounded from below instead of optimised): one Dijkstra from the first step and one from
+the last give, for every (step, hull), the best sequence through it. Distances to the Minkowski
+differences are bounded through their support functions in a fixed fan of directions: exact up
+to the fan's angular step, and a bound whatever it is. (Measured on the 7-means frame-skip-1
+cells: 1,220 / 479 / 693 nodes for down / left / right instead of 1,975 / 919 / 1,371.)
+
 Both bounds tighten a node's domains: a hull j of step t whose child bound is past the
 incumbent is dropped for the whole subtree (reduced-cost fixing), and the union of the hulls
 left is the tighter relaxation of its children. The hulls of all steps sit in one flat array,
@@ -45,6 +58,8 @@ import itertools
 import time
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import ConvexHull
 
 from natproj_core.hulls import Hull, from_vertices
@@ -157,6 +172,56 @@ class _Metric:
         return self._squared(cc[self.edge_step], self._plain, self._outside(cc))
 
 
+class _Chain:
+    """The transition bound of the module docstring: per pair of consecutive enforced steps, the
+    least velocity cost of going from each hull of the first to each hull of the second, and the
+    shortest path through the trellis of hulls they and the node terms make."""
+
+    DIRECTIONS = 16  # fan of support directions (measured: 8 costs 7-30 % more nodes, 32 saves 1-3 %)
+    EPS = 1e-9  # added to every edge: csgraph treats an explicit zero as "no edge"
+
+    def __init__(self, problem: ProjectionProblem, metric: _Metric):
+        steps, first = metric.steps, metric.step_start
+        angle = 2 * np.pi * np.arange(self.DIRECTIONS) / self.DIRECTIONS
+        self.fan = np.column_stack([np.cos(angle), np.sin(angle)])
+        support = np.vstack([(h.vertices @ self.fan.T).max(0) for t in steps for h in problem.hulls(t)])
+        opposite = np.roll(support, self.DIRECTIONS // 2, axis=1)  # support of -H in each direction
+        pairs = [np.stack(np.meshgrid(np.arange(first[k], first[k + 1]), np.arange(first[k + 1], first[k + 2]),
+                                      indexing="ij"), -1).reshape(-1, 2) for k in range(len(steps) - 1)]
+        pairs = np.vstack(pairs) if pairs else np.zeros((0, 2), dtype=int)
+        self.a, self.b = pairs[:, 0], pairs[:, 1]  # flat hull indices, step k and step k + 1
+        self.pair_step = metric.step_pos[self.a]
+        self.support = support[self.b] + opposite[self.a]  # support function of H_b - H_a in the fan
+        stp = np.array(steps)
+        self.steps, self.n = stp, len(steps)
+        self.weight = 1.0 / (np.diff(stp) * problem.dynamics.dt**2)  # per pair of consecutive enforced steps
+        self.first, self.of_step = first, metric.step_pos
+        self.source, self.sink = len(metric.step_pos), len(metric.step_pos) + 1
+
+    def bounds(self, y: np.ndarray, term: np.ndarray, mask: np.ndarray) -> tuple[float, np.ndarray]:
+        """Given the node terms (flat, inf where not allowed) at centre y: the least path cost and,
+        per flat hull, the least cost of a path through it (inf where not allowed)."""
+        keep = mask[self.a] & mask[self.b]
+        a, b, k = self.a[keep], self.b[keep], self.pair_step[keep]
+        shift = y[self.steps[1:]] - y[self.steps[:-1]]  # y*_t' - y*_t per pair of steps
+        reach = ((shift @ self.fan.T)[k] - self.support[keep]).max(1)
+        floor = np.minimum.reduceat(term, self.first[:-1])  # per step, so that every edge is >= 0
+        cost = term - floor[self.of_step]
+        edge = self.weight[k] * np.maximum(reach, 0.0) ** 2 + cost[b] + self.EPS
+        start = np.flatnonzero(mask[: self.first[1]])
+        end = np.flatnonzero(mask[self.first[-2]:]) + self.first[-2]
+        rows = np.concatenate([a, np.full(len(start), self.source), end])
+        cols = np.concatenate([b, start, np.full(len(end), self.sink)])
+        w = np.concatenate([edge, cost[start] + self.EPS, np.full(len(end), self.EPS)])
+        size = self.sink + 1
+        forward = dijkstra(sp.csr_matrix((w, (rows, cols)), shape=(size, size)), indices=self.source)
+        backward = dijkstra(sp.csr_matrix((w, (cols, rows)), shape=(size, size)), indices=self.sink)
+        through = forward[: self.source] + backward[: self.source]
+        # Every source-to-sink path has n + 1 edges.
+        base = floor.sum() - (self.n + 1) * self.EPS
+        return float(forward[self.sink] + base), np.where(mask, through + base, np.inf)
+
+
 def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4) -> ProjectionResult:
     start = time.perf_counter()
     qp, steps = problem.qp, problem.enforced
@@ -167,6 +232,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         sol = qp.solve({})
         return _finish(problem, "optimal", (sol, {}), sol.objective, 1, start)
     metric = _Metric(problem)
+    chain = _Chain(problem, metric)
     first = metric.step_start  # flat index of each enforced step's first hull
     of_step = metric.step_pos  # for each flat hull, the position of its step in `steps`
     regions: dict[tuple[int, bytes], Hull] = {}
@@ -254,14 +320,16 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         # Free bounds (module docstring), added to this QP's own bound, never to the inherited estimate.
         bound, y = sol.bound, sol.center
         single = bound + metric.distances(y, sol.pull)
-        term = metric.euclidean(y + sol.pull / 2) - (sol.pull[metric.hull_t] ** 2).sum(1) / 4
-        least = metric.step_min(np.where(mask, term, np.inf))
-        total = bound + least.sum()
+        term = np.where(mask, metric.euclidean(y + sol.pull / 2) - (sol.pull[metric.hull_t] ** 2).sum(1) / 4, np.inf)
+        total = bound + metric.step_min(term).sum()
         limit = cutoff()
+        if total < limit:  # the cheap sum first; the transition bound only where it could matter
+            path, through = chain.bounds(y, term, mask)
+            total = bound + path
         if total >= limit:
             pruned = min(pruned, total)
             continue
-        child = np.maximum(single, total - least[of_step] + term)  # bound of "this step in this hull"
+        child = np.maximum(single, bound + through)  # bound of "this step in this hull"
         # Drop, for the whole subtree, the hulls the free bounds show cannot beat the incumbent.
         free = np.add.reduceat(mask, first[:-1])[of_step] > 1
         tight = mask & (~free | (child < limit))
