@@ -56,6 +56,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -172,6 +173,16 @@ class _Metric:
         return self._squared(cc[self.edge_step], self._plain, self._outside(cc))
 
 
+@dataclass(frozen=True)
+class _Parent:
+    """What a child node starts from: the parent's QP solution (warm start), its domains and the
+    polygon of each step (the child re-derives only the steps whose domain changed)."""
+
+    sol: QPSolution
+    mask: np.ndarray
+    cons: dict[int, tuple[np.ndarray, np.ndarray]]
+
+
 class _Chain:
     """The transition bound of the module docstring: per pair of consecutive enforced steps, the
     least velocity cost of going from each hull of the first to each hull of the second, and the
@@ -235,21 +246,27 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
     chain = _Chain(problem, metric)
     first = metric.step_start  # flat index of each enforced step's first hull
     of_step = metric.step_pos  # for each flat hull, the position of its step in `steps`
-    regions: dict[tuple[int, bytes], Hull] = {}
+    regions: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray]] = {}
     nodes = 0
 
-    def relax(mask: np.ndarray, cutoff: float, warm: QPSolution | None) -> QPSolution:
-        """The node QP: each step in the convex hull of its allowed hulls (cached: domains repeat)."""
+    def relax(mask: np.ndarray, cutoff: float, parent: _Parent | None) -> tuple[QPSolution, dict]:
+        """The node QP: each step in the convex hull of its allowed hulls. Only the steps whose
+        domain differs from the parent's get their region looked up (cached: domains repeat)."""
         nonlocal nodes
         nodes += 1
-        cons = {}
-        for k, t in enumerate(steps):
+        if parent is None:
+            cons, changed = {}, range(len(steps))
+        else:
+            cons = dict(parent.cons)
+            changed = np.flatnonzero(np.add.reduceat(mask != parent.mask, first[:-1]))
+        for k in changed:
             allowed = mask[first[k]:first[k + 1]]
             key = (k, allowed.tobytes())
             if key not in regions:
-                regions[key] = union_hull(tuple(h for h, a in zip(problem.hulls(t), allowed) if a))
-            cons[t] = (regions[key].G, regions[key].h)
-        return qp.solve(cons, cutoff, warm)
+                region = union_hull(tuple(h for h, a in zip(problem.hulls(steps[k]), allowed) if a))
+                regions[key] = (region.G, region.h)
+            cons[steps[k]] = regions[key]
+        return qp.solve(cons, cutoff, parent.sol if parent else None), cons
 
     best_obj, best = float("inf"), None
     tried: set[bytes] = set()
@@ -284,12 +301,12 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         root[first[0] + int(np.argmin([h.violation(p1) for h in problem.hulls(1)]))] = True
 
     counter = itertools.count()
-    # Open nodes: (bound, tie-break, allowed hulls, the parent's solution to warm-start from).
-    heap: list[tuple[float, int, np.ndarray, QPSolution | None]] = [(-np.inf, next(counter), root, None)]
+    # Open nodes: (bound, tie-break, allowed hulls, the parent to warm-start from).
+    heap: list[tuple[float, int, np.ndarray, _Parent | None]] = [(-np.inf, next(counter), root, None)]
     status, lower = "optimal", -np.inf
     # The least bound of everything pruned within the gap: the certificate is min(open, pruned).
     pruned = np.inf
-    plunge: tuple[float, np.ndarray, QPSolution] | None = None
+    plunge: tuple[float, np.ndarray, _Parent] | None = None
     while heap or plunge:
         if plunge is not None:
             (estimate, mask, parent), plunge = plunge, None
@@ -306,7 +323,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         if estimate >= cutoff():
             pruned = min(pruned, estimate)
             continue
-        sol = relax(mask, cutoff(), parent)
+        sol, cons = relax(mask, cutoff(), parent)
         if sol.status == "cutoff":
             pruned = min(pruned, sol.bound)
             continue
@@ -354,6 +371,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         if nodes % 8 == 1:
             polish(sol, tight)
         js = np.flatnonzero(tight[first[k]:first[k + 1]]) + first[k]
+        here = _Parent(sol, mask, cons)
         children = sorted((max(estimate, float(child[j])), int(j)) for j in js)
         for i, (child_bound, j) in enumerate(children):
             if child_bound >= cutoff():
@@ -363,9 +381,9 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
             sub[first[k]:first[k + 1]] = False
             sub[j] = True
             if i == 0:
-                plunge = (child_bound, sub, sol)  # depth first into the most promising child
+                plunge = (child_bound, sub, here)  # depth first into the most promising child
             else:
-                heapq.heappush(heap, (child_bound, next(counter), sub, sol))
+                heapq.heappush(heap, (child_bound, next(counter), sub, here))
     else:
         lower = pruned  # every node closed
     if best is None:

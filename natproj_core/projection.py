@@ -218,7 +218,7 @@ class SequenceQP:
         step of each row and the number of rows per step."""
         polygons = [constraints[t][0] for t in steps]
         counts = np.array([len(G) for G in polygons], dtype=int)
-        G = np.vstack(polygons) if steps else np.zeros((0, 2))
+        G = np.concatenate(polygons) if steps else np.zeros((0, 2))
         h = np.concatenate([constraints[t][1] for t in steps]) if steps else np.zeros(0)
         row_step = np.repeat(np.array(steps, dtype=int), counts)
         return polygons, G, h - np.einsum("ij,ij->i", G, self._anchor[row_step]), row_step, counts
