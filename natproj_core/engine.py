@@ -18,29 +18,31 @@ polygon multipliers (what leaving the region's boundary costs). So before solvin
   and children that cannot beat the incumbent are never solved;
 * the branching step is the one farthest (in S_t) from its allowed hulls: the most decisive one.
 
-A third bound sums over all steps at once: every trajectory of the subtree costs at least
+A third bound covers all steps at once. In the position moves d_t = y_t - y*_t the growth
+(z - z*)' P (z - z*) / 2 is the sum of ||d_t||^2, of the velocity changes ||(d_{t+1} - d_t) / dt||^2
+and of the control changes (dropped: >= 0). With the multipliers' terms, every trajectory of the
+subtree with y_t in hull j_t costs at least
 
-    L(z*) + sum_t min_{j allowed} min_{y in hull j} ||y - y*_t||^2 + lambda_t' (h_t - G_t y),
+    L(z*) + sum_t c_t(j_t) + sum_{consecutive enforced t < t'} e_t(j_t, j_t'),
 
-because (z - z*)' P (z - z*) / 2 is at least the sum of the squared position moves. Each inner
-minimum is a squared Euclidean distance from the shifted point y*_t + g_t / 2 to hull j, less
-||g_t||^2 / 4: the Lagrangian dual of the step's disjunction at the node's multipliers. It
-prunes nodes and, per (step, hull), bounds the child that fixes it.
+* c_t(j) = min_{y in hull j} ||y - y*_t||^2 + lambda_t' (h_t - G_t y): the squared Euclidean
+  distance from the shifted point y*_t + g_t / 2 to hull j, less ||g_t||^2 / 4 (the Lagrangian
+  dual of the step's disjunction at the node's multipliers);
+* e_t(i, j) = dist^2(y*_t' - y*_t, H_j - H_i) / (f dt^2): the velocity changes from t to t'
+  (frame skip f) cost at least ||d_t' - d_t||^2 / (f dt^2), and y_t' - y_t lies in the Minkowski
+  difference of the two hulls.
 
-The sum treats every step on its own, so it lets consecutive steps sit in hulls far apart. The
-growth term also holds the velocity cost sum_t ||(d_{t+1} - d_t) / dt||^2 of the moves d_t = y_t - y*_t,
-and between enforced steps t < t' (frame skip f) that is at least ||d_t' - d_t||^2 / (f dt^2). With
-y_t in hull i and y_t' in hull j, d_t' - d_t = (y_t' - y_t) - (y*_t' - y*_t) and y_t' - y_t lies in the
-Minkowski difference of the two hulls, so the move costs at least W dist^2(y*_t' - y*_t, H_j - H_i).
-The least over hull sequences of the node terms plus these transition terms is a shortest path
-through the time-layered graph of hulls (the trellis of the Graphs-of-Convex-Sets relaxation, with
-each edge bounded from below instead of optimised): one Dijkstra from the first step and one from
-the last give, for every (step, hull), the best sequence through it. Distances to the Minkowski
-differences are bounded through their support functions in a fixed fan of directions: exact up
-to the fan's angular step, and a bound whatever it is. (Measured on the 7-means frame-skip-1
-cells: 1,220 / 479 / 693 nodes for down / left / right instead of 1,975 / 919 / 1,371.)
+Without the transition terms e the least over hull sequences falls apart into per-step minima
+(cheap, so it is tried first), which let consecutive steps sit in hulls far apart. With them it
+is a shortest path through the time-layered graph of hulls (the trellis of the Graphs-of-Convex-
+Sets relaxation, each edge bounded from below instead of optimised): one Dijkstra from the first
+step and one from the last give, for every (step, hull), the best sequence through it, which
+bounds the child that fixes it. Distances to the Minkowski differences are bounded through
+their support functions in a fixed fan of directions: exact up to the fan's angular step, and a
+bound whatever it is. (Measured on the 7-means frame-skip-1 cells: 1,219 / 484 / 688 nodes for
+down / left / right, against 1,975 / 919 / 1,371 with the per-step minima alone.)
 
-Both bounds tighten a node's domains: a hull j of step t whose child bound is past the
+The free bounds tighten a node's domains: a hull j of step t whose child bound is past the
 incumbent is dropped for the whole subtree (reduced-cost fixing), and the union of the hulls
 left is the tighter relaxation of its children. The hulls of all steps sit in one flat array,
 so a node's bookkeeping is a few vectorised numpy operations.
@@ -167,6 +169,11 @@ class _Metric:
         d = self._squared(c[self.edge_step], self._scaled, self._outside(inner))
         return d - np.einsum("ij,ij->i", shift, shift)[self.edge_step[self.edge_start]]
 
+    def disjunction_terms(self, sol: QPSolution, mask: np.ndarray) -> np.ndarray:
+        """c_t(j) of the module docstring for every hull (flat order), inf where not allowed."""
+        y, g = sol.center, sol.pull
+        return np.where(mask, self.euclidean(y + g / 2) - (g[self.hull_t] ** 2).sum(1) / 4, np.inf)
+
     def euclidean(self, c: np.ndarray) -> np.ndarray:
         """Squared Euclidean distances from c[t] to every hull of step t (flat order)."""
         cc = c[1:]
@@ -188,7 +195,7 @@ class _Chain:
     least velocity cost of going from each hull of the first to each hull of the second, and the
     shortest path through the trellis of hulls they and the node terms make."""
 
-    DIRECTIONS = 16  # fan of support directions (measured: 8 costs 7-30 % more nodes, 32 saves 1-3 %)
+    DIRECTIONS = 16  # fan of support directions (measured: 8 costs 7-28 % more nodes, 32 saves 1-3 %)
     EPS = 1e-9  # added to every edge: csgraph treats an explicit zero as "no edge"
 
     def __init__(self, problem: ProjectionProblem, metric: _Metric):
@@ -337,7 +344,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         # Free bounds (module docstring), added to this QP's own bound, never to the inherited estimate.
         bound, y = sol.bound, sol.center
         single = bound + metric.distances(y, sol.pull)
-        term = np.where(mask, metric.euclidean(y + sol.pull / 2) - (sol.pull[metric.hull_t] ** 2).sum(1) / 4, np.inf)
+        term = metric.disjunction_terms(sol, mask)
         total = bound + metric.step_min(term).sum()
         limit = cutoff()
         if total < limit:  # the cheap sum first; the transition bound only where it could matter

@@ -134,3 +134,30 @@ def test_engine_matches_brute_force_with_13_hulls(seed):
     assert r.status == "optimal" and abs(r.objective - best) <= 1e-6 * best and r.objective >= best * (1 - 1e-9)
     assert r.lower_bound <= best * (1 + 1e-9)
     _check_trajectory(p, r)
+
+
+@pytest.mark.parametrize("seed,frame_skip", [(s, 1) for s in range(6)] + [(s, 2) for s in range(6, 9)])
+def test_transition_bound_never_exceeds_the_best_sequence_through_a_hull(seed, frame_skip):
+    """At the root, bound + chain bound through (step, hull) <= every sequence's optimum through it."""
+    import itertools
+
+    from natproj_core.engine import _Chain, _Metric, union_hull
+
+    p = random_problem(200 + seed, n_steps=6 * frame_skip, max_hulls=3, min_hulls=2, frame_skip=frame_skip, tail=1)
+    metric = _Metric(p)
+    chain = _Chain(p, metric)
+    sol = p.qp.solve({t: (union_hull(p.hulls(t)).G, union_hull(p.hulls(t)).h) for t in p.enforced})
+    assert sol.ok
+    mask = np.ones(len(metric.hull_t), dtype=bool)
+    path, through = chain.bounds(sol.center, metric.disjunction_terms(sol, mask), mask)
+    best_through = np.full(len(mask), np.inf)
+    for combo in itertools.product(*[range(len(p.hulls(t))) for t in p.enforced]):
+        seq = p.qp.solve_sequence(dict(zip(p.enforced, combo)))
+        if seq.ok:
+            flat = metric.step_start[:-1] + np.array(combo)
+            best_through[flat] = np.minimum(best_through[flat], seq.objective)
+    tol = 1e-6 * best_through.min()
+    assert sol.bound + path <= best_through.min() + tol
+    assert (sol.bound + through <= best_through + tol).all()
+    # The transition terms only add: never weaker than the per-step minima alone.
+    assert path >= metric.step_min(metric.disjunction_terms(sol, mask)).sum() - 1e-9
