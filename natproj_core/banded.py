@@ -62,10 +62,10 @@ class BandedQP:
               floor: float = 0.1, offset: float = 0.0) -> BandedResult:
         """Rows G[r] . w[2 block[r] : 2 block[r] + 2] <= h[r] (block sorted); stop early once the
         bound reaches `cutoff`. `warm` = (x, z) starts from a related solution, its slacks lifted
-        to at least `floor` and its multipliers so that every product s z is (measured: 8 % fewer
-        iterations than lifting both to `floor`). The
-        relative gap is measured on the objective plus `offset` (the caller's constant), the cost
-        that matters, however large the constant.
+        to at least `floor` and its multipliers so that every product s z is at least `floor` too
+        (measured: 8 % fewer iterations than lifting both to `floor`). The relative gap is
+        measured on the objective plus `offset` (the caller's constant), the cost that matters,
+        however large the constant.
 
         Mehrotra's predictor-corrector on  P x + q + G'z = 0,  G x + s = h,  s o z = mu,  with one
         banded factorisation per iteration."""

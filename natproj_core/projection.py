@@ -25,7 +25,7 @@ from natproj_core.natset import NatSet
 
 STATUSES = ("optimal", "time_limit", "infeasible", "error")
 FEASIBILITY_TOL = 1e-7  # m; a position this close to a hull counts as inside
-WARM_FLOOR = 0.1  # least slack and multiplier of a warm start (measured: fewer iterations than 1e-2 or 1)
+WARM_FLOOR = 0.1  # least slack, and least slack x multiplier, of a warm start (measured: fewer iterations than 1e-2 or 1)
 
 _SETTINGS = clarabel.DefaultSettings()
 _SETTINGS.verbose = False
