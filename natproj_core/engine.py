@@ -86,13 +86,12 @@ class _Metric:
         self.steps = list(problem.enforced)
         hull_step, verts, edge_R, edge_step, facet_G, facet_h, facet_step = [], [], [], [], [], [], []
         self.R = np.zeros((N, 2, 2))  # per step (index t - 1); zero where nothing is enforced
-        edge_start, facet_start = [], []
-        self.hull_index: dict[int, np.ndarray] = {}
+        edge_start, facet_start, step_start = [], [], []
         for t in self.steps:
             # y_1 is fixed by x_0: no displacement is possible there, so any other hull is infinitely far.
             R = np.linalg.cholesky(np.linalg.inv(cov[t])).T if t >= 2 else np.eye(2) * 1e9
             self.R[t - 1] = R
-            first = len(hull_step)
+            step_start.append(len(hull_step))
             for hull in problem.hulls(t):
                 edge_start.append(len(edge_step))
                 facet_start.append(len(facet_step))
@@ -103,9 +102,8 @@ class _Metric:
                 facet_h.append(hull.h)
                 facet_step += [t] * len(hull.h)
                 hull_step.append(t)
-            self.hull_index[t] = np.arange(first, len(hull_step))
         self.hull_t = np.array(hull_step)  # the step of each flat hull
-        self.step_start = np.array([self.hull_index[t][0] for t in self.steps] + [len(hull_step)])
+        self.step_start = np.array(step_start + [len(hull_step)])
         self.step_pos = np.repeat(np.arange(len(self.steps)), np.diff(self.step_start))
         self.edge_step = np.array(edge_step) - 1
         self.edge_start = np.array(edge_start)
@@ -216,15 +214,15 @@ class _Chain:
         self.first, self.of_step = first, metric.step_pos
         self.source, self.sink = len(metric.step_pos), len(metric.step_pos) + 1
 
-    def bounds(self, y: np.ndarray, term: np.ndarray, mask: np.ndarray) -> tuple[float, np.ndarray]:
+    def bounds(self, y: np.ndarray, terms: np.ndarray, mask: np.ndarray) -> tuple[float, np.ndarray]:
         """Given the node terms (flat, inf where not allowed) at centre y: the least path cost and,
         per flat hull, the least cost of a path through it (inf where not allowed)."""
         keep = mask[self.a] & mask[self.b]
         a, b, k = self.a[keep], self.b[keep], self.pair_step[keep]
         shift = y[self.steps[1:]] - y[self.steps[:-1]]  # y*_t' - y*_t per pair of steps
         reach = ((shift @ self.fan.T)[k] - self.support[keep]).max(1)
-        floor = np.minimum.reduceat(term, self.first[:-1])  # per step, so that every edge is >= 0
-        cost = term - floor[self.of_step]
+        floor = np.minimum.reduceat(terms, self.first[:-1])  # per step, so that every edge is >= 0
+        cost = terms - floor[self.of_step]
         edge = self.weight[k] * np.maximum(reach, 0.0) ** 2 + cost[b] + self.EPS
         start = np.flatnonzero(mask[: self.first[1]])
         end = np.flatnonzero(mask[self.first[-2]:]) + self.first[-2]

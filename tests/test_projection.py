@@ -146,10 +146,12 @@ def test_transition_bound_never_exceeds_the_best_sequence_through_a_hull(seed, f
     p = random_problem(200 + seed, n_steps=6 * frame_skip, max_hulls=3, min_hulls=2, frame_skip=frame_skip, tail=1)
     metric = _Metric(p)
     chain = _Chain(p, metric)
-    sol = p.qp.solve({t: (union_hull(p.hulls(t)).G, union_hull(p.hulls(t)).h) for t in p.enforced})
+    regions = {t: union_hull(p.hulls(t)) for t in p.enforced}
+    sol = p.qp.solve({t: (r.G, r.h) for t, r in regions.items()})
     assert sol.ok
     mask = np.ones(len(metric.hull_t), dtype=bool)
-    path, through = chain.bounds(sol.center, metric.disjunction_terms(sol, mask), mask)
+    terms = metric.disjunction_terms(sol, mask)
+    path, through = chain.bounds(sol.center, terms, mask)
     best_through = np.full(len(mask), np.inf)
     for combo in itertools.product(*[range(len(p.hulls(t))) for t in p.enforced]):
         seq = p.qp.solve_sequence(dict(zip(p.enforced, combo)))
@@ -160,4 +162,4 @@ def test_transition_bound_never_exceeds_the_best_sequence_through_a_hull(seed, f
     assert sol.bound + path <= best_through.min() + tol
     assert (sol.bound + through <= best_through + tol).all()
     # The transition terms only add: never weaker than the per-step minima alone.
-    assert path >= metric.step_min(metric.disjunction_terms(sol, mask)).sum() - 1e-9
+    assert path >= metric.step_min(terms).sum() - 1e-9
