@@ -59,6 +59,8 @@ import heapq
 import itertools
 import time
 from dataclasses import dataclass
+from enum import Enum
+from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
@@ -238,27 +240,85 @@ class _Chain:
         return float(forward[self.sink] + base), np.where(mask, through + base, np.inf)
 
 
-def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4) -> ProjectionResult:
-    start = time.perf_counter()
-    qp, steps = problem.qp, problem.enforced
-    reason = problem.structural_infeasibility()
-    if reason:
-        return _finish(problem, "infeasible", None, float("inf"), 0, start, reason)
-    if not steps:
-        sol = qp.solve({})
-        return _finish(problem, "optimal", (sol, {}), sol.objective, 1, start)
-    metric = _Metric(problem)
-    chain = _Chain(problem, metric)
-    first = metric.step_start  # flat index of each enforced step's first hull
-    of_step = metric.step_pos  # for each flat hull, the position of its step in `steps`
-    regions: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray]] = {}
-    nodes = 0
+class NodeKind(Enum):
+    """What evaluating one node of the search showed."""
 
-    def relax(mask: np.ndarray, cutoff: float, parent: _Parent | None) -> tuple[QPSolution, dict]:
+    INFEASIBLE = "infeasible"  # the node's QP has no solution
+    PRUNED = "pruned"  # its bound reaches the cutoff
+    LEAF = "leaf"  # the relaxation's optimum lies in one allowed hull per step: the subtree is solved
+    BRANCH = "branch"
+
+
+@dataclass(frozen=True)
+class Child:
+    bound: float  # proven bound of the child's subtree (free bounds of its parent)
+    hull: int  # flat index of the hull the child fixes at the branching step
+    mask: np.ndarray  # the child's allowed hulls (its parent's, tightened, with the step fixed)
+
+
+@dataclass(frozen=True)
+class NodeEval:
+    kind: NodeKind
+    bound: float  # proven lower bound of the node's subtree (inf where the QP is infeasible)
+    # The least bound of everything this node dropped because it could not beat the cutoff:
+    # itself (pruned, or closed as a leaf), hulls fixed out, children not created.
+    dropped: float = np.inf
+    here: _Parent | None = None  # what the children warm-start from
+    tight: np.ndarray | None = None  # the node's allowed hulls after reduced-cost fixing
+    child_bounds: np.ndarray | None = None  # per flat hull: the bound of "its step in this hull"
+    step: int = -1  # the branching step (its position in the enforced steps)
+    children: tuple[Child, ...] = ()  # the children below the cutoff, most promising first
+
+
+class HullSearch:
+    """The problem-specific machinery of the branch-and-bound over hull choices, independent of
+    who drives the tree: node bounds, reduced-cost fixing, the branching step and the children's
+    bounds, and incumbents (rounding and fixed-sequence QPs). `solve_engine` drives it with its
+    own best-first search; `natproj_core.scip` drives it from SCIP's tree through plugins.
+
+    `gap`: nodes that cannot beat the incumbent by more than this relative gap are pruned (0:
+    only those that cannot beat it at all). `admit(solution, sequence)` is asked before an
+    improving incumbent is kept (SCIP checks it against its model there)."""
+
+    ROUND_EVERY = 8  # nodes between roundings of a branching node's solution (and at the root)
+
+    def __init__(self, problem: ProjectionProblem, gap: float = 0.0,
+                 admit: Callable[[QPSolution, dict[int, int]], bool] | None = None):
+        self.problem, self.gap = problem, gap
+        self.admit = admit or (lambda sol, seq: True)
+        self.steps = problem.enforced
+        self.metric = _Metric(problem)
+        self.chain = _Chain(problem, self.metric)
+        self.first = self.metric.step_start  # flat index of each enforced step's first hull
+        self.of_step = self.metric.step_pos  # for each flat hull, the position of its step in `steps`
+        self._regions: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray]] = {}
+        self._tried: set[bytes] = set()
+        self.nodes = 0
+        self.best_obj, self.best = float("inf"), None  # the incumbent: (QPSolution, sequence)
+
+    def root_mask(self) -> np.ndarray:
+        root = np.ones(len(self.of_step), dtype=bool)
+        first, problem = self.first, self.problem
+        if self.steps and self.steps[0] == 1:
+            # The position at step 1 is fixed by x_0, so its hull is known before any search.
+            p1 = (problem.dynamics.A @ problem.reference[0])[[0, 2]]
+            root[first[0]:first[1]] = False
+            root[first[0] + int(np.argmin([h.violation(p1) for h in problem.hulls(1)]))] = True
+        return root
+
+    def cutoff(self) -> float:
+        best = self.best_obj
+        return best - self.gap * abs(best) if np.isfinite(best) else float("inf")
+
+    def sequence(self, choice: np.ndarray) -> dict[int, int]:
+        """Flat hull indices, one per enforced step, as {step: hull of that step}."""
+        return {t: int(j - self.first[k]) for k, (t, j) in enumerate(zip(self.steps, choice))}
+
+    def relax(self, mask: np.ndarray, cutoff: float, parent: _Parent | None) -> tuple[QPSolution, dict]:
         """The node QP: each step in the convex hull of its allowed hulls. Only the steps whose
         domain differs from the parent's get their region looked up (cached: domains repeat)."""
-        nonlocal nodes
-        nodes += 1
+        self.nodes += 1
+        first, steps = self.first, self.steps
         if parent is None:
             cons, changed = {}, range(len(steps))
         else:
@@ -267,47 +327,102 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         for k in changed:
             allowed = mask[first[k]:first[k + 1]]
             key = (k, allowed.tobytes())
-            if key not in regions:
-                region = union_hull(tuple(h for h, a in zip(problem.hulls(steps[k]), allowed) if a))
-                regions[key] = (region.G, region.h)
-            cons[steps[k]] = regions[key]
-        return qp.solve(cons, cutoff, parent.sol if parent else None), cons
+            if key not in self._regions:
+                region = union_hull(tuple(h for h, a in zip(self.problem.hulls(steps[k]), allowed) if a))
+                self._regions[key] = (region.G, region.h)
+            cons[steps[k]] = self._regions[key]
+        return self.problem.qp.solve(cons, cutoff, parent.sol if parent else None), cons
 
-    best_obj, best = float("inf"), None
-    tried: set[bytes] = set()
-
-    def try_incumbent(choice: np.ndarray) -> QPSolution | None:
+    def try_incumbent(self, choice: np.ndarray) -> QPSolution | None:
         """Solve the QP of one hull per step (flat indices); keep it if it is the best so far."""
-        nonlocal best_obj, best
         key = choice.tobytes()
-        if key in tried:
+        if key in self._tried:
             return None
-        tried.add(key)
-        seq = {t: int(j - first[k]) for k, (t, j) in enumerate(zip(steps, choice))}
-        cand = qp.solve_sequence(seq)
-        if cand.ok and cand.objective < best_obj:
-            best_obj, best = cand.objective, (cand, seq)
+        self._tried.add(key)
+        seq = self.sequence(choice)
+        cand = self.problem.qp.solve_sequence(seq)
+        if cand.ok and cand.objective < self.best_obj and self.admit(cand, seq):
+            self.best_obj, self.best = cand.objective, (cand, seq)
             return cand
         return None
 
-    def polish(sol: QPSolution, mask: np.ndarray) -> None:
+    def polish(self, sol: QPSolution | None, mask: np.ndarray) -> None:
         """Round to the nearest allowed hulls, re-solve, and repeat while that improves."""
+        metric = self.metric
         while sol is not None:
-            sol = try_incumbent(metric.argmin(np.where(mask, metric.violations(sol.x[:, [0, 2]]), np.inf)))
+            sol = self.try_incumbent(metric.argmin(np.where(mask, metric.violations(sol.x[:, [0, 2]]), np.inf)))
 
-    def cutoff() -> float:
-        return best_obj - gap * abs(best_obj) if np.isfinite(best_obj) else float("inf")
+    def evaluate(self, mask: np.ndarray, parent: _Parent | None = None, estimate: float = -np.inf) -> NodeEval:
+        """Solve one node (allowed hulls `mask`, inherited bound `estimate`) and decide its fate."""
+        metric, first, of_step = self.metric, self.first, self.of_step
+        sol, cons = self.relax(mask, self.cutoff(), parent)
+        if sol.status == "cutoff":
+            return NodeEval(NodeKind.PRUNED, sol.bound, sol.bound)
+        if not sol.ok:
+            return NodeEval(NodeKind.INFEASIBLE, np.inf)
+        if self.nodes == 1:
+            self.polish(sol, mask)
+        # Free bounds (module docstring), added to this QP's own bound, never to the inherited estimate.
+        bound, y = sol.bound, sol.center
+        single = bound + metric.distances(y, sol.pull)
+        term = metric.disjunction_terms(sol, mask)
+        total = bound + metric.step_min(term).sum()
+        limit = self.cutoff()
+        if total < limit:  # the cheap sum first; the transition bound only where it could matter
+            path, through = self.chain.bounds(y, term, mask)
+            total = bound + path
+        if total >= limit:
+            return NodeEval(NodeKind.PRUNED, total, total)
+        child = np.maximum(single, bound + through)  # bound of "this step in this hull"
+        # Drop, for the whole subtree, the hulls the free bounds show cannot beat the incumbent.
+        free = np.add.reduceat(mask, first[:-1])[of_step] > 1
+        tight = mask & (~free | (child < limit))
+        dropped = float(child[mask & ~tight].min()) if (mask & ~tight).any() else np.inf
+        if (np.add.reduceat(tight, first[:-1]) == 0).any():
+            # Some step has no hull left that could beat the incumbent.
+            return NodeEval(NodeKind.PRUNED, max(total, dropped), dropped)
+        # Every step the QP did not pin to one hull must lie in one of its (tightened) allowed hulls.
+        # Bounds are centred on the Lagrangian minimiser; membership is the QP's own (feasible)
+        # solution's, so a closed node's sequence attains its bound. (Measured: branching on the
+        # pure S_t-distance beats branching on the bound with the multiplier term.)
+        gap_to = np.where(tight, metric.distances(sol.x[:, [0, 2]]), np.inf)
+        worst = metric.step_min(np.where(free, gap_to, 0.0))
+        if worst.max() <= 0:
+            # The relaxation's optimum lies in one allowed hull per step: that sequence is the
+            # subtree's best, up to the QP's tolerance, which the bound keeps in the certificate.
+            self.try_incumbent(metric.argmin(gap_to))
+            return NodeEval(NodeKind.LEAF, total, min(dropped, bound))
+        k = int(np.argmax(worst))  # branch on the step farthest from its allowed hulls
+        if self.nodes % self.ROUND_EVERY == 1:
+            self.polish(sol, tight)
+        limit = self.cutoff()
+        js = np.flatnonzero(tight[first[k]:first[k + 1]]) + first[k]
+        children = []
+        for child_bound, j in sorted((max(estimate, float(child[j])), int(j)) for j in js):
+            if child_bound >= limit:
+                dropped = min(dropped, child_bound)
+                break
+            sub = tight.copy()
+            sub[first[k]:first[k + 1]] = False
+            sub[j] = True
+            children.append(Child(child_bound, j, sub))
+        return NodeEval(NodeKind.BRANCH, total, dropped, _Parent(sol, mask, cons), tight, child, k, tuple(children))
 
-    root = np.ones(len(of_step), dtype=bool)
-    if steps and steps[0] == 1:
-        # The position at step 1 is fixed by x_0, so its hull is known before any search.
-        p1 = (problem.dynamics.A @ problem.reference[0])[[0, 2]]
-        root[first[0]:first[1]] = False
-        root[first[0] + int(np.argmin([h.violation(p1) for h in problem.hulls(1)]))] = True
 
+def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4) -> ProjectionResult:
+    """The stand-alone engine: `HullSearch` driven best bound first, plunging depth first into
+    the most promising child, until the gap is closed."""
+    start = time.perf_counter()
+    reason = problem.structural_infeasibility()
+    if reason:
+        return _finish(problem, "infeasible", None, float("inf"), 0, start, reason)
+    if not problem.enforced:
+        sol = problem.qp.solve({})
+        return _finish(problem, "optimal", (sol, {}), sol.objective, 1, start)
+    search = HullSearch(problem, gap)
     counter = itertools.count()
     # Open nodes: (bound, tie-break, allowed hulls, the parent to warm-start from).
-    heap: list[tuple[float, int, np.ndarray, _Parent | None]] = [(-np.inf, next(counter), root, None)]
+    heap: list[tuple[float, int, np.ndarray, _Parent | None]] = [(-np.inf, next(counter), search.root_mask(), None)]
     status, lower = "optimal", -np.inf
     # The least bound of everything pruned within the gap: the certificate is min(open, pruned).
     pruned = np.inf
@@ -318,85 +433,35 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         else:
             estimate, _, mask, parent = heapq.heappop(heap)
         lower = min(estimate, heap[0][0], pruned) if heap else min(estimate, pruned)
-        if relative_gap(best_obj, lower) <= gap:
-            lower = min(lower, best_obj)
+        if relative_gap(search.best_obj, lower) <= gap:
+            lower = min(lower, search.best_obj)
             break
         if time.perf_counter() - start > time_limit:
             status = "time_limit"
             heapq.heappush(heap, (estimate, next(counter), mask, parent))
             break
-        if estimate >= cutoff():
+        if estimate >= search.cutoff():
             pruned = min(pruned, estimate)
             continue
-        sol, cons = relax(mask, cutoff(), parent)
-        if sol.status == "cutoff":
-            pruned = min(pruned, sol.bound)
-            continue
-        if not sol.ok:
-            if nodes == 1:
-                return _finish(problem, "infeasible", None, np.inf, nodes, start,
-                               "no trajectory reaches the union of the hulls at every enforced step")
-            continue
-        if nodes == 1:
-            polish(sol, mask)
-        # Free bounds (module docstring), added to this QP's own bound, never to the inherited estimate.
-        bound, y = sol.bound, sol.center
-        single = bound + metric.distances(y, sol.pull)
-        term = metric.disjunction_terms(sol, mask)
-        total = bound + metric.step_min(term).sum()
-        limit = cutoff()
-        if total < limit:  # the cheap sum first; the transition bound only where it could matter
-            path, through = chain.bounds(y, term, mask)
-            total = bound + path
-        if total >= limit:
-            pruned = min(pruned, total)
-            continue
-        child = np.maximum(single, bound + through)  # bound of "this step in this hull"
-        # Drop, for the whole subtree, the hulls the free bounds show cannot beat the incumbent.
-        free = np.add.reduceat(mask, first[:-1])[of_step] > 1
-        tight = mask & (~free | (child < limit))
-        if (mask & ~tight).any():
-            pruned = min(pruned, float(child[mask & ~tight].min()))
-        if (np.add.reduceat(tight, first[:-1]) == 0).any():
-            continue  # some step has no hull left that could beat the incumbent
-        # Every step the QP did not pin to one hull must lie in one of its (tightened) allowed hulls.
-        # Bounds are centred on the Lagrangian minimiser; membership is the QP's own (feasible)
-        # solution's, so a closed node's sequence attains its bound. (Measured: branching on the
-        # pure S_t-distance beats branching on the bound with the multiplier term.)
-        gap_to = np.where(tight, metric.distances(sol.x[:, [0, 2]]), np.inf)
-        miss = np.where(free, gap_to, 0.0)
-        worst = metric.step_min(miss)
-        if worst.max() <= 0:
-            # The relaxation's optimum lies in one allowed hull per step: that sequence is the
-            # subtree's best, up to the QP's tolerance, which the bound keeps in the certificate.
-            try_incumbent(metric.argmin(gap_to))
-            pruned = min(pruned, bound)
-            continue
-        k = int(np.argmax(worst))  # branch on the step farthest from its allowed hulls
-        if nodes % 8 == 1:
-            polish(sol, tight)
-        js = np.flatnonzero(tight[first[k]:first[k + 1]]) + first[k]
-        here = _Parent(sol, mask, cons)
-        children = sorted((max(estimate, float(child[j])), int(j)) for j in js)
-        for i, (child_bound, j) in enumerate(children):
-            if child_bound >= cutoff():
-                pruned = min(pruned, child_bound)
-                break
-            sub = tight.copy()
-            sub[first[k]:first[k + 1]] = False
-            sub[j] = True
+        node = search.evaluate(mask, parent, estimate)
+        if node.kind is NodeKind.INFEASIBLE and search.nodes == 1:
+            return _finish(problem, "infeasible", None, np.inf, search.nodes, start,
+                           "no trajectory reaches the union of the hulls at every enforced step")
+        pruned = min(pruned, node.dropped)
+        for i, child in enumerate(node.children):
             if i == 0:
-                plunge = (child_bound, sub, here)  # depth first into the most promising child
+                plunge = (child.bound, child.mask, node.here)  # depth first into the most promising child
             else:
-                heapq.heappush(heap, (child_bound, next(counter), sub, here))
+                heapq.heappush(heap, (child.bound, next(counter), child.mask, node.here))
     else:
         lower = pruned  # every node closed
-    if best is None:
+    nodes = search.nodes
+    if search.best is None:
         if status == "time_limit":
             return _finish(problem, "time_limit", None, lower, nodes, start, "no feasible hull sequence found in time")
         return _finish(problem, "infeasible", None, lower, nodes, start,
                        "no hull sequence admits a dynamically feasible trajectory")
-    return _finish(problem, status, best, min(lower, best_obj), nodes, start)
+    return _finish(problem, status, search.best, min(lower, search.best_obj), nodes, start)
 
 
 def _finish(problem, status, best, lower, nodes, start, message="") -> ProjectionResult:
