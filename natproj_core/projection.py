@@ -101,6 +101,7 @@ class ProjectionResult:
     hulls: dict[int, int] = field(default_factory=dict)  # enforced step -> chosen hull
     formulation: str = ""
     message: str = ""
+    stats: dict = field(default_factory=dict)  # solver figures beyond the common ones (SCIP's, per plugin)
 
     def summary(self) -> dict:
         """Plain figures, JSON-ready: a non-finite number (no trajectory, no bound) is None."""

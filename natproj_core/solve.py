@@ -15,8 +15,9 @@ from typing import Callable
 from natproj_core.baseline import solve_paper
 from natproj_core.engine import solve_engine
 from natproj_core.projection import ProjectionProblem, ProjectionResult
+from natproj_core.scip_host import solve_scip
 
-FORMULATIONS: dict[str, Callable[..., ProjectionResult]] = {"engine": solve_engine, "paper": solve_paper}
+FORMULATIONS: dict[str, Callable[..., ProjectionResult]] = {"scip": solve_scip, "engine": solve_engine, "paper": solve_paper}
 
 
 def project(
