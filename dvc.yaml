@@ -72,6 +72,9 @@ stages:
       - data/trajectories
       - natproj_core/projection.py
       - natproj_core/engine.py
+      - natproj_core/scip_host.py
+      - natproj_core/solve.py
+      - natproj_core/formulation.py
       - natproj_core/banded.py
       - natproj_core/baseline.py
       - natproj_core/references.py

@@ -52,7 +52,7 @@ natset:
       hdbscan: {strategy: hdbscan, min_cluster_size: 3, cluster_selection_epsilon: 1.0}
 
 project:
-  formulation: engine   # engine (the project's) or paper (CVXPY + SCIP, the baseline)
+  formulation: scip     # scip (SCIP hosting the engine), engine (its own search) or paper (CVXPY + SCIP, the baseline)
   time_limit: 20.0      # s per projection
   gap: 1.0e-4           # relative optimality gap
   gamma: 0.1            # control effort weight

@@ -34,9 +34,26 @@ class BenchRow:
 
 def run_side_by_side(problem: ProjectionProblem, baseline_limit: float, engine_limit: float,
                      gap: float, baseline: bool = True) -> dict[str, ProjectionResult]:
-    """The engine, then the paper formulation, on the same instance, one after the other."""
-    runs = [("engine", engine_limit)] + ([("paper", baseline_limit)] if baseline else [])
+    """The engine, SCIP hosting it, then the paper formulation, on the same instance, one after
+    the other (SCIP's two in their solver process, each time measured inside the solve)."""
+    runs = [("engine", engine_limit), ("scip", engine_limit)] + ([("paper", baseline_limit)] if baseline else [])
     return {f: project(problem, f, time_limit=limit, gap=gap) for f, limit in runs}
+
+
+# What the SCIP-hosted engine must meet beside the stand-alone one, cell by cell (issue 13).
+SCIP_TIME_RATIO, SCIP_TIME_SLACK = 1.5, 0.1  # s: time <= max(ratio x engine, engine + slack)
+SCIP_NODE_RATIO = 1.5
+SCIP_OBJECTIVE_TOL = 1e-4  # relative
+
+
+def scip_checks(engine: "BenchRow", scip: "BenchRow", gap: float) -> dict[str, bool]:
+    """The per-cell targets for `scip` beside `engine` on the same instance."""
+    return {
+        "optimal": scip.status == "optimal" and scip.gap <= gap,
+        "time": scip.seconds <= max(SCIP_TIME_RATIO * engine.seconds, engine.seconds + SCIP_TIME_SLACK),
+        "nodes": scip.nodes <= SCIP_NODE_RATIO * max(engine.nodes, 1),
+        "objective": abs(scip.objective - engine.objective) <= SCIP_OBJECTIVE_TOL * abs(engine.objective),
+    }
 
 
 def sequence_qp_floor(problem: ProjectionProblem, hulls: dict[int, int], repeats: int = 5) -> float:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from natproj_core.formulation import DEFAULT_FORMULATION
 from natproj_core.projection import ProjectionProblem, ProjectionResult
 from natproj_core.solve import project
 
@@ -18,7 +19,7 @@ class Cell:
     frame_skip: int
     reference: str
     problem: ProjectionProblem
-    formulation: str = "engine"
+    formulation: str = DEFAULT_FORMULATION.value
     time_limit: float = 30.0
     gap: float = 1e-4
 

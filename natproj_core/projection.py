@@ -294,17 +294,3 @@ class SequenceQP:
     def solve_sequence(self, hulls: dict[int, int]) -> QPSolution:
         p = self.problem
         return self.solve({t: (p.hulls(t)[j].G, p.hulls(t)[j].h) for t, j in hulls.items()})
-
-
-def brute_force(problem: ProjectionProblem) -> tuple[float, dict[int, int]]:
-    """Every hull sequence, one QP each: the reference answer for tests on tiny instances."""
-    import itertools
-
-    steps = problem.enforced
-    best, arg = float("inf"), {}
-    for combo in itertools.product(*[range(len(problem.hulls(t))) for t in steps]):
-        seq = dict(zip(steps, combo))
-        sol = problem.qp.solve_sequence(seq)
-        if sol.ok and sol.objective < best:
-            best, arg = sol.objective, seq
-    return best, arg

@@ -1,8 +1,8 @@
 """Formulation `scip`: the paper's MIQP as a SCIP model, solved by SCIP's branch-and-bound with
 the engine's machinery (`natproj_core.engine.HullSearch`) plugged into SCIP's tree.
 
-The model is exactly the problem of `natproj_core.projection`: states and controls, the
-dynamics as equality rows, one binary per (enforced step, hull), exactly one hull per enforced
+The model is exactly the problem of `natproj_core.projection`: states and controls (with the
+control box as bounds, when there is one), the dynamics as equality rows, one binary per (enforced step, hull), exactly one hull per enforced
 step, the hull rows switched off by big-M, and the quadratic cost as an epigraph (SCIP's
 objectives are linear): minimise c subject to c >= sum ||x_t - x^a_t||^2 + gamma sum ||u_t||^2.
 
@@ -135,7 +135,9 @@ class ScipModel:
         lines.append("Bounds")
         lines += [f" x0_{i} = {_num(ref[0, i])}" for i in range(4)]
         lines += [f" x{t}_{i} free" for t in range(1, N + 1) for i in range(4)]
-        lines += [f" u{t}_{i} free" for t in range(N) for i in range(2)]
+        box = problem.u_max
+        lines += [f" u{t}_{i} free" if box is None else f" {_num(-box)} <= u{t}_{i} <= {_num(box)}"
+                  for t in range(N) for i in range(2)]
         lines += [f" c{t} >= 0" for t in range(N + 1)]
         if self.n_hulls:
             lines += ["Binaries", " " + " ".join(f"z{f}" for f in range(self.n_hulls))]
@@ -208,7 +210,7 @@ class Host:
     records: dict[int, NodeRecord] = field(default_factory=dict)
     closed: float = np.inf  # least bound of a node closed as solved (the certificate keeps it)
     error: str | None = None
-    seconds: dict[str, float] = field(default_factory=lambda: {p.value: 0.0 for p in Plugin})
+    seconds: dict[Plugin, float] = field(default_factory=lambda: {p: 0.0 for p in Plugin})
     offered: int = 0
     skipped: int = 0  # nodes closed on their inherited bound, before any QP
     accepted: int = 0
@@ -235,7 +237,7 @@ class Host:
             self.model.interruptSolve()
             return fallback
         finally:
-            self.seconds[plugin.value] += time.perf_counter() - start
+            self.seconds[plugin] += time.perf_counter() - start
 
     def record(self) -> tuple[int, NodeRecord | None]:
         """The current node's record; None once the node is closed (SCIP may still call in)."""
@@ -455,10 +457,10 @@ def _collect(problem: ProjectionProblem, host: Host, start: float) -> Projection
     # The plugins prune what cannot beat the incumbent by more than the gap, and close a solved
     # node at its QP's tolerance: SCIP's tree no longer holds those bounds, the certificate does.
     lower = min(dual, host.closed)
-    stats = {f"{k}_seconds": round(v, 4) for k, v in host.seconds.items()}
+    stats = {f"{p.name.lower()}_seconds": round(v, 4) for p, v in host.seconds.items()}
     stats.update(scip_status=scip_status, scip_dual_bound=dual, scip_gap=float(model.getGap()),
-                 offered=host.offered, accepted=host.accepted, skipped=host.skipped,
-                 qp_nodes=host.search.nodes if host.search else 1)
+                 solutions_accepted=host.accepted, solutions_refused=host.offered - host.accepted,
+                 skipped=host.skipped, qp_nodes=host.search.nodes if host.search else 1)
     if host.error is not None:
         return _result(problem, "error", None, -np.inf, nodes, start, host.error, stats)
     status = STATUS.get(scip_status, "error")

@@ -1,77 +1,152 @@
-"""One call for every formulation, with solver crashes contained in a child process.
+"""One call for every formulation, with SCIP's crashes contained in a child process.
 
 SCIP 10 can abort the whole process on larger MIQPs (heap corruption in METIS, reached through
 the NLP heuristic mpec -> Ipopt -> MUMPS; scipopt/scip#211). A solve that kills its process
 comes back as status "error" with the signal named, instead of taking the caller down.
+
+The SCIP formulations run in one long-lived child process per caller process (`SolverProcess`),
+which solves one problem after the other: starting a Python process with SCIP loaded takes
+longer than most projections. A child that dies is replaced by a new one for the next solve.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
+import atexit
+import os
 import signal
+import subprocess
+import sys
 import time
+from multiprocessing.connection import Connection
 from typing import Callable
 
 from natproj_core.baseline import solve_paper
 from natproj_core.engine import solve_engine
+from natproj_core.formulation import DEFAULT_FORMULATION, Formulation, formulation
 from natproj_core.projection import ProjectionProblem, ProjectionResult
 from natproj_core.scip_host import solve_scip
 
-FORMULATIONS: dict[str, Callable[..., ProjectionResult]] = {"scip": solve_scip, "engine": solve_engine, "paper": solve_paper}
+SOLVERS: dict[Formulation, Callable[..., ProjectionResult]] = {
+    Formulation.SCIP: solve_scip, Formulation.ENGINE: solve_engine, Formulation.PAPER: solve_paper,
+}
+ISOLATED = frozenset({Formulation.SCIP, Formulation.PAPER})  # what runs SCIP's native code
+HANG_MARGIN = 60.0  # s past its own time limit after which a silent solver process is killed
 
 
 def project(
     problem: ProjectionProblem,
-    formulation: str = "engine",
+    formulation_name: str | Formulation = DEFAULT_FORMULATION,
     time_limit: float = 60.0,
     gap: float = 1e-4,
     isolate: bool | None = None,
 ) -> ProjectionResult:
-    """Solve the projection; `isolate` (default: for the SCIP baseline) runs it in a child process."""
-    if formulation not in FORMULATIONS:
-        raise ValueError(f"unknown formulation {formulation!r} (known: {', '.join(FORMULATIONS)})")
+    """Solve the projection; `isolate` (default: for the formulations that run SCIP) solves it in
+    this process's solver child process."""
+    form = formulation(formulation_name)
     if isolate is None:
-        isolate = formulation == "paper"
-    solver = FORMULATIONS[formulation]
+        isolate = form in ISOLATED
+    solver = SOLVERS[form]
     if not isolate:
         return solver(problem, time_limit=time_limit, gap=gap)
-    return run_isolated(solver, problem, time_limit, gap, formulation)
+    return run_isolated(solver, problem, time_limit, gap, form.value)
+
+
+class SolverProcess:
+    """A child Python process that runs solves sent to it, one at a time, until it is closed.
+
+    A plain subprocess talking over two pipes, not a multiprocessing child, so that it also works
+    from daemonic processes (Dask's workers); it exits on its own when the pipes close."""
+
+    def __init__(self):
+        self._proc: subprocess.Popen | None = None
+        self._jobs = self._results = None
+
+    def solve(self, solver: Callable, problem: ProjectionProblem, time_limit: float, gap: float,
+              formulation: str) -> ProjectionResult:
+        start = time.perf_counter()
+        if self._proc is None or self._proc.poll() is not None:
+            self._start()
+        result = None
+        try:
+            self._jobs.send((solver, problem, time_limit, gap))
+            if self._results.poll(time_limit + HANG_MARGIN):
+                result = self._results.recv()
+        except (EOFError, OSError):  # the child died mid-solve
+            pass
+        if isinstance(result, ProjectionResult):
+            return result
+        message = f"the solver raised {result}" if isinstance(result, BaseException) else self._bury()
+        return ProjectionResult("error", float("nan"), float("-inf"), float("inf"), time.perf_counter() - start, 0,
+                                None, None, formulation=formulation, message=message)
+
+    def forget(self) -> None:
+        """In a forked child: the solver process is the parent's, not ours to use or stop."""
+        self._proc = self._jobs = self._results = None
+
+    def close(self) -> None:
+        if self._proc is not None and self._proc.poll() is None:
+            try:
+                self._jobs.send(None)
+                self._proc.wait(5.0)
+            except (OSError, subprocess.TimeoutExpired):
+                pass
+        self._bury()
+
+    def _start(self) -> None:
+        job_r, job_w = os.pipe()
+        result_r, result_w = os.pipe()
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", "import sys; from natproj_core.solve import serve; serve(*map(int, sys.argv[1:]))",
+             str(job_r), str(result_w)],
+            pass_fds=(job_r, result_w), stdin=subprocess.DEVNULL)
+        os.close(job_r)
+        os.close(result_w)
+        self._jobs, self._results = Connection(job_w, readable=False), Connection(result_r, writable=False)
+        self._jobs.send(sys.path)  # so that the child imports what this process imports
+
+    def _bury(self) -> str:
+        """Stop the child (if it still runs), close the pipes, and say how it ended."""
+        proc, self._proc = self._proc, None
+        for conn in (self._jobs, self._results):
+            if conn is not None:
+                conn.close()
+        self._jobs = self._results = None
+        if proc is None:
+            return "no solver process"
+        try:
+            proc.wait(1.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            return "the solver process hung past its time limit and was killed"
+        if proc.returncode < 0:
+            return f"the solver process died with {signal.Signals(-proc.returncode).name}"
+        return f"the solver process ended without a result (exit code {proc.returncode})"
+
+
+_PROCESS = SolverProcess()
+atexit.register(_PROCESS.close)
+os.register_at_fork(after_in_child=_PROCESS.forget)
 
 
 def run_isolated(solver: Callable, problem: ProjectionProblem, time_limit: float, gap: float, formulation: str) -> ProjectionResult:
-    start = time.perf_counter()
-    ctx = mp.get_context("spawn")
-    parent, child = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child, args=(child, solver, problem, time_limit, gap), daemon=True)
-    proc.start()
-    child.close()
-    # A hung solver is stopped well after its own time limit.
-    result = None
-    try:
-        if parent.poll(time_limit + 60.0):
-            result = parent.recv()
-    except EOFError:  # the child died before it could send anything
-        pass
-    proc.join(5.0)
-    if proc.is_alive():
-        proc.kill()
-        proc.join()
-    if isinstance(result, ProjectionResult):
-        return result
-    if isinstance(result, BaseException):
-        message = f"the solver raised {type(result).__name__}: {result}"
-    elif proc.exitcode is not None and proc.exitcode < 0:
-        message = f"the solver process died with {signal.Signals(-proc.exitcode).name}"
-    else:
-        message = f"the solver process ended without a result (exit code {proc.exitcode})"
-    return ProjectionResult("error", float("nan"), float("-inf"), float("inf"), time.perf_counter() - start, 0,
-                            None, None, formulation=formulation, message=message)
+    return _PROCESS.solve(solver, problem, time_limit, gap, formulation)
 
 
-def _child(conn, solver, problem, time_limit, gap):
-    try:
-        conn.send(solver(problem, time_limit=time_limit, gap=gap))
-    except Exception as exc:  # reported to the parent, which turns it into status "error"
-        conn.send(exc)
-    finally:
-        conn.close()
+def serve(job_fd: int, result_fd: int) -> None:
+    """The solver process's loop: solve each job sent, send back its result, until told to stop."""
+    jobs, results = Connection(job_fd, writable=False), Connection(result_fd, readable=False)
+    sys.path[:] = jobs.recv()
+    while True:
+        try:
+            job = jobs.recv()
+        except EOFError:  # the parent is gone
+            return
+        if job is None:
+            return
+        solver, problem, time_limit, gap = job
+        try:
+            result = solver(problem, time_limit=time_limit, gap=gap)
+        except Exception as exc:  # reported to the parent, which turns it into status "error"
+            result = RuntimeError(f"{type(exc).__name__}: {exc}")  # picklable, whatever exc holds
+        results.send(result)

@@ -1,4 +1,5 @@
-"""`natproj bench`: the paper's runtime table on the roundabout, engine beside the paper formulation.
+"""`natproj bench`: the paper's runtime table on the roundabout: the engine, SCIP hosting the
+engine, and the paper formulation side by side.
 
 Solves run one at a time (one solver thread each, nothing else on the other core), so the ratios
 in one run compare like with like.
@@ -14,7 +15,7 @@ from dataclasses import asdict
 import numpy as np
 
 import schemas
-from natproj_core.benchmark import BenchRow, exponent, run_side_by_side, sequence_qp_floor
+from natproj_core.benchmark import BenchRow, exponent, run_side_by_side, scip_checks, sequence_qp_floor
 from natproj_core.clustering import KMeans
 from natproj_core.natset import build_natset
 from natproj_core.projection import ProjectionProblem
@@ -57,18 +58,27 @@ def run_bench(params: Params, baseline_limit: float = 60.0, frame_skips: tuple[i
         "rows": [asdict(r) for r in rows],
         "sequence_qp_floor": {f"{m}/fs{fs}/{r}": s for (m, fs, r), s in floors.items()},
     }
-    eng = [r for r in rows if r.formulation == "engine"]
-    fs1 = [r.seconds for r in eng if r.frame_skip == 1]
-    result["engine"] = {
-        "cells": len(eng), "total_seconds": round(sum(r.seconds for r in eng), 3),
-        "all_within_gap": all(r.status == "optimal" and r.gap <= cfg.gap for r in eng),
-        "max_gap": max((r.gap for r in eng), default=None),
-        "fs1_median_seconds": statistics.median(fs1) if fs1 else None,
-        "fs1_max_seconds": max(fs1) if fs1 else None,
-    }
+    for formulation in ("engine", "scip"):
+        result[formulation] = _totals([r for r in rows if r.formulation == formulation], cfg.gap)
+    engine = {(r.method, r.frame_skip, r.reference): r for r in rows if r.formulation == "engine"}
+    checks = [scip_checks(engine[(r.method, r.frame_skip, r.reference)], r, cfg.gap)
+              for r in rows if r.formulation == "scip"]
+    result["scip"]["cells_meeting"] = {k: sum(c[k] for c in checks) for k in (checks[0] if checks else {})}
     if with_scaling:
         result["scaling"] = scaling(params, cells, traj[traj["experiment"] == EXPERIMENT])
     return result
+
+
+def _totals(rows: list[BenchRow], gap: float) -> dict:
+    fs1 = [r.seconds for r in rows if r.frame_skip == 1]
+    return {
+        "cells": len(rows), "total_seconds": round(sum(r.seconds for r in rows), 3),
+        "all_within_gap": all(r.status == "optimal" and r.gap <= gap for r in rows),
+        "max_gap": max((r.gap for r in rows), default=None),
+        "fs1_median_seconds": statistics.median(fs1) if fs1 else None,
+        "fs1_max_seconds": max(fs1) if fs1 else None,
+        "nodes": sum(r.nodes for r in rows),
+    }
 
 
 HORIZONS = (50, 100, 150, 200, 300, 400)
@@ -133,28 +143,40 @@ def markdown(result: dict) -> str:
     lines = [
         f"# Projection runtimes: {result['experiment']}",
         "",
-        f"Engine beside the paper formulation (CVXPY + SCIP, one thread, time limit {limit:.0f} s), same instances, "
-        f"same run; relative gap target {result['gap']:g}. Floor: one fixed-hull-sequence QP of the instance.",
+        "The engine (its own search), `scip` (SCIP's branch-and-bound hosting the engine's plugins) and the "
+        f"paper formulation (CVXPY + SCIP, one thread, time limit {limit:.0f} s), same instances, same run; "
+        f"relative gap target {result['gap']:g}. Floor: one fixed-hull-sequence QP of the instance.",
         "",
-        "| method | frame skip | reference | engine [s] | status | gap | nodes | objective | lower bound | paper [s] | paper status | paper gap | ratio | floor [s] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| method | frame skip | reference | engine [s] | nodes | scip [s] | nodes | scip / engine | scip status | "
+        "scip gap | objective | lower bound | paper [s] | paper status | paper gap | paper / engine | floor [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for (m, fs, ref), f in sorted(by_cell.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2])):
-        e, p = f["engine"], f.get("paper")
+        e, s, p = f["engine"], f.get("scip"), f.get("paper")
         floor = result["sequence_qp_floor"].get(f"{m}/fs{fs}/{ref}")
         ratio = "-"
         if p is not None:
             ratio = (">= " if p["status"] == "time_limit" else "") + f"{p['seconds'] / max(e['seconds'], 1e-9):.0f}x"
+        hosted = (f"{s['seconds']:.3f} | {s['nodes']} | {s['seconds'] / max(e['seconds'], 1e-9):.2f} | {s['status']} | "
+                  f"{s['gap']:.1e} | " if s else "- | - | - | - | - | ")
         lines.append(
-            f"| {m} | {fs} | {ref} | {e['seconds']:.3f} | {e['status']} | {e['gap']:.1e} | {e['nodes']} | "
+            f"| {m} | {fs} | {ref} | {e['seconds']:.3f} | {e['nodes']} | {hosted}"
             f"{e['objective']:.2f} | {e['lower_bound']:.2f} | "
             + (f"{_fmt_time(p['seconds'], p['status'], limit)} | {p['status']} | {p['gap']:.1e} | " if p else "- | - | - | ")
             + f"{ratio} | {'-' if floor is None else f'{floor:.4f}'} |")
-    e = result["engine"]
-    fs1 = (f"frame skip 1 median {e['fs1_median_seconds']:.3f} s, worst {e['fs1_max_seconds']:.3f} s"
-           if e["fs1_median_seconds"] is not None else "no frame skip 1 cells")
-    lines += ["", f"Engine: {e['cells']} cells in {e['total_seconds']:.1f} s; every cell within the gap: "
-              f"{e['all_within_gap']}; {fs1}."]
+    for name in ("engine", "scip"):
+        e = result[name]
+        fs1 = (f"frame skip 1 median {e['fs1_median_seconds']:.3f} s, worst {e['fs1_max_seconds']:.3f} s"
+               if e["fs1_median_seconds"] is not None else "no frame skip 1 cells")
+        lines += ["", f"{name}: {e['cells']} cells in {e['total_seconds']:.1f} s, {e['nodes']} nodes; every cell within "
+                  f"the gap: {e['all_within_gap']}; {fs1}."]
+    meeting = result["scip"].get("cells_meeting", {})
+    if meeting:
+        n = result["scip"]["cells"]
+        lines += ["", "scip beside engine, cells meeting each target: "
+                  f"optimal within the gap {meeting['optimal']}/{n}; time <= max(1.5 x engine, engine + 0.1 s) "
+                  f"{meeting['time']}/{n}; nodes <= 1.5 x engine {meeting['nodes']}/{n}; objective within 1e-4 "
+                  f"{meeting['objective']}/{n}."]
     if "scaling" in result:
         s = result["scaling"]
         lines += ["", "## Scaling (roundabout data)", "",

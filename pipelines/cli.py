@@ -7,6 +7,8 @@ import importlib
 import sys
 from pathlib import Path
 
+from natproj_core.formulation import DEFAULT_FORMULATION, Formulation
+
 STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report", "bench")
 
 
@@ -114,7 +116,9 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--mass", type=float, default=1.0, help="vehicle mass (default 1)")
     s.add_argument("--time-limit", type=float, default=60.0, help="seconds (default 60)")
     s.add_argument("--gap", type=float, default=1e-4, help="relative optimality gap (default 1e-4)")
-    s.add_argument("--formulation", choices=("engine", "paper"), default="engine")
+    s.add_argument("--formulation", choices=[f.value for f in Formulation], default=DEFAULT_FORMULATION.value,
+                   help=f"scip: SCIP's tree hosting the engine; engine: the engine's own search; paper: CVXPY + SCIP, "
+                        f"big-M 1000 (default {DEFAULT_FORMULATION.value})")
     s.set_defaults(func=_cmd_project)
 
     s = sub.add_parser("view", help="open the run logs in the Rerun viewer")
@@ -128,10 +132,10 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--params", type=Path, default=Path("params.yaml"))
     s.set_defaults(func=_cmd_refresh)
 
-    s = sub.add_parser("bench", help="the roundabout runtime table: engine beside the paper formulation")
+    s = sub.add_parser("bench", help="the roundabout runtime table: engine, scip and the paper formulation")
     s.add_argument("--baseline-time-limit", type=float, default=60.0, help="seconds per paper solve (default 60)")
     s.add_argument("--frame-skips", type=int, nargs="*", help="only these frame skips (default: the grid's)")
-    s.add_argument("--no-baseline", action="store_true", help="engine only")
+    s.add_argument("--no-baseline", action="store_true", help="engine and scip only, no paper formulation")
     s.add_argument("--no-scaling", action="store_true", help="skip the horizon / cluster scaling table")
     s.add_argument("--params", type=Path, default=Path("params.yaml"))
     s.set_defaults(func=_cmd_bench)

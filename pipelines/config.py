@@ -8,6 +8,7 @@ from typing import Any, Mapping
 
 import yaml
 
+from natproj_core.formulation import DEFAULT_FORMULATION, formulation
 from natproj_core.tasks import Region, TaskFilter
 
 
@@ -24,7 +25,7 @@ def _build(cls, spec: Mapping[str, Any], where: str):
         raise ParamsError(f"{where}: unknown key(s) {', '.join(sorted(unknown))} (allowed: {', '.join(sorted(names))})")
     try:
         return cls(**spec)
-    except TypeError as exc:
+    except (TypeError, ValueError) as exc:
         raise ParamsError(f"{where}: {exc}") from exc
 
 
@@ -54,13 +55,16 @@ class ReferenceSpec:
 
 @dataclass(frozen=True)
 class ProjectConfig:
-    formulation: str = "engine"
+    formulation: str = DEFAULT_FORMULATION.value
     time_limit: float = 20.0
     gap: float = 1e-4
     gamma: float = 0.1
     mass: float = 1.0
     dt: float = 0.08
     steps: int = 150
+
+    def __post_init__(self):
+        formulation(self.formulation)  # a ValueError naming the known ones
 
 
 @dataclass(frozen=True)

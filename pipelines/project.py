@@ -64,7 +64,7 @@ def project_file(halfspaces: Path, reference: Path, out: Path, *, frame_skip: in
     result = project(problem, formulation, time_limit, gap)
     if result.states is not None:
         write_table(trajectory_table(problem, result), out, schemas.PROJECTION)
-    return result.summary()
+    return {**result.summary(), **result.stats}
 
 
 # -- the grid stage -----------------------------------------------------------------------
@@ -121,7 +121,7 @@ def run(params: Params) -> None:
                                  distance=np.hypot(table["x"] - ref[:, 0], table["y"] - ref[:, 2]))
             horizon = min(cell.problem.natset.horizon, len(ref))
             solves.append({
-                **cell.key, **{k: v for k, v in result.summary().items()},
+                **cell.key, **result.summary(), **{k: result.stats.get(k) for k in schemas.SOLVE_STATS},
                 "horizon": cell.problem.natset.horizon, "enforced_steps": len(cell.problem.enforced),
                 "reference_to_data": distance_to_data(ref[:horizon, [0, 2]], data),
                 "projection_to_data": (distance_to_data(result.states[:horizon, [0, 2]], data)
@@ -143,7 +143,7 @@ def _log_cell(log, cell: Cell, result, table: pd.DataFrame, dt: float) -> None:
     if result.states is not None:
         log.log_path(f"world/projection/{name}", result.states[:, [0, 2]], RED, f"/projection/{cell.reference}")
     log.log_series(f"metrics/distance/{name}", table["step"], table["step"] * dt, table["distance"], topic="/metrics")
-    log.log_figures(f"metrics/solve/{name}", result.summary())
+    log.log_figures(f"metrics/solve/{name}", {**result.summary(), **result.stats})
 
 
 def _summary(solves: pd.DataFrame, seconds: float) -> dict:

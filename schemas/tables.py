@@ -179,7 +179,22 @@ SOLVES = _schema(
     _f("reference_to_data", pa.float64(), "m", "mean distance of the reference to the nearest human trajectory", nullable=True),
     _f("projection_to_data", pa.float64(), "m", "the same for the projection", nullable=True),
     _f("message", pa.string()),
+    # SCIP's own figures (formulation scip; null for the others): natproj_core.scip_host
+    _f("scip_status", pa.string(), doc="SCIP's getStatus()", nullable=True),
+    _f("scip_dual_bound", pa.float64(), "1", "SCIP's dual bound (the certificate also holds what the plugins pruned within the gap)", nullable=True),
+    _f("scip_gap", pa.float64(), "1", "SCIP's own gap", nullable=True),
+    _f("qp_nodes", pa.int64(), doc="nodes whose QP the relaxator solved", nullable=True),
+    _f("relaxator_seconds", pa.float64(), "s", "time in the relaxator plugin (node QPs, free bounds)", nullable=True),
+    _f("branching_seconds", pa.float64(), "s", "time in the branching rule plugin", nullable=True),
+    _f("propagator_seconds", pa.float64(), "s", "time in the reduced-cost fixing plugin", nullable=True),
+    _f("heuristic_seconds", pa.float64(), "s", "time in the heuristic plugin's own calls", nullable=True),
+    _f("solutions_accepted", pa.int64(), doc="incumbents SCIP accepted after checking them", nullable=True),
+    _f("solutions_refused", pa.int64(), doc="incumbents SCIP's check refused", nullable=True),
 )
+
+# The columns of SOLVES that come from a result's `stats`.
+SOLVE_STATS = ("scip_status", "scip_dual_bound", "scip_gap", "qp_nodes", "relaxator_seconds", "branching_seconds",
+               "propagator_seconds", "heuristic_seconds", "solutions_accepted", "solutions_refused")
 
 ALL: dict[str, pa.Schema] = {
     s.metadata[b"name"].decode(): s

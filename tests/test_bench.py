@@ -33,7 +33,7 @@ def test_exponent_reads_the_growth_rate():
 
 
 def test_bench_on_the_pipeline_data(project):
-    """Engine and paper formulation side by side on the roundabout cells at frame skip 8."""
+    """Engine, scip and the paper formulation side by side on the roundabout cells at frame skip 8."""
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     out = subprocess.run(["natproj", "bench", "--frame-skips", "8", "--baseline-time-limit", "1", "--no-scaling"],
                          cwd=project, env=env, capture_output=True, text=True, timeout=600)
@@ -42,8 +42,13 @@ def test_bench_on_the_pipeline_data(project):
     rows = result["rows"]
     engine = [r for r in rows if r["formulation"] == "engine"]
     paper = [r for r in rows if r["formulation"] == "paper"]
-    assert len(engine) == len(paper) == 12  # 4 methods x 3 references
-    assert all(r["status"] == "optimal" and r["gap"] <= 1e-4 and r["frame_skip"] == 8 for r in engine)
+    hosted = [r for r in rows if r["formulation"] == "scip"]
+    assert len(engine) == len(paper) == len(hosted) == 12  # 4 methods x 3 references
+    assert all(r["status"] == "optimal" and r["gap"] <= 1e-4 and r["frame_skip"] == 8 for r in engine + hosted)
+    for e, s in zip(engine, hosted):  # both certified within 1e-4: the same optimum
+        assert (e["method"], e["reference"]) == (s["method"], s["reference"])
+        assert abs(s["objective"] - e["objective"]) <= 2e-4 * e["objective"]
+    assert result["scip"]["cells_meeting"]["optimal"] == 12
     for e in engine:
         p = next(r for r in paper if (r["method"], r["reference"]) == (e["method"], e["reference"]))
         if p["status"] == "optimal":  # both certified: the same optimum, within the two gaps
@@ -51,5 +56,5 @@ def test_bench_on_the_pipeline_data(project):
         assert p["status"] in ("optimal", "time_limit", "error")
     assert len(result["sequence_qp_floor"]) == 12
     md = (project / "reports" / "bench.md").read_text()
-    assert "| method | frame skip | reference | engine [s] |" in md
-    assert md.count("\n| ") >= 13 and "ratio" in md
+    assert "| method | frame skip | reference | engine [s] | nodes | scip [s] |" in md
+    assert md.count("\n| ") >= 13 and "paper / engine" in md and "cells meeting each target" in md

@@ -10,8 +10,11 @@ import pytest
 from natproj_core.dynamics import DoubleIntegrator
 from natproj_core.hulls import from_vertices
 from natproj_core.natset import NatSet
-from natproj_core.projection import ProjectionProblem, brute_force
+from natproj_core.projection import ProjectionProblem
 from natproj_core.solve import project, run_isolated
+from tests.oracle import brute_force
+
+TREES = ("engine", "scip")  # the two drivers of the engine's search: its own loop, SCIP's tree
 
 
 def _box(cx, cy, w, h):
@@ -48,18 +51,19 @@ def _check_trajectory(p: ProjectionProblem, r):
     assert r.lower_bound <= r.objective + 1e-9
 
 
+@pytest.mark.parametrize("formulation", TREES)
 @pytest.mark.parametrize("seed", range(40))
-def test_engine_matches_brute_force(seed):
+def test_matches_brute_force(seed, formulation):
     p = random_problem(seed, n_steps=8, max_hulls=3, frame_skip=1 + seed % 2, tail=seed % 3)
     best, _ = brute_force(p)
-    r = project(p, "engine", gap=1e-9)
+    r = project(p, formulation, gap=1e-9, isolate=False)
     assert r.status == "optimal"
     assert r.objective >= best * (1 - 1e-9)
     assert abs(r.objective - best) <= 1e-6 * best
     assert r.lower_bound <= best * (1 + 1e-9)  # the certificate never claims more than the truth
     _check_trajectory(p, r)
     # At the default gap the certificate still brackets the optimum, within that gap.
-    r = project(p, "engine")
+    r = project(p, formulation, isolate=False)
     assert r.lower_bound <= best * (1 + 1e-9) and r.objective >= best * (1 - 1e-9) and r.gap <= 1e-4
 
 
@@ -88,24 +92,26 @@ def test_start_outside_every_hull_at_step_1_is_infeasible():
     moved = p.reference.copy()
     moved[0, 3] = 40.0  # p_1 = p_0 + dt v_0 lands 4 m to the side
     bad = ProjectionProblem(moved, p.natset, gamma=p.gamma, dynamics=p.dynamics)
-    for formulation in ("engine", "paper"):
+    for formulation in ("engine", "scip", "paper"):
         r = project(bad, formulation, isolate=False)
         assert r.status == "infeasible" and "step 1" in r.message and r.states is None
 
 
-def test_empty_step_is_infeasible():
+@pytest.mark.parametrize("formulation", TREES)
+def test_empty_step_is_infeasible(formulation):
     p = random_problem(4)
     steps = list(p.natset.steps)
     steps[3] = ()
-    r = project(ProjectionProblem(p.reference, NatSet(tuple(steps))), "engine")
+    r = project(ProjectionProblem(p.reference, NatSet(tuple(steps))), formulation, isolate=False)
     assert r.status == "infeasible" and "step 3" in r.message
 
 
-def test_control_box_is_respected():
+@pytest.mark.parametrize("formulation", TREES)
+def test_control_box_is_respected(formulation):
     p = random_problem(7)
     free = project(p, "engine")
     u_max = 0.9 * np.abs(free.controls).max()
-    r = project(ProjectionProblem(p.reference, p.natset, dynamics=p.dynamics, u_max=u_max), "engine")
+    r = project(ProjectionProblem(p.reference, p.natset, dynamics=p.dynamics, u_max=u_max), formulation, isolate=False)
     assert r.status == "optimal" and np.abs(r.controls).max() <= u_max + 1e-6
     assert r.objective > free.objective
 
@@ -123,14 +129,20 @@ def test_isolated_solve_returns_the_result():
     p = random_problem(6, n_steps=4)
     r = project(p, "engine", isolate=True)
     assert r.status == "optimal" and np.isclose(r.objective, brute_force(p)[0], rtol=1e-6)
+    # SCIP runs in the solver process by default; the process survives a crash of an earlier solve.
+    run_isolated(_abort, p, 5.0, 1e-4, "scip")
+    r = project(p)
+    assert r.formulation == "scip" and r.status == "optimal"
+    assert np.isclose(r.objective, brute_force(p)[0], rtol=1e-6)
 
 
+@pytest.mark.parametrize("formulation", TREES)
 @pytest.mark.parametrize("seed", range(3))
-def test_engine_matches_brute_force_with_13_hulls(seed):
+def test_matches_brute_force_with_13_hulls(seed, formulation):
     p = random_problem(100 + seed, n_steps=3, max_hulls=13, min_hulls=13, tail=2)
     assert [len(p.hulls(t)) for t in p.enforced] == [13, 13, 13]
     best, _ = brute_force(p)
-    r = project(p, "engine", gap=1e-9)
+    r = project(p, formulation, gap=1e-9, isolate=False)
     assert r.status == "optimal" and abs(r.objective - best) <= 1e-6 * best and r.objective >= best * (1 - 1e-9)
     assert r.lower_bound <= best * (1 + 1e-9)
     _check_trajectory(p, r)
