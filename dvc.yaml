@@ -5,19 +5,47 @@ stages:
     cmd: natproj stage simulate
     deps:
       - maps
+      - natproj_core/__init__.py
+      - natproj_core/errors.py
+      - natproj_core/formulation.py
       - natproj_core/lanelet.py
-      - natproj_core/simulate.py
       - natproj_core/levelx.py
+      - natproj_core/runlog.py
+      - natproj_core/simulate.py
+      - natproj_core/tasks.py
+      - pipelines/__init__.py
+      - pipelines/cli.py
+      - pipelines/config.py
+      - pipelines/layout.py
+      - pipelines/logs.py
+      - pipelines/simulate.py
     params:
       - simulate
+      - logs
     outs:
       - data/raw
+      - logs/simulate
   ingest:
     cmd: natproj stage ingest
     deps:
       - ${ingest.raw_dir}
-      - natproj_core/levelx.py
+      - natproj_core/__init__.py
+      - natproj_core/errors.py
+      - natproj_core/formulation.py
       - natproj_core/ingest.py
+      - natproj_core/lanelet.py
+      - natproj_core/levelx.py
+      - natproj_core/refresh.py
+      - natproj_core/runlog.py
+      - natproj_core/tableio.py
+      - natproj_core/tasks.py
+      - pipelines/__init__.py
+      - pipelines/cli.py
+      - pipelines/config.py
+      - pipelines/ingest.py
+      - pipelines/layout.py
+      - pipelines/logs.py
+      - schemas/__init__.py
       - schemas/tables.py
     params:
       - ingest
@@ -30,8 +58,22 @@ stages:
     cmd: natproj stage select
     deps:
       - data/tracks
-      - natproj_core/tasks.py
+      - natproj_core/__init__.py
+      - natproj_core/errors.py
+      - natproj_core/formulation.py
+      - natproj_core/lanelet.py
+      - natproj_core/levelx.py
       - natproj_core/runlog.py
+      - natproj_core/tableio.py
+      - natproj_core/tasks.py
+      - pipelines/__init__.py
+      - pipelines/cli.py
+      - pipelines/config.py
+      - pipelines/layout.py
+      - pipelines/logs.py
+      - pipelines/select.py
+      - schemas/__init__.py
+      - schemas/tables.py
     params:
       - select
       - experiments
@@ -44,17 +86,53 @@ stages:
     cmd: natproj stage slice
     deps:
       - data/trajectories
+      - natproj_core/__init__.py
+      - natproj_core/errors.py
+      - natproj_core/formulation.py
+      - natproj_core/lanelet.py
+      - natproj_core/levelx.py
+      - natproj_core/runlog.py
+      - natproj_core/tableio.py
       - natproj_core/tasks.py
+      - pipelines/__init__.py
+      - pipelines/cli.py
+      - pipelines/config.py
+      - pipelines/layout.py
+      - pipelines/logs.py
+      - pipelines/slice.py
+      - schemas/__init__.py
+      - schemas/tables.py
+    params:
+      - experiments
+      - project.dt
+      - logs
     outs:
       - data/slices:
           persist: true
+      - logs/slice
   natset:
     cmd: natproj stage natset
     deps:
       - data/slices
+      - natproj_core/__init__.py
       - natproj_core/clustering.py
+      - natproj_core/errors.py
+      - natproj_core/formulation.py
       - natproj_core/hulls.py
+      - natproj_core/lanelet.py
+      - natproj_core/levelx.py
       - natproj_core/natset.py
+      - natproj_core/runlog.py
+      - natproj_core/tableio.py
+      - natproj_core/tasks.py
+      - pipelines/__init__.py
+      - pipelines/cli.py
+      - pipelines/config.py
+      - pipelines/layout.py
+      - pipelines/logs.py
+      - pipelines/natset.py
+      - schemas/__init__.py
+      - schemas/tables.py
     params:
       - natset
       - logs
@@ -70,15 +148,36 @@ stages:
     deps:
       - data/natset
       - data/trajectories
-      - natproj_core/projection.py
-      - natproj_core/engine.py
-      - natproj_core/scip_host.py
-      - natproj_core/solve.py
-      - natproj_core/formulation.py
+      - natproj_core/__init__.py
       - natproj_core/banded.py
       - natproj_core/baseline.py
-      - natproj_core/references.py
+      - natproj_core/clustering.py
+      - natproj_core/dynamics.py
+      - natproj_core/engine.py
+      - natproj_core/errors.py
+      - natproj_core/executor.py
+      - natproj_core/formulation.py
       - natproj_core/grid.py
+      - natproj_core/hulls.py
+      - natproj_core/lanelet.py
+      - natproj_core/levelx.py
+      - natproj_core/natset.py
+      - natproj_core/projection.py
+      - natproj_core/references.py
+      - natproj_core/runlog.py
+      - natproj_core/scip_host.py
+      - natproj_core/solve.py
+      - natproj_core/tableio.py
+      - natproj_core/tasks.py
+      - pipelines/__init__.py
+      - pipelines/cli.py
+      - pipelines/config.py
+      - pipelines/layout.py
+      - pipelines/logs.py
+      - pipelines/progress.py
+      - pipelines/project.py
+      - schemas/__init__.py
+      - schemas/tables.py
     params:
       - project
       - logs
@@ -99,7 +198,20 @@ stages:
       - data/projections
       - data/solves.parquet
       - maps
+      - natproj_core/__init__.py
+      - natproj_core/errors.py
+      - natproj_core/formulation.py
+      - natproj_core/lanelet.py
+      - natproj_core/levelx.py
+      - natproj_core/tableio.py
+      - natproj_core/tasks.py
+      - pipelines/__init__.py
+      - pipelines/cli.py
+      - pipelines/config.py
+      - pipelines/layout.py
       - pipelines/report.py
+      - schemas/__init__.py
+      - schemas/tables.py
     params:
       - experiments
     outs:

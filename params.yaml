@@ -1,4 +1,4 @@
-# The experiment grid (DESIGN.md section 5). Coordinates are in the datasets' local metric frame.
+# The experiment grid (docs/method.md, "The experiment grid"). Coordinates are in the datasets' local metric frame.
 
 simulate:  # the default data: digital-twin recordings on the shipped maps (maps/, BSD-3-Clause)
   recordings:

@@ -13,6 +13,8 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from natproj_core.errors import InputError
+
 HULL_DIM = 2  # hull states are planar positions
 
 
@@ -98,8 +100,8 @@ STRATEGIES: dict[str, Callable[..., Strategy]] = {"unimodal": Unimodal, "kmeans"
 
 def make_strategy(name: str, **options) -> Strategy:
     if name not in STRATEGIES:
-        raise ValueError(f"unknown clustering strategy {name!r} (known: {', '.join(STRATEGIES)})")
+        raise InputError(f"unknown clustering strategy {name!r} (known: {', '.join(STRATEGIES)})")
     try:
         return STRATEGIES[name](**options)
     except TypeError as exc:
-        raise ValueError(f"clustering strategy {name!r}: {exc}") from exc
+        raise InputError(f"clustering strategy {name!r}: {exc}") from exc

@@ -1,7 +1,11 @@
-"""The errors a user can cause with bad input; the command line reports them without a traceback."""
+"""Bad input a user can fix (a file, a parameter, an option): the command line reports it in one
+line with exit status 1. Anything else is a bug and keeps its traceback (exit status 70)."""
 
-from natproj_core.lanelet import MapError
-from natproj_core.levelx import RecordingError
-from natproj_core.tableio import TableError
 
-USER_ERRORS: tuple[type[Exception], ...] = (MapError, RecordingError, TableError, FileNotFoundError, ValueError)
+class InputError(ValueError):
+    """Bad input; the message names the file, the column or row, or the parameter, and the problem."""
+
+
+USER_ERRORS: tuple[type[Exception], ...] = (InputError, FileNotFoundError)
+EXIT_INPUT = 1
+EXIT_INTERNAL = 70  # EX_SOFTWARE (sysexits.h): an internal error, with its traceback

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from enum import Enum
 
+from natproj_core.errors import InputError
+
 
 class Formulation(str, Enum):
     SCIP = "scip"  # SCIP's branch-and-bound hosting the engine's plugins (natproj_core.scip_host)
@@ -19,4 +21,4 @@ def formulation(name: str | Formulation) -> Formulation:
     try:
         return Formulation(name)
     except ValueError:
-        raise ValueError(f"unknown formulation {name!r} (known: {', '.join(f.value for f in Formulation)})") from None
+        raise InputError(f"unknown formulation {name!r} (known: {', '.join(f.value for f in Formulation)})") from None

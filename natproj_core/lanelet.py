@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 from shapely.geometry import LineString, Point
 
+from natproj_core.errors import InputError
+
 # Lanelet types that a motor vehicle never drives on.
 NON_DRIVABLE_TYPES = frozenset(
     {"sidewalk", "crosswalk", "border", "bicycleLane", "busLane", "restricted", "parking"}
@@ -26,7 +28,7 @@ CROSSWALK_AFTER_JUNCTION = 3.0  # m into the lane leaving a junction, for maps w
 CROSSWALK_GAP = 3.5  # m from a crosswalk to where a car's centre stops
 
 
-class MapError(ValueError):
+class MapError(InputError):
     """A lanelet map that cannot be read; the message names the file and element."""
 
 

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from natproj_core.errors import InputError
+
 TRACK_COLUMNS = (
     "recordingId", "trackId", "frame", "trackLifetime", "xCenter", "yCenter", "heading", "width",
     "length", "xVelocity", "yVelocity", "xAcceleration", "yAcceleration", "lonVelocity",
@@ -45,7 +47,7 @@ VRU_CLASSES = frozenset({"pedestrian", "bicycle"})
 _TRIPLET = re.compile(r"^(\d+)_tracks\.csv$")
 
 
-class RecordingError(ValueError):
+class RecordingError(InputError):
     """A recording that breaks the inD/rounD format."""
 
 

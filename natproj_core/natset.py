@@ -1,7 +1,7 @@
 """The naturalistic behavior set: for each step t < T, a union of convex polygons.
 
 Built from per-step slices by a clustering strategy and convex hulls; stored as the half-space
-table of DESIGN.md section 6 (plus a vertices table) and read back from it.
+table of docs/method.md, "Table contracts" (plus a vertices table) and read back from it.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from natproj_core.clustering import NotClusterable, Strategy
+from natproj_core.errors import InputError
 from natproj_core.hulls import MIN_WIDTH, Hull, convex_hull, from_halfspaces
 
 TRAJ_KEYS = ["dataset", "recording_id", "track_id"]
@@ -66,11 +67,18 @@ class NatSet:
 
     @classmethod
     def from_tables(cls, halfspaces: pd.DataFrame, vertices: pd.DataFrame | None = None) -> "NatSet":
-        """Read a set back; without vertices they are recomputed from the half-spaces."""
-        steps = sorted(halfspaces["step"].unique())
-        if steps != list(range(len(steps))):
-            raise ValueError(f"half-space steps must be 0..T-1 without gaps, got {steps[:5]}...")
-        by_step: list[tuple[Hull, ...]] = []
+        """Read a set back; without vertices they are recomputed from the half-spaces.
+
+        Steps run 0..T-1, or 1..T-1: step 0 is never enforced (x_0 is given), so a set may leave
+        it out. A step missing in between is an error that names it."""
+        steps = [int(t) for t in sorted(halfspaces["step"].unique())]
+        if not steps or steps[0] not in (0, 1):
+            raise InputError(f"half-space steps must start at step 0 or 1, got {steps[:1] or 'no rows'}")
+        missing = sorted(set(range(steps[0], steps[-1] + 1)) - set(steps))
+        if missing:
+            raise InputError(f"half-space steps must run without gaps: step {missing[0]} is missing"
+                             + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
+        by_step: list[tuple[Hull, ...]] = [()] * steps[0]  # step 0 left out: no hulls there
         verts = vertices.groupby(["step", "cluster"]) if vertices is not None else None
         for t, g in halfspaces.sort_values(["step", "cluster", "facet"]).groupby("step"):
             hulls = []

@@ -1,4 +1,4 @@
-"""The projection problem (DESIGN.md section 1), its result, and the fixed-hull-sequence QP.
+"""The projection problem (docs/method.md), its result, and the fixed-hull-sequence QP.
 
     min  sum_t ||x_t - x^a_t||^2 + gamma sum_t ||u_t||^2
     s.t. x_{t+1} = A x_t + B u_t,  x_0 = x^a_0,
@@ -20,6 +20,7 @@ import scipy.sparse as sp
 
 from natproj_core.banded import BandedQP
 from natproj_core.dynamics import DoubleIntegrator
+from natproj_core.errors import InputError
 from natproj_core.hulls import Hull
 from natproj_core.natset import NatSet
 
@@ -45,11 +46,11 @@ class ProjectionProblem:
     def __post_init__(self):
         ref = np.asarray(self.reference, dtype=float)
         if ref.ndim != 2 or ref.shape[1] != 4 or len(ref) < 2:
-            raise ValueError(f"reference must be (Ta + 1, 4) with Ta >= 1, got shape {ref.shape}")
+            raise InputError(f"reference must be (Ta + 1, 4) with Ta >= 1, got shape {ref.shape}")
         if not np.isfinite(ref).all():
-            raise ValueError("reference has non-finite values")
+            raise InputError("reference has non-finite values")
         if self.frame_skip < 1:
-            raise ValueError(f"frame skip must be >= 1, got {self.frame_skip}")
+            raise InputError(f"frame skip must be >= 1, got {self.frame_skip}")
         object.__setattr__(self, "reference", ref)
 
     @property

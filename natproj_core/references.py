@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from natproj_core.errors import InputError
+
 
 def polyline_reference(x0: np.ndarray, waypoints: np.ndarray, speed: float, n_steps: int, dt: float) -> np.ndarray:
     """States x^a_0..x^a_N: from the state x0 along the polyline x0 -> waypoints at constant speed.
@@ -35,7 +37,7 @@ def offset_reference(states: np.ndarray, offset: float) -> np.ndarray:
     # Where the car stands still the heading is the last one it had (or the next, at the start).
     moving = speed > 0.1
     if not moving.any():
-        raise ValueError("the trajectory never moves, so it has no heading to offset against")
+        raise InputError("the trajectory never moves, so it has no heading to offset against")
     idx = np.maximum.accumulate(np.where(moving, np.arange(len(v)), -1))
     idx = np.where(idx < 0, np.argmax(moving), idx)
     heading = v[idx] / speed[idx, None]
@@ -78,7 +80,7 @@ def feasible_start(x0: np.ndarray, step1_sets: list[tuple], dt: float) -> np.nda
         if d < best_d:
             best, best_d = inner, d
     if best is None:
-        raise ValueError("no point at step 1 lies in a hull of every set")
+        raise InputError("no point at step 1 lies in a hull of every set")
     if best_d == 0.0:
         return x0.copy()
     target = nearest_points(best, p1)[0]

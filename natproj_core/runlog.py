@@ -154,8 +154,9 @@ class RunLog:
         self._scene("/map", 0.0, [_entity(f"lane-{i}", 0.0, lines=[_line(p, np.array([160, 160, 160]), 0.15)])
                                   for i, p in enumerate(lanes)])
 
-    def log_tracks(self, tracks, path: str = "world/tracks", topic: str = "/tracks") -> None:
-        """Paths per class (static), and every road user's position per frame as points."""
+    def log_tracks(self, tracks, path: str = "world/tracks", topic: str = "/tracks", every: int | None = None) -> None:
+        """Paths per class (static); with `every`, also each road user's position at every
+        `every`-th frame, by class, on the frame and time timelines."""
         if not self.enabled:
             return
         import rerun as rr
@@ -165,6 +166,10 @@ class RunLog:
             strips = [t[["x", "y"]].to_numpy() for _, t in g.groupby(["recording_id", "track_id"])]
             self.rec.log(f"{path}/{cls}", rr.LineStrips2D(strips, colors=[rgb], radii=0.05), static=True)
             self._scene(topic, 0.0, [_entity(f"{cls}-{i}", 0.0, lines=[_line(s, rgb, 0.1)]) for i, s in enumerate(strips)])
+            if every:
+                now = g[g["frame"] % every == 0].sort_values("frame")
+                self.log_positions(f"{path}/{cls}/now", f"{topic}/{cls}", now["frame"].to_numpy(), now["time"].to_numpy(),
+                                   now[["x", "y"]].to_numpy(), rgb)
 
     def log_regions(self, regions: dict[str, np.ndarray]) -> None:
         if not self.enabled:
@@ -193,6 +198,22 @@ class RunLog:
                     for j, p in enumerate(polygons)]
         entities.append(_entity(f"{method}/points", seconds, spheres=_spheres(points, NOISE, 0.6)))
         self._scene(f"/natset/{method}", seconds, entities)
+
+    def log_positions(self, path: str, topic: str, frames: np.ndarray, seconds: np.ndarray, points: np.ndarray,
+                      rgb, size: float = 0.5) -> None:
+        """Points that move: at each distinct frame, the points of that frame (rows sorted by frame)."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        frames = np.asarray(frames)
+        cut = np.flatnonzero(np.diff(frames)) + 1
+        starts = np.concatenate([[0], cut]) if len(frames) else np.zeros(0, dtype=int)
+        rgb = np.asarray(rgb)
+        for start, chunk in zip(starts, np.split(np.asarray(points, dtype=float), cut) if len(frames) else []):
+            self._at(frames[start], seconds[start])
+            self.rec.log(path, rr.Points2D(chunk, colors=[rgb], radii=size / 2))
+            self._scene(topic, float(seconds[start]), [_entity(path, float(seconds[start]), spheres=_spheres(chunk, rgb, size))])
 
     def log_path(self, name: str, path: np.ndarray, rgb, topic: str) -> None:
         """A whole trajectory as a static line, e.g. a reference or a projection."""

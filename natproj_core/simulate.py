@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 from scipy.ndimage import gaussian_filter1d
 
+from natproj_core.errors import InputError
 from natproj_core.lanelet import LaneletMap, Route
 from natproj_core.levelx import Recording
 
@@ -71,7 +72,7 @@ def simulate(
     seed: int = 0,
 ) -> Recording:
     if dataset not in DATASETS:
-        raise ValueError(f"dataset must be one of {DATASETS}, got {dataset!r}")
+        raise InputError(f"dataset must be one of {DATASETS}, got {dataset!r}")
     rng = np.random.default_rng(seed)
     dt = 1.0 / config.frame_rate
     n_frames = int(round(config.duration * config.frame_rate))

@@ -15,8 +15,10 @@ import pyarrow as pa
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
+from natproj_core.errors import InputError
 
-class TableError(ValueError):
+
+class TableError(InputError):
     """A table that breaks its contract; the message names the file, the column and the problem."""
 
 

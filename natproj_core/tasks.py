@@ -15,6 +15,7 @@ import pandas as pd
 from shapely import contains_xy
 from shapely.geometry import Point, Polygon
 
+from natproj_core.errors import InputError
 from natproj_core.levelx import VEHICLE_CLASSES
 
 
@@ -34,9 +35,9 @@ class Region:
         if "polygon" in spec:
             poly = Polygon(spec["polygon"])
             if not poly.is_valid or poly.area <= 0:
-                raise ValueError(f"region polygon {spec['polygon']} is not a simple polygon with area")
+                raise InputError(f"region polygon {spec['polygon']} is not a simple polygon with area")
             return cls(poly)
-        raise ValueError(f"a region is {{circle: {{center, radius}}}} or {{polygon: [[x, y], ...]}}, got {dict(spec)}")
+        raise InputError(f"a region is {{circle: {{center, radius}}}} or {{polygon: [[x, y], ...]}}, got {dict(spec)}")
 
     def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return contains_xy(self.shape, x, y)

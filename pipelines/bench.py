@@ -17,6 +17,7 @@ import numpy as np
 import schemas
 from natproj_core.benchmark import BenchRow, exponent, run_side_by_side, scip_checks, sequence_qp_floor
 from natproj_core.clustering import KMeans
+from natproj_core.errors import InputError
 from natproj_core.natset import build_natset
 from natproj_core.projection import ProjectionProblem
 from natproj_core.references import feasible_start, offset_reference
@@ -98,7 +99,7 @@ def scaling(params: Params, cells, traj) -> dict:
     cfg, exp = params.project, params.experiments[EXPERIMENT]
     base = next((c for c in cells if c.method == HORIZON_SET and c.reference == "left"), None)
     if base is None:
-        raise ValueError(f"the benchmark's horizon table needs the {HORIZON_SET!r} set of {EXPERIMENT!r} "
+        raise InputError(f"the benchmark's horizon table needs the {HORIZON_SET!r} set of {EXPERIMENT!r} "
                          "(params.yaml natset.methods) and its 'left' reference")
     natset, dyn = base.problem.natset, base.problem.dynamics
     longest = traj.groupby(["recording_id", "track_id"]).size().idxmax()
@@ -197,12 +198,6 @@ def write(result: dict) -> None:
     layout.REPORTS.mkdir(parents=True, exist_ok=True)
     atomic_write_text(layout.BENCH_JSON, json.dumps(_json_ready(result), indent=1) + "\n")
     atomic_write_text(layout.BENCH_MD, markdown(result))
-
-
-def run(params: Params) -> None:
-    result = run_bench(params)
-    write(result)
-    print(markdown(result))
 
 
 def _json_ready(v):

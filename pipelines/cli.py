@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import atexit
 import importlib
+import os
 import sys
+import traceback
 from pathlib import Path
 
+from natproj_core.errors import EXIT_INPUT, EXIT_INTERNAL, USER_ERRORS
 from natproj_core.formulation import DEFAULT_FORMULATION, Formulation
 
-STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report", "bench")
+STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report")
 
 
 def _cmd_simulate(a: argparse.Namespace) -> None:
@@ -17,8 +21,8 @@ def _cmd_simulate(a: argparse.Namespace) -> None:
     from pipelines.simulate import simulate_one
 
     sim = SimRecording(a.dataset, a.recording_id, a.location_id, str(a.map), a.duration, a.seed, a.arrivals_per_minute)
-    n = simulate_one(sim, a.out)
-    print(f"wrote recording {a.recording_id:02d} ({n} tracks) to {a.out}")
+    rec = simulate_one(sim, a.out)
+    print(f"wrote recording {a.recording_id:02d} ({len(rec.tracks_meta)} tracks) to {a.out}")
 
 
 def _cmd_ingest(a: argparse.Namespace) -> None:
@@ -148,15 +152,38 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from natproj_core.errors import USER_ERRORS
-
     args = parser().parse_args(argv)
     try:
         return args.func(args) or 0
     except USER_ERRORS as exc:
         print(f"natproj {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_INPUT
+    except Exception:  # a bug, not bad input: its traceback, and an exit status of its own
+        traceback.print_exc()
+        print(f"natproj {args.command}: internal error (the traceback above); please report it", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def run() -> None:
+    """The `natproj` console script: `main`, then an exit that skips the interpreter's teardown.
+
+    Native threads of pyarrow (and of other libraries) can still be alive while CPython tears
+    its modules down, and the race ends the process with SIGABRT ("terminate called without an
+    active exception") after all its work is done (apache/arrow#34314). So the exit handlers run
+    and the streams are flushed here, explicitly, and the process then ends at once with main's
+    status: a clean exit whatever those threads are doing, and a failure still reads as one."""
+    try:
+        code = main()
+    except SystemExit as exc:  # argparse's usage errors, --help
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    atexit._run_exitfuncs()  # what the teardown would run: solver processes, log writers, ...
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing left to say
+            pass
+    os._exit(code)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -8,12 +8,13 @@ from typing import Any, Mapping
 
 import yaml
 
+from natproj_core.errors import InputError
 from natproj_core.formulation import DEFAULT_FORMULATION, formulation
 from natproj_core.tasks import Region, TaskFilter
 
 
-class ParamsError(ValueError):
-    pass
+class ParamsError(InputError):
+    """params.yaml breaks its contract; the message names the file and the key."""
 
 
 def _build(cls, spec: Mapping[str, Any], where: str):
@@ -25,7 +26,7 @@ def _build(cls, spec: Mapping[str, Any], where: str):
         raise ParamsError(f"{where}: unknown key(s) {', '.join(sorted(unknown))} (allowed: {', '.join(sorted(names))})")
     try:
         return cls(**spec)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, InputError) as exc:
         raise ParamsError(f"{where}: {exc}") from exc
 
 
@@ -64,7 +65,7 @@ class ProjectConfig:
     steps: int = 150
 
     def __post_init__(self):
-        formulation(self.formulation)  # a ValueError naming the known ones
+        formulation(self.formulation)  # an InputError naming the known ones
 
 
 @dataclass(frozen=True)

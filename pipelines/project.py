@@ -12,6 +12,7 @@ import pandas as pd
 
 import schemas
 from natproj_core.dynamics import DoubleIntegrator
+from natproj_core.errors import InputError
 from natproj_core.executor import make_executor
 from natproj_core.grid import Cell, distance_to_data, solve_cell, trajectory_table
 from natproj_core.natset import NatSet
@@ -43,7 +44,7 @@ def read_set(path: Path) -> NatSet:
     table = conform(df, schemas.HALFSPACE_SET, str(path)).to_pandas()
     try:
         return NatSet.from_tables(table)
-    except ValueError as exc:
+    except InputError as exc:
         raise TableError(f"{path}: {exc}") from exc
 
 
@@ -76,7 +77,7 @@ def make_reference(spec: ReferenceSpec, x0: np.ndarray, steps: int, dt: float) -
     if spec.kind == "polyline":
         speed = spec.speed if spec.speed is not None else float(np.hypot(x0[1], x0[3]))
         return polyline_reference(x0, np.array(spec.waypoints), speed, steps, dt)
-    raise ValueError(f"unknown reference kind {spec.kind!r} (straight or polyline)")
+    raise InputError(f"unknown reference kind {spec.kind!r} (straight or polyline)")
 
 
 def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, traj: pd.DataFrame) -> list[Cell]:

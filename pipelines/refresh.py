@@ -10,6 +10,7 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from natproj_core.errors import InputError
 from natproj_core.refresh import commit, plan, refresh_lock, roll_forward, validate
 from pipelines import layout
 from pipelines.config import Params
@@ -26,7 +27,7 @@ def _repro() -> tuple[bool, list[str], str]:
 def refresh(params: Params, source: Path, prune: bool = False, repro: bool = True) -> int:
     raw = params.raw_dir
     if raw.resolve() == layout.RAW.resolve():
-        raise ValueError(f"ingest.raw_dir is {raw}, the simulated default data that the simulate stage owns; "
+        raise InputError(f"ingest.raw_dir is {raw}, the simulated default data that the simulate stage owns; "
                          "point it at a folder of your own (for example raw/) before refreshing into it")
     if not source.is_dir():
         raise FileNotFoundError(f"{source}: the refresh source is not a folder")

@@ -9,6 +9,9 @@ from natproj_core.tableio import read_table, write_table
 from natproj_core.tasks import slices
 from pipelines import layout
 from pipelines.config import Params
+from pipelines.logs import lane_lines, stage_log
+
+HULL_STATES = (40, 120, 220)  # colour of the hull states in the viewer
 
 
 def run(params: Params) -> None:
@@ -17,3 +20,12 @@ def run(params: Params) -> None:
     table = pd.concat(out, ignore_index=True)
     write_table(table, layout.SLICES, schemas.SLICES, ["experiment"])
     print(f"slice: {len(table)} hull states over {table['experiment'].nunique()} experiments")
+    dt = params.project.dt
+    for exp in params.experiments.values():
+        sl = table[table["experiment"] == exp.name].sort_values("step")
+        with stage_log(params, "slice", exp.name, experiment=exp.name, hull_states=len(sl)) as log:
+            log.log_map(lane_lines(exp.map))
+            steps = sl["step"].to_numpy()
+            log.log_positions("world/slices", "/slices", steps, steps * dt, sl[["x", "y"]].to_numpy(), HULL_STATES)
+            count = sl.groupby("step").size()
+            log.log_series("metrics/hull_states", count.index, count.index * dt, count.to_numpy(), topic="/metrics")

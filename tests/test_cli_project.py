@@ -75,3 +75,44 @@ def test_infeasible_exits_non_zero_with_the_reason(files, capsys):
     summary = json.loads(capsys.readouterr().out.strip())
     assert summary["status"] == "infeasible" and "step 1" in summary["message"]
     assert not (tmp_path / "out.parquet").exists()
+
+
+def test_a_set_without_step_0_solves(files, capsys):
+    """Step 0 is never enforced (x_0 is given), so a set that starts at step 1 is complete."""
+    tmp_path, p = files
+    hs = pd.read_parquet(tmp_path / "h.parquet")
+    hs[hs["step"] != 0].to_parquet(tmp_path / "h.parquet")
+    assert _run(tmp_path) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["status"] == "optimal" and summary["formulation"] == "scip"
+    whole = main(["project", "--halfspaces", str(tmp_path / "h.parquet"), "--reference", str(tmp_path / "r.parquet"),
+                  "--out", str(tmp_path / "engine.parquet"), "--dt", "0.1", "--formulation", "engine"])
+    assert whole == 0
+    engine = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert abs(engine["objective"] - summary["objective"]) <= 1e-4 * summary["objective"]
+
+
+def test_a_set_with_a_missing_step_names_it(files, capsys):
+    tmp_path, _ = files
+    hs = pd.read_parquet(tmp_path / "h.parquet")
+    hs[hs["step"] != 4].to_parquet(tmp_path / "h.parquet")
+    assert _run(tmp_path) == 1
+    err = capsys.readouterr().err
+    assert "h.parquet" in err and "step 4 is missing" in err
+    assert not (tmp_path / "out.parquet").exists()
+
+
+def test_an_internal_error_keeps_its_traceback_and_its_own_exit_status(files, capsys, monkeypatch):
+    """A bug (here a ValueError deep in the solver) is not bad input: traceback, exit status 70."""
+    import natproj_core.solve
+
+    def broken(*args, **kwargs):
+        raise ValueError("an injected bug")
+
+    monkeypatch.setattr(natproj_core.solve, "project", broken)
+    tmp_path, _ = files
+    status = _run(tmp_path)
+    err = capsys.readouterr().err
+    assert status == 70
+    assert "Traceback (most recent call last)" in err and "ValueError: an injected bug" in err
+    assert "internal error" in err

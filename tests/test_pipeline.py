@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 
 import numpy as np
+import pytest
 import yaml
 
 import schemas
@@ -99,10 +101,35 @@ def test_repro_after_a_run_does_nothing(project):
     assert "Running stage" not in log and "up to date" in log
 
 
-def test_a_frame_skip_change_reruns_only_project_and_report(project):
-    params = yaml.safe_load((project / "params.yaml").read_text())
+def test_status_after_a_run_is_clean(project):
+    assert "Data and pipelines are up to date." in _dvc(project, "status")
+
+
+@pytest.fixture
+def scratch(project, tmp_path):
+    """A copy of the finished pipeline to change things in (the session's `project` stays as it is)."""
+    work = tmp_path / "scratch"
+    shutil.copytree(project, work, symlinks=True, ignore=shutil.ignore_patterns("cache", "tmp"))
+    return work
+
+
+def test_a_frame_skip_change_reruns_only_project_and_report(scratch):
+    params = yaml.safe_load((scratch / "params.yaml").read_text())
     params["project"]["grid"]["roundabout"]["frame_skips"] = [8]
-    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    log = _dvc(project, "repro")
+    (scratch / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    log = _dvc(scratch, "repro")
     ran = set(re.findall(r"Running stage '([\w@.-]+)'", log))
     assert ran == {"project", "report"}, log
+
+
+@pytest.mark.parametrize("module,stages", [
+    ("pipelines/project.py", {"project"}),
+    ("natproj_core/solve.py", {"project"}),
+    ("schemas/tables.py", {"ingest", "select", "slice", "natset", "project", "report"}),
+])
+def test_a_code_change_shows_in_status(scratch, module, stages):
+    with open(scratch / module, "a") as fh:
+        fh.write("# an edit\n")
+    status = _dvc(scratch, "status")
+    changed = set(re.findall(r"^(\w+):\s*$", status, flags=re.M))
+    assert changed == stages, status

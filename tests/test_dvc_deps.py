@@ -1,0 +1,102 @@
+"""dvc.yaml lists, for every stage, all project code the stage runs (so that DVC re-runs it when
+that code changes): its pipelines module and every project module that one imports, transitively."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("natproj_core", "pipelines", "schemas")
+ENTRY = "pipelines/cli.py"  # `natproj stage NAME` runs through the command line module
+
+
+def _module_file(name: str) -> Path | None:
+    if name.split(".")[0] not in PACKAGES:
+        return None
+    path = ROOT.joinpath(*name.split("."))
+    if path.with_suffix(".py").exists():
+        return path.with_suffix(".py")
+    if (path / "__init__.py").exists():
+        return path / "__init__.py"
+    return None
+
+
+def _imports(path: Path, top_level_only: bool = False) -> set[Path]:
+    tree = ast.parse(path.read_text())
+    nodes = tree.body if top_level_only else ast.walk(tree)
+    found = set()
+    for node in nodes:
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        for name in names:
+            for k in range(1, len(name.split(".")) + 1):  # a package's __init__ runs too
+                f = _module_file(".".join(name.split(".")[:k]))
+                if f is not None:
+                    found.add(f)
+    return found
+
+
+def stage_code(stage: str) -> set[str]:
+    """Every project file `natproj stage <stage>` imports, transitively (as repository paths)."""
+    todo = {ROOT / "pipelines" / f"{stage}.py", ROOT / "pipelines" / "config.py"} | _imports(ROOT / ENTRY, top_level_only=True)
+    seen: set[Path] = set()
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        todo |= _imports(f) - seen
+    return {str(f.relative_to(ROOT)) for f in seen | {ROOT / ENTRY}}
+
+
+def _covered(path: str, deps: list[str]) -> bool:
+    return any(path == d or path.startswith(d.rstrip("/") + "/") for d in deps)
+
+
+def test_every_stage_depends_on_all_the_code_it_runs():
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    missing = {}
+    for name, stage in stages.items():
+        assert stage["cmd"] == f"natproj stage {name}", name
+        deps = [d for d in stage.get("deps", []) if isinstance(d, str)]
+        lacking = sorted(p for p in stage_code(name) if not _covered(p, deps))
+        if lacking:
+            missing[name] = lacking
+    assert not missing, f"dvc.yaml misses code dependencies: {missing}"
+
+
+def test_the_check_sees_an_import_inside_a_function():
+    """The project stage imports the solvers inside its functions; they must still count."""
+    code = stage_code("project")
+    assert {"natproj_core/solve.py", "natproj_core/scip_host.py", "schemas/tables.py", "pipelines/project.py"} <= code
+
+
+def rewrite(path: Path = ROOT / "dvc.yaml") -> None:
+    """Replace each stage's code dependencies in dvc.yaml by the current ones, keeping its data
+    dependencies and everything else as written (`python -m tests.test_dvc_deps`)."""
+    lines, out, stage, i = path.read_text().split("\n"), [], None, 0
+    while i < len(lines):
+        line = lines[i]
+        if line.startswith("  ") and not line.startswith("   ") and line.endswith(":"):
+            stage = line.strip()[:-1]
+        out.append(line)
+        i += 1
+        if line == "    deps:" and stage:
+            data = []
+            while i < len(lines) and lines[i].startswith("      - "):
+                dep = lines[i][len("      - "):]
+                if dep.split("/")[0] not in PACKAGES:
+                    data.append(dep)
+                i += 1
+            out += [f"      - {d}" for d in data + sorted(stage_code(stage))]
+    path.write_text("\n".join(out))
+
+
+if __name__ == "__main__":
+    rewrite()
