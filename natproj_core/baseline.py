@@ -11,7 +11,7 @@ import warnings
 
 import numpy as np
 
-from natproj_core.projection import ProjectionProblem, ProjectionResult, chosen_hulls, relative_gap
+from natproj_core.projection import GAP_FLOOR, ProjectionProblem, ProjectionResult, chosen_hulls, relative_gap
 
 BIG_M = 1000.0  # the paper's single constant S
 
@@ -38,7 +38,8 @@ def solve_paper(problem: ProjectionProblem, time_limit: float = 60.0, gap: float
         cons.append(cp.sum(s) == 1)
     objective = cp.sum_squares(x - ref) + problem.gamma * cp.sum_squares(u)
     prob = cp.Problem(cp.Minimize(objective), cons)
-    params = {"limits/time": float(time_limit), "limits/gap": float(gap), "parallel/maxnthreads": 1}
+    params = {"limits/time": float(time_limit), "limits/gap": float(gap), "limits/absgap": float(gap) * GAP_FLOOR,
+              "parallel/maxnthreads": 1}
     try:
         with warnings.catch_warnings():  # "may be inaccurate" at a time limit: the status says so
             warnings.simplefilter("ignore", UserWarning)

@@ -68,7 +68,8 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import ConvexHull
 
 from natproj_core.hulls import Hull, from_vertices
-from natproj_core.projection import FEASIBILITY_TOL, ProjectionProblem, ProjectionResult, QPSolution, relative_gap
+from natproj_core.projection import (FEASIBILITY_TOL, ProjectionProblem, ProjectionResult, QPSolution, gap_scale,
+                                     relative_gap)
 
 
 def union_hull(hulls: tuple[Hull, ...]) -> Hull:
@@ -308,7 +309,7 @@ class HullSearch:
 
     def cutoff(self) -> float:
         best = self.best_obj
-        return best - self.gap * abs(best) if np.isfinite(best) else float("inf")
+        return best - self.gap * gap_scale(best) if np.isfinite(best) else float("inf")
 
     def sequence(self, choice: np.ndarray) -> dict[int, int]:
         """Flat hull indices, one per enforced step, as {step: hull of that step}."""

@@ -8,4 +8,5 @@ class InputError(ValueError):
 
 USER_ERRORS: tuple[type[Exception], ...] = (InputError, FileNotFoundError)
 EXIT_INPUT = 1
+EXIT_NO_TRAJECTORY = 3  # `natproj project`: infeasible, a solver error, or nothing found in time
 EXIT_INTERNAL = 70  # EX_SOFTWARE (sysexits.h): an internal error, with its traceback

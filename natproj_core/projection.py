@@ -26,6 +26,7 @@ from natproj_core.natset import NatSet
 
 STATUSES = ("optimal", "time_limit", "infeasible", "error")
 FEASIBILITY_TOL = 1e-7  # m; a position this close to a hull counts as inside
+GAP_FLOOR = 1.0  # cost units (m^2); below this objective the gap is measured absolutely
 WARM_FLOOR = 0.1  # least slack, and least slack x multiplier, of a warm start (measured: fewer iterations than 1e-2 or 1)
 
 _SETTINGS = clarabel.DefaultSettings()
@@ -94,7 +95,7 @@ class ProjectionResult:
     status: str  # one of STATUSES
     objective: float  # recomputed from states and controls; nan without a trajectory
     lower_bound: float
-    gap: float  # (objective - lower_bound) / max(|objective|, 1e-9)
+    gap: float  # (objective - lower_bound) / max(|objective|, GAP_FLOOR)
     solve_seconds: float
     nodes: int
     states: np.ndarray | None  # (Ta + 1, 4)
@@ -116,10 +117,16 @@ class ProjectionResult:
         }
 
 
+def gap_scale(objective: float) -> float:
+    """What a relative gap is relative to: |objective|, but at least GAP_FLOOR, so that near a
+    zero cost the gap is absolute (in cost units) instead of dividing by almost nothing."""
+    return max(abs(objective), GAP_FLOOR)
+
+
 def relative_gap(objective: float, bound: float) -> float:
     if not np.isfinite(objective):
         return float("inf")
-    return max(objective - bound, 0.0) / max(abs(objective), 1e-9)
+    return max(objective - bound, 0.0) / gap_scale(objective)
 
 
 def chosen_hulls(problem: ProjectionProblem, x: np.ndarray) -> dict[int, int]:
@@ -144,6 +151,16 @@ class QPSolution:
     # Positions (N + 1, 2) of the Lagrangian's minimiser at the multipliers behind `bound`: the
     # centre of the bound's exact quadratic growth (the optimum itself, up to the tolerance).
     center: np.ndarray | None = None
+
+
+def _upper_band(P: sp.spmatrix, u: int) -> np.ndarray:
+    """LAPACK's upper banded storage of a symmetric matrix: ab[u + i - j, j] = P[i, j], i <= j."""
+    n = P.shape[0]
+    ab = np.zeros((u + 1, n))
+    for k in range(u + 1):
+        d = P.diagonal(k)  # empty when k >= n: a short horizon
+        ab[u - k, n - len(d):] = d
+    return ab
 
 
 class SequenceQP:
@@ -182,7 +199,7 @@ class SequenceQP:
         ru = Eu @ a
         self.q = 2.0 * (Ep[:, free].T @ rp + Ev[:, free].T @ rv + g * Eu[:, free].T @ ru).ravel()
         self.const = float((rp**2).sum() + (rv**2).sum() + g * (ru**2).sum())
-        self._banded = BandedQP(np.vstack([np.pad(self.P.diagonal(k), (k, 0)) for k in range(4, -1, -1)]), self.q)
+        self._banded = BandedQP(_upper_band(self.P, 4), self.q)
         self._box = None
         if problem.u_max is not None:
             # |u| <= u_max on each component: u = Eu_free w + Eu a, per coordinate.

@@ -49,7 +49,7 @@ from pyscipopt import SCIP_HEURTIMING, SCIP_PARAMSETTING, SCIP_PROPTIMING, SCIP_
 from pyscipopt.scip import Relax
 
 from natproj_core.engine import HullSearch, NodeEval, NodeKind, _Parent
-from natproj_core.projection import ProjectionProblem, ProjectionResult, QPSolution, relative_gap
+from natproj_core.projection import GAP_FLOOR, ProjectionProblem, ProjectionResult, QPSolution, relative_gap
 
 FORMULATION = "scip"
 # SCIP's settings, chosen by measurement (docs/engine.md): the plugins do the work SCIP's LP,
@@ -425,6 +425,7 @@ def solve_scip(problem: ProjectionProblem, time_limit: float = 60.0, gap: float 
         model.setParam(name, value)
     model.setParam("limits/time", max(float(time_limit) - (time.perf_counter() - start), 0.01))
     model.setParam("limits/gap", float(gap))
+    model.setParam("limits/absgap", float(gap) * GAP_FLOOR)  # the gap's floor near a zero cost
     host.heuristic = SequenceHeuristic(host)
     model.includeRelax(HullRelaxator(host), Plugin.RELAXATOR.value, "node bound: banded QP and free bounds",
                        priority=10000, freq=1)

@@ -47,8 +47,20 @@ def project(
         isolate = form in ISOLATED
     solver = SOLVERS[form]
     if not isolate:
-        return solver(problem, time_limit=time_limit, gap=gap)
-    return run_isolated(solver, problem, time_limit, gap, form.value)
+        result = solver(problem, time_limit=time_limit, gap=gap)
+    else:
+        result = run_isolated(solver, problem, time_limit, gap, form.value)
+    return _certified(result, gap)
+
+
+def _certified(result: ProjectionResult, gap: float) -> ProjectionResult:
+    """`optimal` means the certified gap is within the one asked for: a solver that says optimal
+    while the bound it hands back certifies less is reported as an error, not as a result."""
+    if result.status == "optimal" and not result.gap <= gap * (1 + 1e-6) + 1e-12:
+        result.message = (f"the solver reported optimal, but its bound certifies a gap of {result.gap:.3g} "
+                          f"(asked for {gap:g}); {result.message}").rstrip("; ")
+        result.status = "error"
+    return result
 
 
 class SolverProcess:

@@ -75,6 +75,29 @@ def write_table(df: pd.DataFrame, path: str | Path, schema: pa.Schema, partition
             pq.write_table(table, tmp)
 
 
+def check_output(out: str | Path, schema: pa.Schema, inputs: tuple[str | Path, ...] = (), force: bool = False) -> None:
+    """Refuse an output path that would destroy something: an input (or a folder holding one, or
+    one inside it), or an existing file or folder that is not a previous table of this schema
+    (a user's folder, the working directory). `force` allows the latter, never the former."""
+    out = Path(out).resolve()
+    for given in inputs:
+        inp = Path(given).resolve()
+        if out == inp or out in inp.parents or inp in out.parents:
+            raise TableError(f"{given}: the output {out} would overwrite this input")
+    if not out.exists() or force:
+        return
+    try:
+        if out.is_dir():
+            names = set(ds.dataset(out, format="parquet", partitioning="hive").schema.names)
+        else:
+            names = set(pq.read_schema(out).names)
+    except (pa.ArrowInvalid, OSError, ValueError):
+        names = set()
+    if not {f.name for f in schema} <= names:
+        raise TableError(f"{out}: exists and is not a previous {schema.metadata[b'name'].decode()} table; "
+                         "choose another output path, or pass --force to replace it")
+
+
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary sibling of `path`; on success it replaces `path` (file or folder)."""

@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import atexit
 import importlib
+import math
 import os
 import sys
 import traceback
 from pathlib import Path
 
-from natproj_core.errors import EXIT_INPUT, EXIT_INTERNAL, USER_ERRORS
+from natproj_core.errors import EXIT_INPUT, EXIT_INTERNAL, EXIT_NO_TRAJECTORY, USER_ERRORS
 from natproj_core.formulation import DEFAULT_FORMULATION, Formulation
 
 STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report")
@@ -28,7 +29,7 @@ def _cmd_simulate(a: argparse.Namespace) -> None:
 def _cmd_ingest(a: argparse.Namespace) -> None:
     from pipelines.ingest import ingest_to
 
-    n = ingest_to(a.raw, a.out, a.dataset)
+    n = ingest_to(a.raw, a.out, a.dataset, force=a.force)
     print(f"ingested {n} rows from {a.raw} into {a.out}")
 
 
@@ -38,9 +39,9 @@ def _cmd_project(a: argparse.Namespace) -> int:
     from pipelines.project import project_file
 
     summary = project_file(a.halfspaces, a.reference, a.out, frame_skip=a.frame_skip, gamma=a.gamma, dt=a.dt,
-                           mass=a.mass, time_limit=a.time_limit, gap=a.gap, formulation=a.formulation)
+                           mass=a.mass, time_limit=a.time_limit, gap=a.gap, formulation=a.formulation, force=a.force)
     print(json.dumps(summary))
-    return 3 if summary["status"] in ("infeasible", "error") else 0
+    return EXIT_NO_TRAJECTORY if summary["objective"] is None else 0
 
 
 def _cmd_view(a: argparse.Namespace) -> int:
@@ -89,6 +90,45 @@ def _cmd_stage(a: argparse.Namespace) -> None:
     importlib.import_module(f"pipelines.{a.name}").run(params)
 
 
+class Number:
+    """An argparse type: a finite number within bounds; argparse names the option on failure."""
+
+    def __init__(self, kind: type = float, low: float | None = None, high: float | None = None,
+                 low_open: bool = False, high_open: bool = False):
+        self.kind, self.low, self.high, self.low_open, self.high_open = kind, low, high, low_open, high_open
+        self.__name__ = self._wanted()  # argparse prints it in "invalid <name> value"
+
+    def _wanted(self) -> str:
+        what = "an integer" if self.kind is int else "a finite number"
+        if self.low is not None and self.high is not None:
+            return (f"{what} in {'(' if self.low_open else '['}{self.low:g}, {self.high:g}"
+                    f"{')' if self.high_open else ']'}")
+        if self.low is not None:
+            return f"{what} {'>' if self.low_open else '>='} {self.low:g}"
+        if self.high is not None:
+            return f"{what} {'<' if self.high_open else '<='} {self.high:g}"
+        return what
+
+    def __call__(self, text: str):
+        try:
+            value = self.kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {self._wanted()}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text!r} is not {self._wanted()}")
+        too_low = self.low is not None and (value <= self.low if self.low_open else value < self.low)
+        too_high = self.high is not None and (value >= self.high if self.high_open else value > self.high)
+        if too_low or too_high:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {self._wanted()}")
+        return value
+
+
+POSITIVE = Number(float, 0.0, low_open=True)
+NON_NEGATIVE = Number(float, 0.0)
+COUNT = Number(int, 1)
+GAP = Number(float, 0.0, 1.0, high_open=True)
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="natproj", description="Naturalistic projection of planned trajectories.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -99,14 +139,15 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--recording-id", type=int, required=True)
     s.add_argument("--dataset", choices=("inD", "rounD"), default="inD")
     s.add_argument("--location-id", type=int, default=0)
-    s.add_argument("--duration", type=float, default=600.0, help="seconds (default 600)")
+    s.add_argument("--duration", type=POSITIVE, default=600.0, help="seconds (default 600)")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--arrivals-per-minute", type=float, default=6.0, help="vehicles per entry lane")
+    s.add_argument("--arrivals-per-minute", type=POSITIVE, default=6.0, help="vehicles per entry lane")
     s.set_defaults(func=_cmd_simulate)
 
     s = sub.add_parser("ingest", help="validate raw inD/rounD recordings into a tracks table")
     s.add_argument("--raw", type=Path, required=True, help="folder of NN_*.csv triplets (or inD/, rounD/ below it)")
     s.add_argument("--out", type=Path, required=True, help="output Parquet folder")
+    s.add_argument("--force", action="store_true", help="replace --out even if it is not a previous tracks table")
     s.add_argument("--dataset", choices=("inD", "rounD"), default=None, help="default: from folder names")
     s.set_defaults(func=_cmd_ingest)
 
@@ -114,12 +155,13 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--halfspaces", type=Path, required=True, help="one set's half-space table (Parquet)")
     s.add_argument("--reference", type=Path, required=True, help="Parquet with step, x, vx, y, vy (step 0..Ta)")
     s.add_argument("--out", type=Path, required=True, help="projected trajectory (Parquet)")
-    s.add_argument("--frame-skip", type=int, default=1, help="enforce the set every N steps (default 1)")
-    s.add_argument("--gamma", type=float, default=0.1, help="control effort weight (default 0.1)")
-    s.add_argument("--dt", type=float, default=0.08, help="time step, s (default 0.08)")
-    s.add_argument("--mass", type=float, default=1.0, help="vehicle mass (default 1)")
-    s.add_argument("--time-limit", type=float, default=60.0, help="seconds (default 60)")
-    s.add_argument("--gap", type=float, default=1e-4, help="relative optimality gap (default 1e-4)")
+    s.add_argument("--force", action="store_true", help="replace --out even if it is not a previous projection")
+    s.add_argument("--frame-skip", type=COUNT, default=1, help="enforce the set every N steps (default 1)")
+    s.add_argument("--gamma", type=NON_NEGATIVE, default=0.1, help="control effort weight (default 0.1)")
+    s.add_argument("--dt", type=POSITIVE, default=0.08, help="time step, s (default 0.08)")
+    s.add_argument("--mass", type=POSITIVE, default=1.0, help="vehicle mass (default 1)")
+    s.add_argument("--time-limit", type=POSITIVE, default=60.0, help="seconds (default 60)")
+    s.add_argument("--gap", type=GAP, default=1e-4, help="relative optimality gap, in [0, 1) (default 1e-4)")
     s.add_argument("--formulation", choices=[f.value for f in Formulation], default=DEFAULT_FORMULATION.value,
                    help=f"scip: SCIP's tree hosting the engine; engine: the engine's own search; paper: CVXPY + SCIP, "
                         f"big-M 1000 (default {DEFAULT_FORMULATION.value})")
@@ -137,8 +179,8 @@ def parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_refresh)
 
     s = sub.add_parser("bench", help="the roundabout runtime table: engine, scip and the paper formulation")
-    s.add_argument("--baseline-time-limit", type=float, default=60.0, help="seconds per paper solve (default 60)")
-    s.add_argument("--frame-skips", type=int, nargs="*", help="only these frame skips (default: the grid's)")
+    s.add_argument("--baseline-time-limit", type=POSITIVE, default=60.0, help="seconds per paper solve (default 60)")
+    s.add_argument("--frame-skips", type=COUNT, nargs="*", help="only these frame skips (default: the grid's)")
     s.add_argument("--no-baseline", action="store_true", help="engine and scip only, no paper formulation")
     s.add_argument("--no-scaling", action="store_true", help="skip the horizon / cluster scaling table")
     s.add_argument("--params", type=Path, default=Path("params.yaml"))

@@ -7,13 +7,14 @@ from pathlib import Path
 import schemas
 from natproj_core.ingest import ingest
 from natproj_core.refresh import checkpoint
-from natproj_core.tableio import read_table, write_table
+from natproj_core.tableio import check_output, read_table, write_table
 from pipelines import layout
 from pipelines.config import Params
 from pipelines.logs import lane_lines, stage_log
 
 
-def ingest_to(raw: Path, out: Path, dataset: str | None = None) -> int:
+def ingest_to(raw: Path, out: Path, dataset: str | None = None, force: bool = False) -> int:
+    check_output(out, schemas.TRACKS, inputs=(raw,), force=force)
     tracks = ingest(raw, dataset)  # validates everything before anything is written
     checkpoint("ingest-write")
     write_table(tracks, out, schemas.TRACKS, partition_cols=["dataset", "recording_id"])

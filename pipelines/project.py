@@ -18,7 +18,7 @@ from natproj_core.grid import Cell, distance_to_data, solve_cell, trajectory_tab
 from natproj_core.natset import NatSet
 from natproj_core.projection import ProjectionProblem
 from natproj_core.references import feasible_start, polyline_reference, straight_reference
-from natproj_core.tableio import TableError, atomic_write_text, conform, read_table, write_table
+from natproj_core.tableio import TableError, atomic_write_text, check_output, conform, read_table, write_table
 from pipelines import layout
 from pipelines.config import Experiment, Params, ReferenceSpec
 from pipelines.logs import lane_lines, stage_log
@@ -57,14 +57,22 @@ def read_reference(path: Path) -> np.ndarray:
 
 
 def project_file(halfspaces: Path, reference: Path, out: Path, *, frame_skip: int, gamma: float, dt: float,
-                 mass: float, time_limit: float, gap: float, formulation: str) -> dict:
+                 mass: float, time_limit: float, gap: float, formulation: str, force: bool = False) -> dict:
+    """Project one reference file into one set file. Afterwards `out` holds this run's trajectory,
+    or does not exist (no trajectory found): never a file of an earlier run."""
     from natproj_core.solve import project
 
-    problem = ProjectionProblem(read_reference(reference), read_set(halfspaces), frame_skip=frame_skip,
-                                gamma=gamma, dynamics=DoubleIntegrator(dt, mass))
+    check_output(out, schemas.PROJECTION, inputs=(halfspaces, reference), force=force)
+    natset, ref = read_set(halfspaces), read_reference(reference)
+    problem = ProjectionProblem(ref, natset, frame_skip=frame_skip, gamma=gamma, dynamics=DoubleIntegrator(dt, mass))
+    if not problem.enforced:
+        raise InputError(f"{halfspaces}: frame skip {frame_skip} enforces no step (the set has steps up to "
+                         f"{natset.horizon - 1}, the reference {problem.n_steps}): nothing to project into")
     result = project(problem, formulation, time_limit, gap)
     if result.states is not None:
         write_table(trajectory_table(problem, result), out, schemas.PROJECTION)
+    elif Path(out).is_file():
+        Path(out).unlink()
     return {**result.summary(), **result.stats}
 
 

@@ -116,3 +116,74 @@ def test_an_internal_error_keeps_its_traceback_and_its_own_exit_status(files, ca
     assert status == 70
     assert "Traceback (most recent call last)" in err and "ValueError: an injected bug" in err
     assert "internal error" in err
+
+
+@pytest.mark.parametrize("option,value", [
+    ("--dt", "0"), ("--dt", "-0.08"), ("--dt", "inf"), ("--dt", "nan"), ("--gap", "nan"), ("--gap", "2"),
+    ("--gap", "-1"), ("--gamma", "-1"), ("--gamma", "nan"), ("--mass", "0"), ("--mass", "-1"),
+    ("--time-limit", "nan"), ("--time-limit", "0"), ("--frame-skip", "0"), ("--frame-skip", "1.5"), ("--dt", "fast"),
+])
+def test_an_option_out_of_its_range_is_refused_by_name(files, capsys, option, value):
+    tmp_path, _ = files
+    with pytest.raises(SystemExit) as exc:
+        _run(tmp_path, option, value)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {option}: '{value}' is not" in err
+    assert not (tmp_path / "out.parquet").exists()
+
+
+def test_a_frame_skip_past_the_set_enforces_nothing_and_says_so(files, capsys):
+    tmp_path, _ = files
+    assert _run(tmp_path, "--frame-skip", "1000") == 1
+    assert "frame skip 1000 enforces no step" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("what", ["folder", "other_parquet", "input"])
+def test_out_never_destroys_what_is_there(files, capsys, what):
+    tmp_path, _ = files
+    if what == "folder":
+        out = tmp_path / "mine"
+        out.mkdir()
+        (out / "notes.txt").write_text("keep me")
+    elif what == "other_parquet":
+        out = tmp_path / "other.parquet"
+        pd.DataFrame({"a": [1, 2]}).to_parquet(out)
+    else:
+        out = tmp_path / "r.parquet"
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    status = main(["project", "--halfspaces", str(tmp_path / "h.parquet"), "--reference", str(tmp_path / "r.parquet"),
+                   "--out", str(out), "--dt", "0.1"])
+    assert status == 1
+    err = capsys.readouterr().err
+    assert ("would overwrite this input" if what == "input" else "--force") in err
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+    if what != "input":  # --force replaces what is not an input
+        assert _run_to(tmp_path, out, "--force") == 0 and pd.read_parquet(out)["step"].iloc[-1] == 8
+
+
+def _run_to(tmp_path, out, *extra):
+    return main(["project", "--halfspaces", str(tmp_path / "h.parquet"), "--reference", str(tmp_path / "r.parquet"),
+                 "--out", str(out), "--dt", "0.1", *extra])
+
+
+def test_no_trajectory_leaves_no_stale_file(files, capsys):
+    """A previous OUT never sits beside the JSON line of a run that found nothing."""
+    tmp_path, _ = files
+    assert _run(tmp_path) == 0  # a first, good projection
+    assert (tmp_path / "out.parquet").exists()
+    capsys.readouterr()
+    ref = pd.read_parquet(tmp_path / "r.parquet")
+    ref.loc[ref["step"] == 0, "vy"] = 40.0  # now infeasible
+    ref.to_parquet(tmp_path / "r.parquet")
+    assert _run(tmp_path) == 3
+    assert json.loads(capsys.readouterr().out.strip())["status"] == "infeasible"
+    assert not (tmp_path / "out.parquet").exists()
+
+
+def test_ingest_out_is_never_the_raw_folder(recording_dir, capsys):
+    before = sorted(p.name for p in recording_dir.iterdir())
+    for out in (recording_dir, recording_dir / "tracks", recording_dir.parent):
+        assert main(["ingest", "--raw", str(recording_dir), "--out", str(out)]) == 1
+        assert "would overwrite this input" in capsys.readouterr().err
+    assert sorted(p.name for p in recording_dir.iterdir()) == before

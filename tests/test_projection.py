@@ -175,3 +175,30 @@ def test_transition_bound_never_exceeds_the_best_sequence_through_a_hull(seed, f
     assert (sol.bound + through <= best_through + tol).all()
     # The transition terms only add: never weaker than the per-step minima alone.
     assert path >= metric.step_min(terms).sum() - 1e-9
+
+
+@pytest.mark.parametrize("formulation", ("engine", "scip", "paper"))
+@pytest.mark.parametrize("length", [2, 3])
+def test_a_reference_of_two_or_three_states(formulation, length):
+    p = random_problem(3, n_steps=6)
+    short = ProjectionProblem(p.reference[:length], p.natset, dynamics=p.dynamics)
+    r = project(short, formulation, isolate=False)
+    assert r.status == "optimal" and r.states.shape == (length, 4)
+    assert abs(r.objective - brute_force(short)[0]) <= 1e-4 * max(r.objective, 1.0)
+
+
+@pytest.mark.parametrize("formulation", ("engine", "scip", "paper"))
+def test_optimal_near_a_zero_cost_means_within_the_gap(formulation):
+    """A reference that already lies in the set costs ~0: the gap is then absolute (floor 1)."""
+    from natproj_core.hulls import from_vertices
+
+    dyn = DoubleIntegrator(dt=0.1)
+    t = np.arange(7)
+    ref = np.column_stack([0.5 * t, np.full(7, 5.0), np.zeros(7), np.zeros(7)])
+    boxes = tuple((from_vertices(np.array([[x - 0.3, -0.3], [x + 0.3, -0.3], [x + 0.3, 0.3], [x - 0.3, 0.3]])),
+                   from_vertices(np.array([[x - 0.3, 2.0], [x + 0.3, 2.0], [x + 0.3, 2.6], [x - 0.3, 2.6]])))
+                  for x in 0.5 * t)
+    p = ProjectionProblem(ref, NatSet(boxes), dynamics=dyn)
+    r = project(p, formulation, gap=1e-4, isolate=False)
+    assert r.objective <= 1e-6
+    assert r.status == "optimal" and r.gap <= 1e-4

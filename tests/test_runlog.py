@@ -15,7 +15,7 @@ import schemas
 from natproj_core.tableio import read_table
 from pipelines import layout
 
-STAGES = ("ingest", "select", "natset", "project")
+STAGES = ("simulate", "ingest", "select", "slice", "natset", "project")
 
 
 def _rerun(*args) -> str:
@@ -50,6 +50,8 @@ def test_rrd_files_verify_and_hold_the_expected_entities(project):
     rrds = _files(project, "rrd")
     assert "verified without error" in _rerun("rrd", "verify", *map(str, rrds))
     expected = {
+        "simulate-rounD-00.rrd": ["/world/map", "/world/tracks/car", "/world/tracks/car/now", "/world/tracks/trailer"],
+        "slice-roundabout.rrd": ["/world/map", "/world/slices", "/metrics/hull_states"],
         "ingest-rounD-00.rrd": ["/world/map", "/world/tracks/car", "/world/tracks/pedestrian", "/world/tracks/trailer"],
         "select-roundabout.rrd": ["/world/map", "/world/selected", "/world/regions/start_set"],
         "natset-roundabout.rrd": ["/world/natset/kmeans7/hulls", "/world/natset/hdbscan/noise", "/metrics/kmeans7/area"],
@@ -61,7 +63,7 @@ def test_rrd_files_verify_and_hold_the_expected_entities(project):
         printed = _rerun("rrd", "print", "-v", str(rrd))
         for entity in expected.get(rrd.name, []):
             assert entity in printed, (rrd.name, entity)
-        if rrd.parent.name in ("natset", "project"):
+        if rrd.parent.name in ("simulate", "slice", "natset", "project"):
             assert {"frame", "time"} <= _timelines(rrd), rrd.name
 
 
@@ -104,6 +106,10 @@ def test_mcap_files_read_back(project):
             assert n == summary.statistics.message_count
             meta = list(reader.iter_metadata())
             assert any(m.name == "natproj" and m.metadata["stage"] == path.parent.name for m in meta)
+        if path.name == "slice-roundabout.mcap":
+            assert {"/slices", "/metrics"} <= topics
+        if path.name == "simulate-rounD-00.mcap":
+            assert {"/tracks", "/tracks/car"} <= topics
         if path.name == "natset-roundabout.mcap":
             assert {"/natset/kmeans7", "/natset/hdbscan", "/metrics"} <= topics
         if path.name == "project-roundabout.mcap":
