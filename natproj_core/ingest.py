@@ -2,21 +2,27 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pandas as pd
 
-from natproj_core.levelx import CLASSES, find_recordings, read_recording, to_canonical
+from natproj_core.levelx import CLASSES, RecordingError, find_recordings, read_recording, to_canonical
+
+
+DATASET_FOLDER = re.compile(r"^(ind|round)(-dataset(-v[\d.]+)?)?$", re.IGNORECASE)
 
 
 def dataset_of(folder: Path) -> str | None:
-    """inD or rounD from a folder name such as ``rounD-dataset-v1.0/data``; None if it says neither."""
-    for part in reversed(folder.resolve().parts):
-        low = part.lower()
-        if low.startswith("round"):
-            return "rounD"
-        if low.startswith("ind"):
-            return "inD"
+    """inD or rounD from the datasets' own folder names: ``inD/``, ``rounD/``, or their release
+    folders such as ``rounD-dataset-v1.0/data``; None otherwise (``indigo/incoming`` says
+    nothing), and the recording's classes decide."""
+    folder = folder.resolve()
+    names = [folder.name] + ([folder.parent.name] if folder.name == "data" else [])
+    for name in names:
+        m = DATASET_FOLDER.match(name)
+        if m:
+            return "rounD" if m.group(1).lower() == "round" else "inD"
     return None
 
 
@@ -34,6 +40,12 @@ def discover(raw: str | Path, dataset: str | None = None) -> list[tuple[str, Pat
             continue
         ds = dataset or dataset_of(folder) or _dataset_by_classes(folder, ids[0])
         found += [(ds, folder, i) for i in ids]
+    seen: dict[tuple[str, int], Path] = {}
+    for ds, folder, rid in found:
+        if (ds, rid) in seen:
+            raise RecordingError(f"{ds} recording {rid:02d} is there twice: in {seen[(ds, rid)]} and in {folder}; "
+                                 "keep one copy")
+        seen[(ds, rid)] = folder
     return found
 
 

@@ -1,10 +1,12 @@
 """Scheduled dataset refresh: take new and changed recordings in, atomically, without losing any.
 
 A refresh (1) finds recording triplets in a source folder and hashes them, (2) compares with the
-manifest of the raw folder, (3) validates each new or changed recording with the reader and
-quarantines the bad ones with a report, (4) stages the good files inside the raw folder, writes a
-journal of the renames, performs them and writes the new manifest, each step atomic, and (5) lets
-the caller re-run the pipeline. A refresh killed at any moment is rolled forward by the next one:
+manifest of the raw folder, (3) copies each new or changed triplet into a staging folder inside
+the raw folder and hashes the copy (a triplet whose source changes while it is copied, such as a
+file still being written, is left for the next refresh), (4) validates the staged copies with the
+reader and quarantines the bad ones with a report, (5) writes a journal of the renames, performs
+them and writes the new manifest, each step atomic, and (6) lets the caller re-run the pipeline.
+What is validated is exactly what is committed, and the manifest describes the bytes in raw/. A refresh killed at any moment is rolled forward by the next one:
 staged files and the journal survive, renames are idempotent, and the manifest is replaced last.
 """
 
@@ -40,12 +42,58 @@ class Plan:
     changed: list[str] = field(default_factory=list)
     removed: list[str] = field(default_factory=list)
     refused: dict[str, str] = field(default_factory=dict)  # recording key -> problem
+    unsettled: list[str] = field(default_factory=list)  # changed while being copied: next time
+    found: int = 0  # recordings in the source
 
 
 def checkpoint(name: str) -> None:
-    """Test hook: NATPROJ_REFRESH_KILL_AT=<name> kills the process here, as a power cut would."""
+    """Test hooks: NATPROJ_REFRESH_KILL_AT=<name> kills the process here, as a power cut would;
+    NATPROJ_REFRESH_KILL_GROUP_AT=<name> kills its whole process group, as systemd does on a
+    timeout (the refresh, its `dvc repro` and the stage)."""
     if os.environ.get("NATPROJ_REFRESH_KILL_AT") == name:
         os.kill(os.getpid(), signal.SIGKILL)
+    if os.environ.get("NATPROJ_REFRESH_KILL_GROUP_AT") == name:
+        os.killpg(os.getpgid(0), signal.SIGKILL)
+
+
+def _holds_dvc(pid: int) -> bool:
+    """Whether `pid` is a live DVC process: not gone, not a zombie nobody reaped yet, and not a
+    reused PID of some other program."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    proc = Path(f"/proc/{pid}")
+    if not proc.exists():  # no procfs here: trust the signal check
+        return True
+    try:
+        state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except (OSError, IndexError):
+        return False  # it ended while we looked
+    return state != "Z" and "dvc" in cmdline
+
+
+def clear_stale_dvc_locks(repo: Path) -> list[int]:
+    """Drop the entries of DVC's stage lock (.dvc/tmp/rwlock) whose process no longer exists: a
+    `dvc repro` killed with its refresh leaves them behind, and the next one would refuse to
+    run ("is busy, it is being blocked by"). Entries of live processes stay. The dead PIDs."""
+    path = repo / ".dvc" / "tmp" / "rwlock"
+    if not path.exists():
+        return []
+    try:
+        locks = json.loads(path.read_text() or "{}")
+    except json.JSONDecodeError:
+        return []
+    holders = [i for infos in locks.get("read", {}).values() for i in infos] + list(locks.get("write", {}).values())
+    dead = {pid for pid in {int(i.get("pid", 0)) for i in holders} if not _holds_dvc(pid)}
+    if dead:
+        read = {p: [i for i in infos if int(i.get("pid", 0)) not in dead] for p, infos in locks.get("read", {}).items()}
+        _write_json(path, {"read": {p: infos for p, infos in read.items() if infos},
+                           "write": {p: i for p, i in locks.get("write", {}).items() if int(i.get("pid", 0)) not in dead}})
+    return sorted(dead)
 
 
 @contextmanager
@@ -107,7 +155,7 @@ def plan(source: Path, raw: Path, prune: bool = False) -> tuple[Plan, dict[str, 
             found[key] = (dataset, folder, rid, hash_triplet(folder, rid))
         except OSError as exc:
             found[key] = (dataset, folder, rid, f"unreadable: {exc}")
-    p = Plan()
+    p = Plan(found=len(found))
     incoming = {}
     for key, (dataset, folder, rid, digest) in sorted(found.items()):
         if manifest.get(key) == digest:
@@ -119,10 +167,50 @@ def plan(source: Path, raw: Path, prune: bool = False) -> tuple[Plan, dict[str, 
     return p, incoming
 
 
-def validate(incoming: dict, p: Plan, quarantine: Path) -> dict:
-    """Read every incoming recording; the bad ones go to quarantine with a report, the rest stay."""
+def _signature(path: Path) -> tuple[int, int]:
+    st = path.stat()
+    return st.st_size, st.st_mtime_ns
+
+
+def stage(raw: Path, incoming: dict, p: Plan) -> dict:
+    """Copy each incoming triplet into the staging folder and hash the copy; key -> (dataset,
+    staged folder, id, digest of the copy). A triplet whose source changed while it was copied,
+    or since it was hashed, is left out (in `p.unsettled`) for the next refresh to take."""
+    staged = {}
+    for key, (dataset, folder, rid, digest) in sorted(incoming.items()):
+        if digest.startswith("unreadable"):
+            staged[key] = incoming[key]  # validate() refuses it with the reason
+            continue
+        dest = raw / STAGING / dataset
+        dest.mkdir(parents=True, exist_ok=True)
+        sources = triplet_paths(folder, rid)
+        try:
+            before = [_signature(src) for src in sources]
+            for src in sources:
+                tmp = dest / f".{src.name}.tmp"
+                shutil.copyfile(src, tmp)
+                os.replace(tmp, dest / src.name)
+                checkpoint("mid-copy")
+            settled = [_signature(src) for src in sources] == before and hash_triplet(dest, rid) == digest
+        except OSError:  # vanished or unreadable mid-copy: it is still being worked on
+            settled = False
+        if not settled:
+            p.unsettled.append(key)
+            for src in sources:
+                (dest / src.name).unlink(missing_ok=True)
+            continue
+        staged[key] = (dataset, dest, rid, digest)
+    for key in p.unsettled:
+        for lst in (p.new, p.changed):
+            if key in lst:
+                lst.remove(key)
+    return staged
+
+
+def validate(staged: dict, p: Plan, quarantine: Path) -> dict:
+    """Read every staged recording; the bad ones go to quarantine with a report, the rest stay."""
     good = {}
-    for key, (dataset, folder, rid, digest) in incoming.items():
+    for key, (dataset, folder, rid, digest) in staged.items():
         try:
             if digest.startswith("unreadable"):
                 raise RecordingError(f"{folder}: {digest}")
@@ -144,18 +232,10 @@ def validate(incoming: dict, p: Plan, quarantine: Path) -> dict:
 
 
 def commit(raw: Path, good: dict, removed: list[str]) -> None:
-    """Stage, journal, rename, manifest: each step survives a kill and the next refresh finishes it."""
-    staging = raw / STAGING
-    renames = []
-    for key, (dataset, folder, rid, _) in sorted(good.items()):
-        for src in triplet_paths(folder, rid):
-            staged = staging / dataset / src.name
-            staged.parent.mkdir(parents=True, exist_ok=True)
-            tmp = staged.with_name(f".{staged.name}.tmp")
-            shutil.copyfile(src, tmp)
-            os.replace(tmp, staged)
-            checkpoint("mid-copy")
-            renames.append((str(staged.relative_to(raw)), str((raw / dataset / src.name).relative_to(raw))))
+    """Journal, rename the staged files, manifest: each step survives a kill and the next refresh
+    finishes it."""
+    renames = [(str((folder / src.name).relative_to(raw)), str((raw / dataset / src.name).relative_to(raw)))
+               for key, (dataset, folder, rid, _) in sorted(good.items()) for src in triplet_paths(folder, rid)]
     manifest = read_manifest(raw)
     manifest.update({key: digest for key, (_, _, _, digest) in good.items()})
     for key in removed:

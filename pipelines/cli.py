@@ -66,7 +66,8 @@ def _cmd_refresh(a: argparse.Namespace) -> int:
     from pipelines.refresh import refresh
 
     try:
-        return refresh(load_params(a.params), a.source, prune=a.prune, repro=not a.no_repro)
+        return refresh(load_params(a.params), a.source, prune=a.prune or a.prune_all, repro=not a.no_repro,
+                       prune_all=a.prune_all)
     except RefreshLocked as exc:
         print(f"natproj refresh: {exc}; exiting", file=sys.stderr)
         return 75  # EX_TEMPFAIL: try again later
@@ -174,6 +175,7 @@ def parser() -> argparse.ArgumentParser:
     s = sub.add_parser("refresh", help="take new or changed recordings from a folder in, then dvc repro")
     s.add_argument("--source", type=Path, required=True, help="folder of NN_*.csv triplets (or inD/, rounD/ below it)")
     s.add_argument("--prune", action="store_true", help="also drop recordings that left the source")
+    s.add_argument("--prune-all", action="store_true", help="confirm a prune that drops every recording")
     s.add_argument("--no-repro", action="store_true", help="take the data in but do not run the pipeline")
     s.add_argument("--params", type=Path, default=Path("params.yaml"))
     s.set_defaults(func=_cmd_refresh)

@@ -11,7 +11,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from natproj_core.errors import InputError
-from natproj_core.refresh import commit, plan, refresh_lock, roll_forward, validate
+from natproj_core.refresh import (clear_stale_dvc_locks, commit, plan, read_manifest, refresh_lock, roll_forward, stage,
+                                  validate)
 from pipelines import layout
 from pipelines.config import Params
 
@@ -19,12 +20,13 @@ EXIT_REFUSED = 2  # something was quarantined; the rest went in
 
 
 def _repro() -> tuple[bool, list[str], str]:
+    clear_stale_dvc_locks(Path("."))
     out = subprocess.run([sys.executable, "-m", "dvc", "repro"], capture_output=True, text=True)
     log = out.stdout + out.stderr
     return out.returncode == 0, re.findall(r"Running stage '([^']+)'", log), log
 
 
-def refresh(params: Params, source: Path, prune: bool = False, repro: bool = True) -> int:
+def refresh(params: Params, source: Path, prune: bool = False, repro: bool = True, prune_all: bool = False) -> int:
     raw = params.raw_dir
     if raw.resolve() == layout.RAW.resolve():
         raise InputError(f"ingest.raw_dir is {raw}, the simulated default data that the simulate stage owns; "
@@ -37,7 +39,14 @@ def refresh(params: Params, source: Path, prune: bool = False, repro: bool = Tru
     with refresh_lock(layout.REFRESH / "lock"):
         recovered = roll_forward(raw)
         p, incoming = plan(source, raw, prune)
-        good = validate(incoming, p, layout.REFRESH / "quarantine")
+        if not p.found:  # an unmounted share looks like this: never prune on it
+            raise InputError(f"{source}: no recordings (NN_tracks.csv, NN_tracksMeta.csv, NN_recordingMeta.csv) "
+                             "in the refresh source; nothing was changed")
+        manifest = read_manifest(raw)
+        if manifest and set(p.removed) == set(manifest) and not prune_all:
+            raise InputError(f"{source}: --prune would remove every recording in {raw} ({len(manifest)}); "
+                             "nothing was changed (pass --prune-all to confirm)")
+        good = validate(stage(raw, incoming, p), p, layout.REFRESH / "quarantine")
         if good or p.removed:
             pending.touch()
             commit(raw, good, p.removed)
@@ -49,6 +58,7 @@ def refresh(params: Params, source: Path, prune: bool = False, repro: bool = Tru
         entry = {
             "at": datetime.now(timezone.utc).isoformat(timespec="seconds"), "source": str(source),
             "new": p.new, "changed": p.changed, "removed": p.removed, "refused": p.refused,
+            "unsettled": p.unsettled,
             "recovered_interrupted_commit": recovered, "stages_run": ran, "repro_ok": ok,
             "seconds": round(time.perf_counter() - start, 2),
         }
@@ -61,6 +71,9 @@ def refresh(params: Params, source: Path, prune: bool = False, repro: bool = Tru
               f"{len(p.refused)} refused; stages run: {', '.join(ran) or 'none'}")
     for key, problem in p.refused.items():
         print(f"refresh: refused {key}: {problem}", file=sys.stderr)
+    for key in p.unsettled:
+        print(f"refresh: {key} changed while it was read (still being written?); left for the next refresh",
+              file=sys.stderr)
     if not ok:
         print("refresh: dvc repro failed; the next refresh runs it again\n" + repro_log[-2000:], file=sys.stderr)
         return 1

@@ -133,3 +133,107 @@ def test_refuses_to_write_into_the_simulated_data(proj):
     (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     out = _natproj(work, "refresh", "--source", str(source))
     assert out.returncode == 1 and "simulated default data" in out.stderr
+
+
+def test_a_file_written_while_the_refresh_reads_it_waits_for_the_next(proj, monkeypatch):
+    """A writer process appends to tracks.csv while the refresh copies it: nothing of it goes in,
+    and the next refresh takes the finished file, with a manifest that describes raw/."""
+    import natproj_core.refresh as refresh_core
+    from natproj_core.refresh import hash_triplet
+    from pipelines.config import load_params
+    from pipelines.refresh import refresh
+
+    work, source = proj
+    monkeypatch.chdir(work)
+    tracks = source / "inD" / "07_tracks.csv"
+    real_copy = shutil.copyfile
+
+    def copy_while_written(src, dst, **kwargs):
+        if Path(src).name == tracks.name:
+            writer = ("import sys; f = open(sys.argv[1], 'a'); "
+                      "f.write('7,99999,' + ','.join(['0'] * 20) + '\\n'); f.close()")
+            subprocess.run([sys.executable, "-c", writer, str(src)], check=True)
+        return real_copy(src, dst, **kwargs)
+
+    monkeypatch.setattr(refresh_core.shutil, "copyfile", copy_while_written)
+    assert refresh(load_params(), source, repro=False) == 0
+    assert not (work / "raw" / "inD" / "07_tracks.csv").exists()
+    assert read_manifest(work / "raw") == {}
+    assert not (work / "raw" / ".staging" / "inD" / "07_tracks.csv").exists()
+    monkeypatch.undo()
+    # The writer is done (its row is a bad one: the finished file gets validated and refused).
+    lines = tracks.read_text().splitlines()
+    tracks.write_text("\n".join(lines[:-1]) + "\n")
+    monkeypatch.chdir(work)
+    assert refresh(load_params(), source, repro=False) == 0
+    raw = work / "raw" / "inD"
+    assert (raw / "07_tracks.csv").read_bytes() == tracks.read_bytes()
+    assert read_manifest(work / "raw") == {"inD/07": hash_triplet(raw, 7)}
+
+
+def test_an_empty_source_is_an_error_and_prunes_nothing(proj, tmp_path):
+    work, source = proj
+    assert _natproj(work, "refresh", "--source", str(source)).returncode == 0
+    empty = tmp_path / "unmounted"
+    empty.mkdir()
+    out = _natproj(work, "refresh", "--source", str(empty), "--prune")
+    assert out.returncode == 1 and "no recordings" in out.stderr and "nothing was changed" in out.stderr
+    assert (work / "raw" / "inD" / "07_tracks.csv").exists() and set(read_manifest(work / "raw")) == {"inD/07"}
+
+
+def test_pruning_every_recording_needs_confirmation(proj, frankenburg, tmp_path):
+    work, source = proj
+    assert _natproj(work, "refresh", "--source", str(source), "--no-repro").returncode == 0
+    other = tmp_path / "other"
+    _record(other, frankenburg, 8, seed=3)
+    out = _natproj(work, "refresh", "--source", str(other), "--prune", "--no-repro")
+    assert out.returncode == 1 and "would remove every recording" in out.stderr and "--prune-all" in out.stderr
+    assert set(read_manifest(work / "raw")) == {"inD/07"}
+    assert _natproj(work, "refresh", "--source", str(other), "--prune-all", "--no-repro").returncode == 0
+    assert set(read_manifest(work / "raw")) == {"inD/08"}
+    assert not (work / "raw" / "inD" / "07_tracks.csv").exists()
+
+
+def test_the_same_recording_twice_names_both_copies(proj, frankenburg):
+    work, source = proj
+    _record(source / "inD-dataset-v1.1" / "data", frankenburg, 7, seed=1)
+    release = source / "inD-dataset-v1.1" / "data"
+    (release / "inD").rename(release / "tmp")
+    for f in (release / "tmp").iterdir():
+        f.rename(release / f.name)
+    (release / "tmp").rmdir()
+    out = _natproj(work, "refresh", "--source", str(source), "--no-repro")
+    assert out.returncode == 1 and "there twice" in out.stderr
+    assert str(source / "inD") in out.stderr and str(release) in out.stderr
+    assert not (work / "raw" / "manifest.json").exists()
+    ingest = _natproj(work, "ingest", "--raw", str(source), "--out", str(work / "t"))
+    assert ingest.returncode == 1 and "there twice" in ingest.stderr and not (work / "t").exists()
+
+
+def test_the_dataset_comes_from_its_own_folder_names_only(tmp_path):
+    from natproj_core.ingest import dataset_of
+
+    for name, expected in (("inD", "inD"), ("rounD", "rounD"), ("inD-dataset-v1.1/data", "inD"),
+                           ("rounD-dataset-v1.0/data", "rounD"), ("indigo/incoming", None), ("roundup", None),
+                           ("indigo/rounD", "rounD"), ("rounds/inD", "inD")):
+        (tmp_path / name).mkdir(parents=True, exist_ok=True)
+        assert dataset_of(tmp_path / name) == expected, name
+
+
+def test_a_refresh_killed_with_its_process_group_heals_in_one(proj, frankenburg):
+    """systemd's timeout or the OOM killer: refresh, dvc repro and the stage die together."""
+    work, source = proj
+    assert _natproj(work, "refresh", "--source", str(source)).returncode == 0
+    _record(source, frankenburg, 8, seed=8)
+    exe = Path(sys.executable).parent / "natproj"
+    env = {**os.environ, "PATH": f"{exe.parent}{os.pathsep}{os.environ['PATH']}",
+           "NATPROJ_REFRESH_KILL_GROUP_AT": "ingest-write"}
+    killed = subprocess.run([str(exe), "refresh", "--source", str(source)], cwd=work, env=env, capture_output=True,
+                            text=True, timeout=600, start_new_session=True)
+    assert killed.returncode == -9
+    lock = work / ".dvc" / "tmp" / "rwlock"
+    assert lock.exists() and json.loads(lock.read_text()).get("write"), "the dead repro left its lock"
+    again = _natproj(work, "refresh", "--source", str(source))
+    assert again.returncode == 0, again.stderr
+    assert _tracks(work) == [7, 8]
+    assert "Data and pipelines are up to date." in dvc(work, "status")
