@@ -84,3 +84,38 @@ def convex_hull(points: np.ndarray, min_width: float = MIN_WIDTH) -> Hull:
         return from_vertices(np.array([center + a * major + c * minor for a, c in corners]))
     hull = ConvexHull(pts)
     return from_vertices(pts[hull.vertices])  # scipy lists 2-D hull vertices counter-clockwise
+
+
+class GeometryError(ValueError):
+    """Half-spaces that do not describe a bounded polygon with an interior."""
+
+
+def polygon(G: np.ndarray, h: np.ndarray, tol: float = 1e-9) -> Hull:
+    """The polygon {y : G y <= h} from any half-spaces: redundant or repeated rows and unnormalised
+    normals are fine; non-finite values, a zero normal, or a region that is empty, unbounded or
+    without an interior raise GeometryError. Irredundant, normalised rows take the fast path."""
+    G, h = np.asarray(G, dtype=float), np.asarray(h, dtype=float)
+    if len(h) < 3 or not (np.isfinite(G).all() and np.isfinite(h).all()):
+        raise GeometryError("needs at least 3 finite facets" if len(h) < 3 else "holds a non-finite value")
+    norm = np.linalg.norm(G, axis=1)
+    if (norm <= 1e-12).any():
+        raise GeometryError(f"facet {int(np.argmax(norm <= 1e-12))} has a zero normal")
+    G, h = G / norm[:, None], h / norm
+    # Bounded iff the normals leave no angular gap of half a turn or more.
+    angle = np.sort(np.arctan2(G[:, 1], G[:, 0]))
+    if np.diff(np.concatenate([angle, angle[:1] + 2 * np.pi])).max() >= np.pi - 1e-12:
+        raise GeometryError("is unbounded")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fast = from_halfspaces(G, h)
+    v = fast.vertices
+    if np.isfinite(v).all() and fast.area > tol and (v @ G.T - h <= 1e-7).all():
+        return fast
+    from scipy.optimize import linprog
+    from scipy.spatial import HalfspaceIntersection
+
+    # The Chebyshev centre: the deepest point, and how deep (the radius of the largest disc inside).
+    lp = linprog([0, 0, -1], A_ub=np.column_stack([G, np.ones(len(h))]), b_ub=h, bounds=[(None, None)] * 2 + [(0, None)])
+    if lp.status != 0 or lp.x[2] <= tol:
+        raise GeometryError("is empty or has no interior")
+    corners = HalfspaceIntersection(np.column_stack([G, -h]), lp.x[:2]).intersections
+    return from_vertices(corners[ConvexHull(corners).vertices])

@@ -13,7 +13,7 @@ import pandas as pd
 
 from natproj_core.clustering import NotClusterable, Strategy
 from natproj_core.errors import InputError
-from natproj_core.hulls import MIN_WIDTH, Hull, convex_hull, from_halfspaces
+from natproj_core.hulls import MIN_WIDTH, GeometryError, Hull, convex_hull, polygon
 
 TRAJ_KEYS = ["dataset", "recording_id", "track_id"]
 
@@ -87,8 +87,11 @@ class NatSet:
                 if verts is not None:
                     v = verts.get_group((t, j)).sort_values("vertex")[["x", "y"]].to_numpy()
                     hulls.append(Hull(G, h, v))
-                else:
-                    hulls.append(from_halfspaces(G, h))
+                    continue
+                try:
+                    hulls.append(polygon(G, h))
+                except GeometryError as exc:
+                    raise InputError(f"step {t}, cluster {j}: the half-spaces {exc}") from None
             by_step.append(tuple(hulls))
         return cls(tuple(by_step))
 

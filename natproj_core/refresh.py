@@ -17,13 +17,13 @@ import hashlib
 import json
 import os
 import shutil
-import signal
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
+from natproj_core.faults import checkpoint
 from natproj_core.ingest import discover
 from natproj_core.levelx import RecordingError, read_recording, triplet_paths
 
@@ -44,16 +44,6 @@ class Plan:
     refused: dict[str, str] = field(default_factory=dict)  # recording key -> problem
     unsettled: list[str] = field(default_factory=list)  # changed while being copied: next time
     found: int = 0  # recordings in the source
-
-
-def checkpoint(name: str) -> None:
-    """Test hooks: NATPROJ_REFRESH_KILL_AT=<name> kills the process here, as a power cut would;
-    NATPROJ_REFRESH_KILL_GROUP_AT=<name> kills its whole process group, as systemd does on a
-    timeout (the refresh, its `dvc repro` and the stage)."""
-    if os.environ.get("NATPROJ_REFRESH_KILL_AT") == name:
-        os.kill(os.getpid(), signal.SIGKILL)
-    if os.environ.get("NATPROJ_REFRESH_KILL_GROUP_AT") == name:
-        os.killpg(os.getpgid(0), signal.SIGKILL)
 
 
 def _holds_dvc(pid: int) -> bool:

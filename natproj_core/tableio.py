@@ -6,7 +6,8 @@ import os
 import shutil
 import tempfile
 import uuid
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -16,6 +17,7 @@ import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
 from natproj_core.errors import InputError
+from natproj_core.faults import checkpoint
 
 
 class TableError(InputError):
@@ -60,19 +62,40 @@ def read_table(path: str | Path, schema: pa.Schema, filters=None) -> pd.DataFram
     return table.to_pandas()
 
 
+@dataclass(frozen=True)
+class Output:
+    """One table a stage writes: its rows, where, its contract and its partition keys."""
+
+    df: pd.DataFrame
+    path: Path
+    schema: pa.Schema
+    partition_cols: tuple[str, ...] = ()
+
+
 def write_table(df: pd.DataFrame, path: str | Path, schema: pa.Schema, partition_cols: list[str] | None = None) -> None:
     """Validate and write; a partitioned table is a folder swapped in whole, never half-written."""
-    path = Path(path)
-    table = conform(df, schema, str(path))
-    with atomic_path(path) as tmp:
-        if partition_cols:
-            pq.write_to_dataset(table, tmp, partition_cols=partition_cols,
-                                basename_template="part-{i}.parquet")
-            if table.num_rows == 0:
-                tmp.mkdir(parents=True, exist_ok=True)
-                pq.write_table(table, tmp / "empty.parquet")
-        else:
-            pq.write_table(table, tmp)
+    write_tables([Output(df, Path(path), schema, tuple(partition_cols or ()))])
+
+
+def write_tables(outputs: list[Output], texts: dict[Path, str] | None = None) -> None:
+    """A stage's outputs, in together: every table is validated, then every table (and text file)
+    is written beside its destination, and only then are they all swapped in. An interruption
+    before the swaps leaves every previous output as it was; its leftovers go at the next write."""
+    tables = [(conform(o.df, o.schema, str(o.path)), o) for o in outputs]
+    with ExitStack() as stack:
+        for table, o in tables:
+            tmp = stack.enter_context(atomic_path(o.path))
+            if o.partition_cols:
+                pq.write_to_dataset(table, tmp, partition_cols=list(o.partition_cols),
+                                    basename_template="part-{i}.parquet")
+                if table.num_rows == 0:
+                    tmp.mkdir(parents=True, exist_ok=True)
+                    pq.write_table(table, tmp / "empty.parquet")
+            else:
+                pq.write_table(table, tmp)
+            checkpoint(f"wrote-{o.path.name}")
+        for path, text in (texts or {}).items():
+            stack.enter_context(atomic_path(path)).write_text(text)
 
 
 def check_output(out: str | Path, schema: pa.Schema, inputs: tuple[str | Path, ...] = (), force: bool = False) -> None:
@@ -103,6 +126,9 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary sibling of `path`; on success it replaces `path` (file or folder)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    for stale in (*path.parent.glob(f".{path.name}.tmp-*"), *path.parent.glob(f".{path.name}.old-*")):
+        # What an interrupted earlier write left behind (a kill skips every cleanup).
+        shutil.rmtree(stale, ignore_errors=True) if stale.is_dir() else stale.unlink(missing_ok=True)
     tmp = path.parent / f".{path.name}.tmp-{uuid.uuid4().hex[:8]}"
     try:
         yield tmp

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import schemas
 from natproj_core.ingest import ingest
-from natproj_core.refresh import checkpoint
+from natproj_core.faults import checkpoint
 from natproj_core.tableio import check_output, read_table, write_table
 from pipelines import layout
 from pipelines.config import Params

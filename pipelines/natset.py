@@ -11,7 +11,7 @@ import pandas as pd
 import schemas
 from natproj_core.clustering import make_strategy
 from natproj_core.natset import NatSetBuild, build_natset
-from natproj_core.tableio import atomic_write_text, read_table, write_table
+from natproj_core.tableio import Output, read_table, write_tables
 from pipelines import layout
 from pipelines.config import Params
 from pipelines.logs import lane_lines, stage_log
@@ -66,6 +66,6 @@ def run(params: Params) -> None:
                 print(f"natset: {exp.name}/{method}: T = {built.natset.horizon} ({built.natset.horizon_reason}), "
                       f"cumulative area {summary[f'{exp.name}/{method}']['cumulative_area']:.1f} m^2, {seconds:.2f} s")
                 _log_natset(log, method, built, sl, params.project.dt)
-    for name, parts in tables.items():
-        write_table(pd.concat(parts, ignore_index=True), layout.NATSET / name, schemas.ALL[name], KEYS)
-    atomic_write_text(layout.NATSET_SUMMARY, json.dumps(summary, indent=2) + "\n")
+    write_tables([Output(pd.concat(parts, ignore_index=True), layout.NATSET / name, schemas.ALL[name], tuple(KEYS))
+                  for name, parts in tables.items()],
+                 texts={layout.NATSET_SUMMARY: json.dumps(summary, indent=2) + "\n"})

@@ -18,7 +18,7 @@ from natproj_core.grid import Cell, distance_to_data, solve_cell, trajectory_tab
 from natproj_core.natset import NatSet
 from natproj_core.projection import ProjectionProblem
 from natproj_core.references import feasible_start, polyline_reference, straight_reference
-from natproj_core.tableio import TableError, atomic_write_text, check_output, conform, read_table, write_table
+from natproj_core.tableio import Output, TableError, check_output, conform, read_table, write_table, write_tables
 from pipelines import layout
 from pipelines.config import Experiment, Params, ReferenceSpec
 from pipelines.logs import lane_lines, stage_log
@@ -141,9 +141,9 @@ def run(params: Params) -> None:
             progress.step(f"{cell.experiment}/{cell.method}/fs{cell.frame_skip}/{cell.reference}: "
                           f"{result.status}, gap {result.gap:.1e}, {result.solve_seconds:.2f} s")
     solves_df = pd.DataFrame(solves)
-    write_table(pd.concat(paths, ignore_index=True), layout.PROJECTIONS, schemas.PROJECTIONS, list(KEY_COLUMNS))
-    write_table(solves_df, layout.SOLVES, schemas.SOLVES)
-    atomic_write_text(layout.PROJECT_SUMMARY, json.dumps(_summary(solves_df, time.perf_counter() - start), indent=2) + "\n")
+    write_tables([Output(pd.concat(paths, ignore_index=True), layout.PROJECTIONS, schemas.PROJECTIONS, KEY_COLUMNS),
+                  Output(solves_df, layout.SOLVES, schemas.SOLVES)],
+                 texts={layout.PROJECT_SUMMARY: json.dumps(_summary(solves_df, time.perf_counter() - start), indent=2) + "\n"})
     progress.done()
 
 

@@ -187,3 +187,48 @@ def test_ingest_out_is_never_the_raw_folder(recording_dir, capsys):
         assert main(["ingest", "--raw", str(recording_dir), "--out", str(out)]) == 1
         assert "would overwrite this input" in capsys.readouterr().err
     assert sorted(p.name for p in recording_dir.iterdir()) == before
+
+
+def _one_hull(tmp_path, rows):
+    """The set of `files`, with the first hull of step 2 replaced by these (g_x, g_y, h) rows."""
+    hs = pd.read_parquet(tmp_path / "h.parquet")
+    first = hs[hs["step"] == 2]["cluster"].min()
+    keep = hs[~((hs["step"] == 2) & (hs["cluster"] == first))]
+    new = pd.DataFrame([{"step": 2, "cluster": first, "facet": i, "g_x": gx, "g_y": gy, "h": h,
+                         "experiment": "toy", "method": "boxes"} for i, (gx, gy, h) in enumerate(rows)])
+    pd.concat([keep, new], ignore_index=True).to_parquet(tmp_path / "h.parquet")
+    return int(first)
+
+
+SQUARE = [(1, 0, 1.0), (0, 1, 1.0), (-1, 0, 1.0), (0, -1, 1.0)]
+
+
+@pytest.mark.parametrize("rows,problem", [
+    ([(1, 0, 1.0), (0, 0, 1.0), (-1, 0, 1.0), (0, -1, 1.0)], "zero normal"),
+    ([(1, 0, 1.0), (-1, 0, 1.0), (0, -1, 1.0)], "unbounded"),
+    ([(1, 0, -1.0), (0, 1, 1.0), (-1, 0, -1.0), (0, -1, 1.0)], "empty"),
+    ([(1, 0, np.inf), (0, 1, 1.0), (-1, 0, 1.0), (0, -1, 1.0)], "non-finite"),
+    ([(1, 0, 1.0), (0, 1, 1.0)], "at least 3"),
+])
+def test_a_hull_that_is_no_polygon_is_named(files, capsys, rows, problem):
+    tmp_path, _ = files
+    cluster = _one_hull(tmp_path, rows)
+    assert _run(tmp_path) == 1
+    err = capsys.readouterr().err
+    assert "h.parquet" in err and f"step 2, cluster {cluster}" in err and problem in err
+    assert not (tmp_path / "out.parquet").exists()
+
+
+@pytest.mark.parametrize("rows", [
+    SQUARE + [(1, 0, 1.0)],  # a repeated facet
+    SQUARE + [(1, 1, 5.0)],  # a redundant one
+    [(2, 0, 2.0), (0, 3, 3.0), (-1, 0, 1.0), (0, -1, 1.0)],  # normals not of unit length
+])
+def test_redundant_or_unnormalised_facets_are_the_same_polygon(files, capsys, rows):
+    tmp_path, _ = files
+    _one_hull(tmp_path, SQUARE)
+    assert _run(tmp_path) == 0
+    square = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["objective"]
+    _one_hull(tmp_path, rows)
+    assert _run(tmp_path) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["objective"] == pytest.approx(square, rel=1e-6)

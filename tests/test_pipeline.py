@@ -133,3 +133,54 @@ def test_a_code_change_shows_in_status(scratch, module, stages):
     status = _dvc(scratch, "status")
     changed = set(re.findall(r"^(\w+):\s*$", status, flags=re.M))
     assert changed == stages, status
+
+
+def _tables(work):
+    """Every Parquet file of the outputs (not the hidden ones a write in progress makes)."""
+    data = work / "data"
+    return {p: p.stat().st_mtime_ns for p in data.rglob("*.parquet")
+            if not any(part.startswith(".") for part in p.relative_to(data).parts)}
+
+
+def _leftovers(folder):
+    return sorted(p.name for p in folder.rglob(".*") if ".tmp-" in p.name or ".old-" in p.name)
+
+
+def _dvc_env(work, *args, env):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    full = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}", **env}
+    return subprocess.run(["dvc", *args], cwd=work, env=full, capture_output=True, text=True, timeout=900)
+
+
+def _natset_consistent(work):
+    hs = read_table(work / layout.NATSET / "halfspaces", schemas.HALFSPACES)
+    vs = read_table(work / layout.NATSET / "vertices", schemas.VERTICES)
+    keys = ["experiment", "method", "step", "cluster"]
+    facets, vertices = hs.groupby(keys).size(), vs.groupby(keys).size()
+    return facets.index.equals(vertices.index) and (facets == vertices).all()
+
+
+def test_a_stage_killed_mid_write_leaves_consistent_outputs_and_the_next_run_no_leftovers(scratch):
+    params = yaml.safe_load((scratch / "params.yaml").read_text())
+    params["natset"]["min_width"] = 0.12  # natset must run again: its hulls change
+    params["project"]["gap"] = 2e-4  # and so must project
+    (scratch / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    for stage, point in (("natset", "wrote-halfspaces"), ("project", "wrote-projections")):
+        before = _tables(scratch)
+        killed = _dvc_env(scratch, "repro", stage, env={"NATPROJ_REFRESH_KILL_AT": point})
+        assert killed.returncode != 0, killed.stdout
+        # Nothing was swapped in: every previous output is untouched, hence consistent.
+        assert _tables(scratch) == before
+        assert _natset_consistent(scratch)
+        assert _leftovers(scratch / "data"), "the kill interrupted a write (the test reached its point)"
+        _dvc(scratch, "repro", stage)
+        assert _leftovers(scratch / "data") == []
+        assert _natset_consistent(scratch)
+    solves = read_table(scratch / layout.SOLVES, schemas.SOLVES)
+    projections = read_table(scratch / layout.PROJECTIONS, schemas.PROJECTIONS)
+    cells = ["experiment", "method", "frame_skip", "reference"]
+    assert set(map(tuple, solves[cells].to_numpy())) == set(map(tuple, projections[cells].drop_duplicates().to_numpy()))
