@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 import atexit
 import importlib
-import math
 import os
 import sys
 import traceback
 from pathlib import Path
 
-from natproj_core.errors import EXIT_INPUT, EXIT_INTERNAL, EXIT_NO_TRAJECTORY, USER_ERRORS
+from natproj_core import checks
+from natproj_core.checks import Range
+from natproj_core.errors import EXIT_INPUT, EXIT_INTERNAL, EXIT_NO_TRAJECTORY, USER_ERRORS, InputError
 from natproj_core.formulation import DEFAULT_FORMULATION, Formulation
 
 STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report")
@@ -92,42 +93,20 @@ def _cmd_stage(a: argparse.Namespace) -> None:
 
 
 class Number:
-    """An argparse type: a finite number within bounds; argparse names the option on failure."""
+    """An argparse type from a `Range`: argparse then names the option when a value is refused."""
 
-    def __init__(self, kind: type = float, low: float | None = None, high: float | None = None,
-                 low_open: bool = False, high_open: bool = False):
-        self.kind, self.low, self.high, self.low_open, self.high_open = kind, low, high, low_open, high_open
-        self.__name__ = self._wanted()  # argparse prints it in "invalid <name> value"
-
-    def _wanted(self) -> str:
-        what = "an integer" if self.kind is int else "a finite number"
-        if self.low is not None and self.high is not None:
-            return (f"{what} in {'(' if self.low_open else '['}{self.low:g}, {self.high:g}"
-                    f"{')' if self.high_open else ']'}")
-        if self.low is not None:
-            return f"{what} {'>' if self.low_open else '>='} {self.low:g}"
-        if self.high is not None:
-            return f"{what} {'<' if self.high_open else '<='} {self.high:g}"
-        return what
+    def __init__(self, rule: Range):
+        self.rule = rule
+        self.__name__ = str(rule)
 
     def __call__(self, text: str):
         try:
-            value = self.kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not {self._wanted()}") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{text!r} is not {self._wanted()}")
-        too_low = self.low is not None and (value <= self.low if self.low_open else value < self.low)
-        too_high = self.high is not None and (value >= self.high if self.high_open else value > self.high)
-        if too_low or too_high:
-            raise argparse.ArgumentTypeError(f"{text!r} is not {self._wanted()}")
-        return value
+            return self.rule.check(text, "value")
+        except InputError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {self.rule}") from None
 
 
-POSITIVE = Number(float, 0.0, low_open=True)
-NON_NEGATIVE = Number(float, 0.0)
-COUNT = Number(int, 1)
-GAP = Number(float, 0.0, 1.0, high_open=True)
+POSITIVE, NON_NEGATIVE, COUNT, GAP = (Number(r) for r in (checks.POSITIVE, checks.NON_NEGATIVE, checks.COUNT, checks.GAP))
 
 
 def parser() -> argparse.ArgumentParser:

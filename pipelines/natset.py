@@ -10,6 +10,7 @@ import pandas as pd
 
 import schemas
 from natproj_core.clustering import make_strategy
+from natproj_core.errors import InputError
 from natproj_core.natset import NatSetBuild, build_natset
 from natproj_core.tableio import Output, read_table, write_tables
 from pipelines import layout
@@ -17,6 +18,7 @@ from pipelines.config import Params
 from pipelines.logs import lane_lines, stage_log
 
 KEYS = ["experiment", "method"]
+MIN_HORIZON = 2  # steps 0 and 1 at least: step 1 is the first a projection is held to
 
 
 def _summary(built: NatSetBuild, seconds: float) -> dict:
@@ -57,6 +59,9 @@ def run(params: Params) -> None:
                 start = time.perf_counter()
                 built = build_natset(sl, make_strategy(spec.strategy, **spec.options), params.natset_seed, params.min_width)
                 seconds = time.perf_counter() - start
+                if built.natset.horizon < MIN_HORIZON:  # no step a projection could be held to
+                    raise InputError(f"natset.methods.{exp.name}.{method}: the set ends at step "
+                                     f"{built.natset.horizon} ({built.natset.horizon_reason}); nothing to project into")
                 key = {"experiment": exp.name, "method": method}
                 tables["halfspaces"].append(built.natset.halfspace_table().assign(**key))
                 tables["vertices"].append(built.natset.vertex_table().assign(**key))

@@ -6,6 +6,7 @@ import pandas as pd
 import pyarrow.dataset as ds
 
 import schemas
+from natproj_core.errors import InputError
 from natproj_core.tableio import read_table, write_table
 from natproj_core.tasks import select
 from pipelines import layout
@@ -14,17 +15,26 @@ from pipelines.logs import lane_lines, region_ring, stage_log
 
 
 def run(params: Params) -> None:
-    kept = []
+    kept = {}
     for exp in params.experiments.values():
         where = (ds.field("dataset") == exp.dataset) & ds.field("recording_id").isin(list(exp.recordings))
         tracks = read_table(layout.TRACKS, schemas.TRACKS, filters=where)
+        if tracks.empty:
+            raise InputError(f"experiments.{exp.name}: no {exp.dataset} recording {list(exp.recordings)} in the tracks "
+                             f"(ingest.raw_dir {params.raw_dir})")
         traj = select(tracks, exp.task(params.rate, params.min_travel)).assign(experiment=exp.name)
+        if traj.empty:
+            raise InputError(f"experiments.{exp.name}: no vehicle of {exp.dataset} recordings {list(exp.recordings)} "
+                             "starts in the start set" + (" and ends in the end set" if exp.end_set else "")
+                             + f" (and moves at least select.min_travel = {params.min_travel:g} m)")
+        kept[exp.name] = traj
+    for exp in params.experiments.values():
+        traj = kept[exp.name]
         n = traj.groupby(["recording_id", "track_id"]).ngroups
-        print(f"select: {exp.name}: {n} trajectories, {traj['step'].max() + 1 if n else 0} steps at most")
-        kept.append(traj)
+        print(f"select: {exp.name}: {n} trajectories, {traj['step'].max() + 1} steps at most")
         with stage_log(params, "select", exp.name, experiment=exp.name, trajectories=n) as log:
             log.log_map(lane_lines(exp.map))
             log.log_tracks(traj, path="world/selected", topic="/tracks")
             log.log_regions({k: r for k, r in (("start_set", region_ring(exp.start_set)),
                                                ("end_set", region_ring(exp.end_set))) if r is not None})
-    write_table(pd.concat(kept, ignore_index=True), layout.TRAJECTORIES, schemas.TRAJECTORIES, ["experiment"])
+    write_table(pd.concat(kept.values(), ignore_index=True), layout.TRAJECTORIES, schemas.TRAJECTORIES, ["experiment"])

@@ -184,3 +184,28 @@ def test_a_stage_killed_mid_write_leaves_consistent_outputs_and_the_next_run_no_
     projections = read_table(scratch / layout.PROJECTIONS, schemas.PROJECTIONS)
     cells = ["experiment", "method", "frame_skip", "reference"]
     assert set(map(tuple, solves[cells].to_numpy())) == set(map(tuple, projections[cells].drop_duplicates().to_numpy()))
+
+
+@pytest.mark.parametrize("change,stage,message", [
+    (lambda p: p["experiments"]["intersection"].update(start_set={"circle": {"center": [5000.0, 0.0], "radius": 1.0}}),
+     "select", "experiments.intersection: no vehicle of inD recordings [22] starts in the start set"),
+    (lambda p: p["experiments"]["intersection"].update(recordings=[99]),
+     "select", "experiments.intersection: no inD recording [99] in the tracks"),
+    (lambda p: p["natset"]["methods"]["intersection"].update(kmeans3={"strategy": "kmeans", "k": 500}),
+     "natset", "natset.methods.intersection.kmeans3: the set ends at step"),
+])
+def test_a_stage_whose_input_is_empty_says_which_experiment_and_why(scratch, change, stage, message):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    params = yaml.safe_load((scratch / "params.yaml").read_text())
+    change(params)
+    (scratch / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    before = _tables(scratch)
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    out = subprocess.run(["natproj", "stage", stage], cwd=scratch, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert message in out.stderr and "Traceback" not in out.stderr
+    assert _tables(scratch) == before, "nothing written"

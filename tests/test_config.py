@@ -1,0 +1,101 @@
+"""params.yaml is checked whole when it is read: keys, types, ranges and cross-references."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import yaml
+
+from pipelines.config import ParamsError, load_params
+from tests.conftest import ROOT
+
+BASE = yaml.safe_load((ROOT / "params.yaml").read_text())
+
+
+def _load(tmp_path, monkeypatch, change):
+    params = copy.deepcopy(BASE)
+    change(params)
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params, sort_keys=False))
+    monkeypatch.chdir(ROOT)  # the maps it names are the repository's
+    return load_params(path)
+
+
+def test_the_shipped_params_load(tmp_path, monkeypatch):
+    p = _load(tmp_path, monkeypatch, lambda p: None)
+    assert set(p.experiments) == {"curved_road", "intersection", "roundabout"}
+    assert p.project.formulation == "scip" and p.rate == 2
+
+
+def _set(path: str, value):
+    def change(p):
+        *parents, last = path.split(".")
+        node = p
+        for key in parents:
+            node = node[key]
+        node[last] = value
+    return change
+
+
+def _drop(path: str):
+    def change(p):
+        *parents, last = path.split(".")
+        node = p
+        for key in parents:
+            node = node[key]
+        del node[last]
+    return change
+
+
+@pytest.mark.parametrize("change,message", [
+    (_set("min_travl", 3), "unknown key(s) min_travl"),
+    (_set("select.min_travl", 3), "select: unknown key(s) min_travl"),
+    (_set("natset.seeds", 3), "natset: unknown key(s) seeds"),
+    (_set("ingest.raw", "x"), "ingest: unknown key(s) raw"),
+    (_set("logs.enable", False), "logs: unknown key(s) enable"),
+    (_set("project.gapp", 1e-3), "project: unknown key(s) gapp"),
+    (_set("experiments.roundabout.start", {}), "experiments.roundabout: unknown key(s) start"),
+    (_set("select.rate", 2.7), "select.rate: 2.7 is not an integer >= 1"),
+    (_set("select.rate", "two"), "select.rate: 'two' is not an integer >= 1"),
+    (_set("select.min_travel", -1), "select.min_travel: -1 is not a finite number >= 0"),
+    (_set("natset.min_width", 0), "natset.min_width: 0 is not a finite number > 0"),
+    (_set("project.gap", 2), "project.gap: 2 is not a finite number in [0, 1)"),
+    (_set("project.time_limit", "fast"), "project.time_limit: 'fast' is not a finite number > 0"),
+    (_set("project.steps", 0), "project.steps: 0 is not an integer >= 1"),
+    (_set("project.formulation", "gurobi"), "unknown formulation 'gurobi'"),
+    (_set("project.dt", 0.1), "project.dt is 0.1 s, but select.rate 2 at 25 Hz makes steps of 0.08 s"),
+    (_set("project.grid.roundabot", {"frame_skips": [1]}), "project.grid: unknown key(s) roundabot"),
+    (_set("project.grid.roundabout.frame_skips", []), "project.grid.roundabout.frame_skips: a non-empty list"),
+    (_set("project.grid.roundabout.frame_skips", [0]), "project.grid.roundabout.frame_skips: 0 is not an integer >= 1"),
+    (_set("project.grid.roundabout.references.left.kind", "spline"), "references.left: kind 'spline' is not one of"),
+    (_set("natset.methods.roundabot", {"u": {"strategy": "unimodal"}}), "natset.methods: unknown key(s) roundabot"),
+    (_set("natset.methods.roundabout.kmeans7.strategy", "kmedoids"), "unknown clustering strategy 'kmedoids'"),
+    (_set("natset.methods.roundabout.kmeans7.kk", 7), "natset.methods.roundabout.kmeans7"),
+    (_set("experiments.roundabout.dataset", "round"), "experiments.roundabout.dataset: 'round' is not one of"),
+    (_set("experiments.roundabout.recordings", []), "experiments.roundabout.recordings: a non-empty list"),
+    (_set("experiments.roundabout.map", "maps/nowhere.xml"), "experiments.roundabout.map: 'maps/nowhere.xml' is not a file"),
+    (_set("experiments.roundabout.start_set", None), "experiments.roundabout.start_set: a start set is required"),
+    (_set("experiments.roundabout.start_set", {"square": 1}), "experiments.roundabout.start_set: a region is"),
+    (_set("simulate.recordings", [{"dataset": "inD", "recording_id": 1, "location_id": 4, "map": "maps/DEU_AachenAseag-1.xml",
+                                   "duration": -5}]), "simulate.recordings[0].duration: -5 is not a finite number > 0"),
+    (_set("logs.enabled", "yes"), "logs.enabled: 'yes' is not true or false"),
+    (_drop("select"), "missing key 'select'"),
+])
+def test_a_bad_value_names_its_key(tmp_path, monkeypatch, change, message):
+    with pytest.raises(ParamsError) as exc:
+        _load(tmp_path, monkeypatch, change)
+    assert message in str(exc.value)
+    assert str(tmp_path / "params.yaml") in str(exc.value)
+
+
+def test_a_bad_params_file_is_one_line_and_exit_1(tmp_path, monkeypatch, capsys):
+    from pipelines.cli import main
+
+    params = copy.deepcopy(BASE)
+    params["select"]["rate"] = 2.7
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    monkeypatch.chdir(ROOT)
+    assert main(["stage", "select", "--params", str(tmp_path / "params.yaml")]) == 1
+    err = capsys.readouterr().err
+    assert "select.rate: 2.7 is not an integer" in err and "Traceback" not in err
