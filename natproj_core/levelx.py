@@ -36,6 +36,7 @@ _INT_COLUMNS = frozenset({
     "locationId", "numTracks", "numVehicles", "numVRUs", "startTime",
 })
 _TEXT_COLUMNS = frozenset({"class", "weekday"})
+INT32_MAX = 2**31 - 1
 
 CLASSES = {
     "inD": frozenset({"car", "truck_bus", "pedestrian", "bicycle"}),
@@ -93,8 +94,8 @@ def read_recording(folder: str | Path, recording_id: int, dataset: str | None = 
                 f"{path}: row {_line(df, bad)}: column 'recordingId' is "
                 f"{df['recordingId'][bad].iloc[0]}, expected {recording_id} (from the file name)"
             )
-    if not rec["frameRate"].iloc[0] > 0:
-        raise RecordingError(f"{rec_path}: row 2: column 'frameRate' must be positive")
+    if not 0 < rec["frameRate"].iloc[0] < np.inf:
+        raise RecordingError(f"{rec_path}: row 2: column 'frameRate' must be positive and finite")
     _check_tracks(tracks_path, tracks, meta_path, meta, dataset)
     return Recording(recording_id, tracks, meta, rec)
 
@@ -151,8 +152,13 @@ def _read_csv(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
         raise RecordingError(f"{path}: file missing (a recording needs tracks, tracksMeta and recordingMeta)")
     try:
         text = path.read_text()
+    except OSError as exc:  # a folder in its place, no permission, ...
+        raise RecordingError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise RecordingError(f"{path}: not a readable CSV file ({exc})") from exc
+    try:
         df = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
         raise RecordingError(f"{path}: not a readable CSV file ({exc})") from exc
     missing = [c for c in columns if c not in df.columns]
     if missing:
@@ -171,11 +177,19 @@ def _read_csv(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
             value = raw[bad].iloc[0]
             what = "is empty" if value == "" else f"has unparsable value {value!r}"
             raise RecordingError(f"{path}: row {_line(df, bad)}: column '{col}' {what}")
+        infinite = np.isinf(num)
+        if infinite.any():
+            raise RecordingError(f"{path}: row {_line(df, infinite)}: column '{col}' is {raw[infinite].iloc[0]!r} "
+                                 "(values must be finite)")
         if col in _INT_COLUMNS:
             frac = num.notna() & (num != np.round(num))
             if frac.any() or num.isna().any():
                 mask = frac | num.isna()
                 raise RecordingError(f"{path}: row {_line(df, mask)}: column '{col}' must be an integer, got {raw[mask].iloc[0]!r}")
+            big = num.abs() > INT32_MAX
+            if big.any():
+                raise RecordingError(f"{path}: row {_line(df, big)}: column '{col}' is {raw[big].iloc[0]}, "
+                                     f"beyond the 32-bit range of the format")
             num = num.astype(np.int64)
         out[col] = num
     extra = {c: df[c] for c in df.columns if c not in columns}
@@ -183,10 +197,10 @@ def _read_csv(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
 
 
 def _check_tracks(tracks_path: Path, tracks: pd.DataFrame, meta_path: Path, meta: pd.DataFrame, dataset: str | None) -> None:
-    for col in ("xCenter", "yCenter"):
+    for col in TRACK_COLUMNS:
         nan = tracks[col].isna()
         if nan.any():
-            raise RecordingError(f"{tracks_path}: row {_line(tracks, nan)}: column '{col}' is NaN (positions must be finite)")
+            raise RecordingError(f"{tracks_path}: row {_line(tracks, nan)}: column '{col}' is NaN (values must be finite)")
     dup = tracks.duplicated(["trackId", "frame"])
     if dup.any():
         r = tracks[dup].iloc[0]

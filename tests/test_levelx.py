@@ -49,6 +49,12 @@ BAD = {
     "unknown class": ("tracksMeta", _set("class", 0, "tram"), ["07_tracksMeta.csv", "row 2", "class", "'tram'"]),
     "wrong recordingId": ("recordingMeta", _set("recordingId", 0, "8"), ["07_recordingMeta.csv", "recordingId"]),
     "truncated": ("tracks", None, ["07_tracks.csv"]),
+    "infinite position": ("tracks", _set("xCenter", 4, "inf"), ["07_tracks.csv", "row 6", "xCenter", "'inf'", "finite"]),
+    "infinite velocity": ("tracks", _set("yVelocity", 2, "-Infinity"), ["07_tracks.csv", "row 4", "yVelocity", "finite"]),
+    "NaN velocity": ("tracks", _set("xVelocity", 8, "nan"), ["07_tracks.csv", "row 10", "xVelocity", "NaN"]),
+    "NaN acceleration": ("tracks", _set("latAcceleration", 1, "NaN"), ["07_tracks.csv", "row 3", "latAcceleration"]),
+    "infinite frame rate": ("recordingMeta", _set("frameRate", 0, "inf"), ["07_recordingMeta.csv", "frameRate", "finite"]),
+    "trackId past int32": ("tracks", _set("trackId", 0, str(2**31)), ["07_tracks.csv", "row 2", "trackId", "32-bit"]),
 }
 
 
@@ -89,3 +95,14 @@ def test_dataset_vocabulary(recording_dir):
     with pytest.raises(RecordingError, match="'van'"):
         read_recording(recording_dir, 7, "inD")
     assert read_recording(recording_dir, 7, "rounD").tracks_meta["class"].iloc[0] == "van"
+
+
+def test_an_unreadable_file_is_named_not_a_traceback(recording_dir, tmp_path, capsys):
+    meta = recording_dir / "07_tracksMeta.csv"
+    meta.unlink()
+    meta.mkdir()  # a folder where the file belongs (what a permission problem also looks like to a reader)
+    with pytest.raises(RecordingError, match="07_tracksMeta.csv: cannot be read"):
+        read_recording(recording_dir, 7, "inD")
+    assert main(["ingest", "--raw", str(recording_dir), "--out", str(tmp_path / "t")]) == 1
+    err = capsys.readouterr().err
+    assert "07_tracksMeta.csv: cannot be read" in err and "Traceback" not in err
