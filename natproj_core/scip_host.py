@@ -147,6 +147,11 @@ class ScipModel:
             with open(path, "w") as fh:
                 fh.write("\n".join(lines) + "\n")
             self.model.readProblem(path)
+        # The cost's epigraphs are checked on every solution SCIP is offered (the model stays
+        # exact) but not enforced on the tree's pseudo solutions: the relaxator bounds the cost.
+        for cons in self.model.getConss(transformed=False):
+            if cons.getConshdlrName() == "nonlinear":
+                self.model.setEnforced(cons, False)
 
     def _bind(self, by_name: dict) -> None:
         N = self.problem.n_steps

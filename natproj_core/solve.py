@@ -20,6 +20,7 @@ import time
 from multiprocessing.connection import Connection
 from typing import Callable
 
+from natproj_core.banded import GAP_TOL as BANDED_GAP_TOL
 from natproj_core.baseline import solve_paper
 from natproj_core.engine import solve_engine
 from natproj_core.formulation import DEFAULT_FORMULATION, Formulation, formulation
@@ -30,6 +31,7 @@ SOLVERS: dict[Formulation, Callable[..., ProjectionResult]] = {
     Formulation.SCIP: solve_scip, Formulation.ENGINE: solve_engine, Formulation.PAPER: solve_paper,
 }
 ISOLATED = frozenset({Formulation.SCIP, Formulation.PAPER})  # what runs SCIP's native code
+CERTIFIABLE_GAP = 10 * BANDED_GAP_TOL  # a leaf closes at its QP's relative tolerance; a little slack on top
 HANG_MARGIN = 60.0  # s past its own time limit after which a silent solver process is killed
 
 
@@ -54,9 +56,10 @@ def project(
 
 
 def _certified(result: ProjectionResult, gap: float) -> ProjectionResult:
-    """`optimal` means the certified gap is within the one asked for: a solver that says optimal
-    while the bound it hands back certifies less is reported as an error, not as a result."""
-    if result.status == "optimal" and not result.gap <= gap * (1 + 1e-6) + 1e-12:
+    """`optimal` means the certified gap is within the one asked for (or within CERTIFIABLE_GAP,
+    the finest the node QPs' tolerance certifies, when less was asked): a solver that says
+    optimal while the bound it hands back certifies less is reported as an error, not a result."""
+    if result.status == "optimal" and not result.gap <= max(gap, CERTIFIABLE_GAP) * (1 + 1e-6):
         result.message = (f"the solver reported optimal, but its bound certifies a gap of {result.gap:.3g} "
                           f"(asked for {gap:g}); {result.message}").rstrip("; ")
         result.status = "error"
