@@ -43,13 +43,14 @@ import time
 import traceback
 from dataclasses import dataclass, field
 from enum import Enum
+from pathlib import Path
 
 import numpy as np
 from pyscipopt import SCIP_HEURTIMING, SCIP_PARAMSETTING, SCIP_PROPTIMING, SCIP_RESULT, Branchrule, Heur, Model, Prop
 from pyscipopt.scip import Relax
 
 from natproj_core.engine import HullSearch, NodeEval, NodeKind, _Parent
-from natproj_core.projection import GAP_FLOOR, ProjectionProblem, ProjectionResult, QPSolution, relative_gap
+from natproj_core.projection import GAP_FLOOR, ProjectionProblem, ProjectionResult, QPSolution, chosen_hulls, relative_gap
 
 FORMULATION = "scip"
 # SCIP's settings, chosen by measurement (docs/engine.md): the plugins do the work SCIP's LP,
@@ -81,7 +82,7 @@ def _num(v: float) -> str:
 
 
 def _term(coef: float, var: str) -> str:
-    """One signed linear (or, with var "x ^ 2", quadratic) term of the LP file."""
+    """One signed linear (or, with var "x^2", quadratic) term of the LP file."""
     return f"{'-' if coef < 0 else '+'} {_num(abs(coef))} {var}"
 
 
@@ -105,10 +106,6 @@ class NodeRecord:
     inherited: np.ndarray | None = None  # the parent's child bounds (per flat hull), for fixing
     propagated: bool = False
     evaluation: NodeEval | None = None
-
-
-class PluginError(RuntimeError):
-    """A plugin raised inside a SCIP callback; the solve was interrupted."""
 
 
 class ScipModel:
@@ -219,6 +216,7 @@ class Host:
     offered: int = 0
     skipped: int = 0  # nodes closed on their inherited bound, before any QP
     accepted: int = 0
+    heuristic: SequenceHeuristic | None = None  # the channel of incumbents into SCIP
     ready: bool = False  # the transformed variables are known
     started: bool = False  # the root has its record
 
@@ -237,8 +235,9 @@ class Host:
                 self.ready = True
             return fn()
         except Exception as exc:  # reported as status "error" with this message
-            self.error = f"{plugin.value} raised {type(exc).__name__}: {exc}"
-            self.trace = traceback.format_exc()
+            where = traceback.extract_tb(exc.__traceback__)[-1]
+            self.error = (f"{plugin.value} raised {type(exc).__name__}: {exc} "
+                          f"(at {Path(where.filename).name}:{where.lineno})")
             self.model.interruptSolve()
             return fallback
         finally:
@@ -486,8 +485,6 @@ def _collect(problem: ProjectionProblem, host: Host, start: float) -> Projection
 
 
 def _result(problem, status, traj, lower, nodes, start, message, stats=None) -> ProjectionResult:
-    from natproj_core.projection import chosen_hulls
-
     seconds = time.perf_counter() - start
     if traj is None:
         return ProjectionResult(status, float("nan"), lower, float("inf"), seconds, nodes, None, None,
