@@ -6,8 +6,11 @@ stages:
     deps:
       - maps
       - natproj_core/__init__.py
+      - natproj_core/checks.py
+      - natproj_core/clustering.py
       - natproj_core/errors.py
       - natproj_core/formulation.py
+      - natproj_core/hulls.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
       - natproj_core/runlog.py
@@ -30,12 +33,15 @@ stages:
     deps:
       - ${ingest.raw_dir}
       - natproj_core/__init__.py
+      - natproj_core/checks.py
+      - natproj_core/clustering.py
       - natproj_core/errors.py
+      - natproj_core/faults.py
       - natproj_core/formulation.py
+      - natproj_core/hulls.py
       - natproj_core/ingest.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
-      - natproj_core/refresh.py
       - natproj_core/runlog.py
       - natproj_core/tableio.py
       - natproj_core/tasks.py
@@ -59,8 +65,12 @@ stages:
     deps:
       - data/tracks
       - natproj_core/__init__.py
+      - natproj_core/checks.py
+      - natproj_core/clustering.py
       - natproj_core/errors.py
+      - natproj_core/faults.py
       - natproj_core/formulation.py
+      - natproj_core/hulls.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
       - natproj_core/runlog.py
@@ -87,8 +97,12 @@ stages:
     deps:
       - data/trajectories
       - natproj_core/__init__.py
+      - natproj_core/checks.py
+      - natproj_core/clustering.py
       - natproj_core/errors.py
+      - natproj_core/faults.py
       - natproj_core/formulation.py
+      - natproj_core/hulls.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
       - natproj_core/runlog.py
@@ -115,8 +129,10 @@ stages:
     deps:
       - data/slices
       - natproj_core/__init__.py
+      - natproj_core/checks.py
       - natproj_core/clustering.py
       - natproj_core/errors.py
+      - natproj_core/faults.py
       - natproj_core/formulation.py
       - natproj_core/hulls.py
       - natproj_core/lanelet.py
@@ -151,11 +167,13 @@ stages:
       - natproj_core/__init__.py
       - natproj_core/banded.py
       - natproj_core/baseline.py
+      - natproj_core/checks.py
       - natproj_core/clustering.py
       - natproj_core/dynamics.py
       - natproj_core/engine.py
       - natproj_core/errors.py
       - natproj_core/executor.py
+      - natproj_core/faults.py
       - natproj_core/formulation.py
       - natproj_core/grid.py
       - natproj_core/hulls.py
@@ -199,8 +217,12 @@ stages:
       - data/solves.parquet
       - maps
       - natproj_core/__init__.py
+      - natproj_core/checks.py
+      - natproj_core/clustering.py
       - natproj_core/errors.py
+      - natproj_core/faults.py
       - natproj_core/formulation.py
+      - natproj_core/hulls.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
       - natproj_core/tableio.py

@@ -109,7 +109,7 @@ def test_status_after_a_run_is_clean(project):
 def scratch(project, tmp_path):
     """A copy of the finished pipeline to change things in (the session's `project` stays as it is)."""
     work = tmp_path / "scratch"
-    shutil.copytree(project, work, symlinks=True, ignore=shutil.ignore_patterns("cache", "tmp"))
+    shutil.copytree(project, work, symlinks=True)
     return work
 
 

@@ -41,7 +41,12 @@ def proj(tmp_path, frankenburg):
     params = yaml.safe_load((ROOT / "params.yaml").read_text())
     params["ingest"]["raw_dir"] = "raw"
     params["logs"]["enabled"] = False
-    params["experiments"] = {"intersection": {**params["experiments"]["intersection"], "recordings": [7, 8, 9]}}
+    # Any vehicle of the short recordings made below is one of the experiment's.
+    params["experiments"] = {"intersection": {**params["experiments"]["intersection"], "recordings": [7, 8, 9],
+                                              "start_set": {"circle": {"center": [0.0, 0.0], "radius": 1000.0}},
+                                              "end_set": None}}
+    params["natset"]["methods"] = {"intersection": params["natset"]["methods"]["intersection"]}
+    params["project"]["grid"] = {"intersection": params["project"]["grid"]["intersection"]}
     (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     full = yaml.safe_load((ROOT / "dvc.yaml").read_text())
     (work / "dvc.yaml").write_text(yaml.safe_dump({"stages": {s: full["stages"][s] for s in STAGES}}, sort_keys=False))
