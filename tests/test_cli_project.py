@@ -22,9 +22,9 @@ def files(tmp_path):
     return tmp_path, p
 
 
-def _run(tmp_path, *extra):
+def _run(tmp_path, *extra, out=None):
     return main(["project", "--halfspaces", str(tmp_path / "h.parquet"), "--reference", str(tmp_path / "r.parquet"),
-                 "--out", str(tmp_path / "out.parquet"), "--dt", "0.1", *extra])
+                 "--out", str(out or tmp_path / "out.parquet"), "--dt", "0.1", *extra])
 
 
 def test_projects_and_prints_one_json_line(files, capsys):
@@ -85,8 +85,7 @@ def test_a_set_without_step_0_solves(files, capsys):
     assert _run(tmp_path) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["status"] == "optimal" and summary["formulation"] == "scip"
-    whole = main(["project", "--halfspaces", str(tmp_path / "h.parquet"), "--reference", str(tmp_path / "r.parquet"),
-                  "--out", str(tmp_path / "engine.parquet"), "--dt", "0.1", "--formulation", "engine"])
+    whole = _run(tmp_path, "--formulation", "engine", out=tmp_path / "engine.parquet")
     assert whole == 0
     engine = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert abs(engine["objective"] - summary["objective"]) <= 1e-4 * summary["objective"]
@@ -152,19 +151,13 @@ def test_out_never_destroys_what_is_there(files, capsys, what):
     else:
         out = tmp_path / "r.parquet"
     before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
-    status = main(["project", "--halfspaces", str(tmp_path / "h.parquet"), "--reference", str(tmp_path / "r.parquet"),
-                   "--out", str(out), "--dt", "0.1"])
+    status = _run(tmp_path, out=out)
     assert status == 1
     err = capsys.readouterr().err
     assert ("would overwrite this input" if what == "input" else "--force") in err
     assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
     if what != "input":  # --force replaces what is not an input
-        assert _run_to(tmp_path, out, "--force") == 0 and pd.read_parquet(out)["step"].iloc[-1] == 8
-
-
-def _run_to(tmp_path, out, *extra):
-    return main(["project", "--halfspaces", str(tmp_path / "h.parquet"), "--reference", str(tmp_path / "r.parquet"),
-                 "--out", str(out), "--dt", "0.1", *extra])
+        assert _run(tmp_path, "--force", out=out) == 0 and pd.read_parquet(out)["step"].iloc[-1] == 8
 
 
 def test_no_trajectory_leaves_no_stale_file(files, capsys):
