@@ -33,11 +33,23 @@ class BenchRow:
 
 
 def run_side_by_side(problem: ProjectionProblem, baseline_limit: float, engine_limit: float,
-                     gap: float, baseline: bool = True) -> dict[str, ProjectionResult]:
+                     gap: float, baseline: bool = True, repeats: int = 1) -> dict[str, ProjectionResult]:
     """The engine, SCIP hosting it, then the paper formulation, on the same instance, one after
-    the other (SCIP's two in their solver process, each time measured inside the solve)."""
-    runs = [("engine", engine_limit), ("scip", engine_limit)] + ([("paper", baseline_limit)] if baseline else [])
-    return {f: project(problem, f, time_limit=limit, gap=gap) for f, limit in runs}
+    the other (SCIP's two in their solver process, each time measured inside the solve).
+
+    The engine and `scip` are solved `repeats` times, alternating, and the fastest run of each is
+    kept: their searches are deterministic, so the runs differ only by what else the machine was
+    doing, and the minimum is the least disturbed (timeit's rule). The paper formulation runs once.
+    """
+    best: dict[str, ProjectionResult] = {}
+    for _ in range(max(repeats, 1)):
+        for name in ("engine", "scip"):
+            r = project(problem, name, time_limit=engine_limit, gap=gap)
+            if name not in best or r.solve_seconds < best[name].solve_seconds:
+                best[name] = r
+    if baseline:
+        best["paper"] = project(problem, "paper", time_limit=baseline_limit, gap=gap)
+    return best
 
 
 # What the SCIP-hosted engine must meet beside the stand-alone one, cell by cell (issue 13).

@@ -77,13 +77,8 @@ SETTINGS = {
 
 
 def _num(v: float) -> str:
-    """A number for the LP file, exactly (shortest round-trip form)."""
-    return repr(float(v))
-
-
-def _term(coef: float, var: str) -> str:
-    """One signed linear (or, with var "x^2", quadratic) term of the LP file."""
-    return f"{'-' if coef < 0 else '+'} {_num(abs(coef))} {var}"
+    """A number for the LP file, exactly (17 significant digits round-trip a double)."""
+    return f"{v:.17g}"
 
 
 class Plugin(Enum):
@@ -110,21 +105,16 @@ class NodeRecord:
 
 class ScipModel:
     """The paper's problem as a SCIP model. It is written in CPLEX LP format and read by SCIP's
-    own reader: one C parse instead of thousands of Python-level constraint calls."""
+    own reader: one C parse instead of thousands of Python-level constraint calls. Coefficients
+    carry their sign ("+0.5 x"), which the reader takes as one term, in 17 significant digits."""
 
     def __init__(self, problem: ProjectionProblem, search: HullSearch | None):
         self.problem = problem
-        N, dyn, ref = problem.n_steps, problem.dynamics, problem.reference
+        N, ref = problem.n_steps, problem.reference
         self.model = Model()
         self.model.hideOutput()
         lines = ["Minimize", " obj: cost", "Subject To"]
-        A, B = dyn.A, dyn.B
-        for t in range(N):
-            for i in range(4):
-                terms = [f"x{t + 1}_{i}"]
-                terms += [_term(-A[i, j], f"x{t}_{j}") for j in range(4) if A[i, j]]
-                terms += [_term(-B[i, j], f"u{t}_{j}") for j in range(2) if B[i, j]]
-                lines.append(f" d{t}_{i}: " + " ".join(terms) + " = 0")
+        lines += self._dynamics()
         self.n_hulls = 0
         if search is not None:
             lines += self._hull_rows(search)
@@ -158,6 +148,14 @@ class ScipModel:
         self.c = [by_name[f"c{t}"] for t in range(N + 1)]
         self.cost = by_name["cost"]
 
+    def _dynamics(self) -> list[str]:
+        """x_{t+1} - A x_t - B u_t = 0, row by row, the nonzero coefficients only."""
+        A, B, N = self.problem.dynamics.A, self.problem.dynamics.B, self.problem.n_steps
+        terms = [[(f"{-A[i, j]:+.17g}", f"x{{t}}_{j}") for j in range(4) if A[i, j]]
+                 + [(f"{-B[i, j]:+.17g}", f"u{{t}}_{j}") for j in range(2) if B[i, j]] for i in range(4)]
+        rows = [f" d{{t}}_{i}: x{{t1}}_{i} " + " ".join(f"{c} {v}" for c, v in row) + " = 0" for i, row in enumerate(terms)]
+        return [row.format(t=t, t1=t + 1) for t in range(N) for row in rows]
+
     def _hull_rows(self, search: HullSearch) -> list[str]:
         problem, lines, flat = self.problem, [], 0
         for k, t in enumerate(search.steps):
@@ -167,9 +165,8 @@ class ScipModel:
                 others = [h.vertices for i, h in enumerate(hulls) if i != j]
                 big_m = (np.maximum((np.vstack(others) @ hull.G.T - hull.h).max(0), 0.0) if others
                          else np.zeros(len(hull.h)))
-                for r, (g, h, m) in enumerate(zip(hull.G, hull.h, big_m)):
-                    lines.append(f" h{flat}_{r}: {_term(g[0], f'x{t}_0')} {_term(g[1], f'x{t}_2')} "
-                                 f"{_term(m, f'z{flat}')} <= {_num(h + m)}")
+                lines += [f" h{flat}_{r}: {g0:+.17g} x{t}_0 {g1:+.17g} x{t}_2 {m:+.17g} z{flat} <= {rhs:.17g}"
+                          for r, (g0, g1, m, rhs) in enumerate(zip(hull.G[:, 0], hull.G[:, 1], big_m, hull.h + big_m))]
                 names.append(f"z{flat}")
                 flat += 1
             lines.append(f" one{k}: " + " + ".join(names) + " = 1")
@@ -183,12 +180,13 @@ class ScipModel:
         p = self.problem
         ref, N = p.reference, p.n_steps
         lines = [" epi: cost " + " ".join(f"- c{t}" for t in range(N + 1)) + " = 0"]
+        gamma = f"{-p.gamma:+.17g}"
         for t in range(N + 1):
-            linear = " ".join(_term(2 * ref[t, i], f"x{t}_{i}") for i in range(4))
-            square = [_term(-1.0, f"x{t}_{i}^2") for i in range(4)]
+            linear = " ".join(f"{2 * ref[t, i]:+.17g} x{t}_{i}" for i in range(4))
+            square = " ".join(f"-1 x{t}_{i}^2" for i in range(4))
             if t < N:
-                square += [_term(-p.gamma, f"u{t}_{i}^2") for i in range(2)]
-            lines.append(f" epi{t}: c{t} {linear} + [ {' '.join(square)} ] >= {_num((ref[t]**2).sum())}")
+                square += f" {gamma} u{t}_0^2 {gamma} u{t}_1^2"
+            lines.append(f" epi{t}: c{t} {linear} + [ {square} ] >= {_num((ref[t]**2).sum())}")
         return lines
 
     def transformed(self) -> None:

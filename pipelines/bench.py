@@ -35,7 +35,7 @@ def _fmt_time(seconds: float, status: str, limit: float) -> str:
 
 
 def run_bench(params: Params, baseline_limit: float = 60.0, frame_skips: tuple[int, ...] | None = None,
-              baseline: bool = True, with_scaling: bool = True) -> dict:
+              baseline: bool = True, with_scaling: bool = True, repeats: int = 3) -> dict:
     cfg = params.project
     exp = params.experiments[EXPERIMENT]
     hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
@@ -46,7 +46,7 @@ def run_bench(params: Params, baseline_limit: float = 60.0, frame_skips: tuple[i
     rows, floors = [], {}
     start = time.perf_counter()
     for i, cell in enumerate(cells):
-        results = run_side_by_side(cell.problem, baseline_limit, cfg.time_limit, cfg.gap, baseline)
+        results = run_side_by_side(cell.problem, baseline_limit, cfg.time_limit, cfg.gap, baseline, repeats)
         got = [BenchRow.of(cell.key, f, r) for f, r in results.items()]
         rows += got
         if results["engine"].status == "optimal":
@@ -55,7 +55,7 @@ def run_bench(params: Params, baseline_limit: float = 60.0, frame_skips: tuple[i
               + ", ".join(f"{r.formulation} {r.status} {r.seconds:.2f} s" for r in got), flush=True)
     result = {
         "experiment": EXPERIMENT, "baseline_time_limit": baseline_limit, "engine_time_limit": cfg.time_limit,
-        "gap": cfg.gap, "wall_seconds": round(time.perf_counter() - start, 1),
+        "gap": cfg.gap, "repeats": repeats, "wall_seconds": round(time.perf_counter() - start, 1),
         "rows": [asdict(r) for r in rows],
         "sequence_qp_floor": {f"{m}/fs{fs}/{r}": s for (m, fs, r), s in floors.items()},
     }
@@ -146,7 +146,8 @@ def markdown(result: dict) -> str:
         "",
         "The engine (its own search), `scip` (SCIP's branch-and-bound hosting the engine's plugins) and the "
         f"paper formulation (CVXPY + SCIP, one thread, time limit {limit:.0f} s), same instances, same run; "
-        f"relative gap target {result['gap']:g}. Floor: one fixed-hull-sequence QP of the instance.",
+        f"relative gap target {result['gap']:g}. Engine and scip times: the fastest of "
+        f"{result.get('repeats', 1)} alternating runs of each. Floor: one fixed-hull-sequence QP of the instance.",
         "",
         "| method | frame skip | reference | engine [s] | nodes | scip [s] | nodes | scip / engine | scip status | "
         "scip gap | objective | lower bound | paper [s] | paper status | paper gap | paper / engine | floor [s] |",

@@ -80,7 +80,7 @@ def _cmd_bench(a: argparse.Namespace) -> None:
 
     result = run_bench(load_params(a.params), baseline_limit=a.baseline_time_limit,
                        frame_skips=tuple(a.frame_skips) if a.frame_skips else None,
-                       baseline=not a.no_baseline, with_scaling=not a.no_scaling)
+                       baseline=not a.no_baseline, with_scaling=not a.no_scaling, repeats=a.repeats)
     write(result)
     print(markdown(result))
 
@@ -164,6 +164,8 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--frame-skips", type=COUNT, nargs="*", help="only these frame skips (default: the grid's)")
     s.add_argument("--no-baseline", action="store_true", help="engine and scip only, no paper formulation")
     s.add_argument("--no-scaling", action="store_true", help="skip the horizon / cluster scaling table")
+    s.add_argument("--repeats", type=COUNT, default=3,
+                   help="runs of engine and scip per cell, alternating; the fastest of each is reported (default 3)")
     s.add_argument("--params", type=Path, default=Path("params.yaml"))
     s.set_defaults(func=_cmd_bench)
 

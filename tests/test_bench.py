@@ -35,11 +35,13 @@ def test_exponent_reads_the_growth_rate():
 def test_bench_on_the_pipeline_data(project):
     """Engine, scip and the paper formulation side by side on the roundabout cells at frame skip 8."""
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    out = subprocess.run(["natproj", "bench", "--frame-skips", "8", "--baseline-time-limit", "1", "--no-scaling"],
+    out = subprocess.run(["natproj", "bench", "--frame-skips", "8", "--baseline-time-limit", "1", "--no-scaling",
+                          "--repeats", "2"],
                          cwd=project, env=env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
     result = json.loads((project / "reports" / "bench.json").read_text())
     rows = result["rows"]
+    assert result["repeats"] == 2
     engine = [r for r in rows if r["formulation"] == "engine"]
     paper = [r for r in rows if r["formulation"] == "paper"]
     hosted = [r for r in rows if r["formulation"] == "scip"]
