@@ -44,16 +44,18 @@ class BandedResult:
 class BandedQP:
     """P in LAPACK's upper banded storage: ab[u + i - j, j] = P[i, j] for i <= j."""
 
-    def __init__(self, ab: np.ndarray, q: np.ndarray):
+    def __init__(self, ab: np.ndarray, q: np.ndarray, factor: np.ndarray | None = None):
+        """`factor`: P's banded Cholesky factor, when the caller has it already (`self.factor`
+        of a QP with the same P)."""
         self.ab, self.q = np.asfortranarray(ab), q
         self.u, self.n = ab.shape[0] - 1, ab.shape[1]
         if self.u < 1:
             raise ValueError("the Hessian band must hold the 2 x 2 blocks of the rows")
-        self._chol_P = _factor(self.ab.copy(order="F"))
+        self.factor = _factor(self.ab.copy(order="F")) if factor is None else factor
 
     def inverse_blocks(self) -> np.ndarray:
         """The 2 x 2 diagonal blocks of P^-1, (n / 2, 2, 2): one banded solve with n right-hand sides."""
-        inv = _solve(self._chol_P, np.eye(self.n))
+        inv = _solve(self.factor, np.eye(self.n))
         k = np.arange(0, self.n, 2)
         return np.stack([inv[k, k], inv[k, k + 1], inv[k + 1, k], inv[k + 1, k + 1]], axis=-1).reshape(-1, 2, 2)
 
@@ -92,7 +94,7 @@ class BandedQP:
             return _factor(added.reshape(u + 1, n, order="F"))
 
         if m == 0:
-            x = _solve(self._chol_P, -q)
+            x = _solve(self.factor, -q)
             f = 0.5 * x @ self._times_P(x) + q @ x
             return BandedResult("solved", x, np.zeros(0), f, f, 0, x)
         # Start (as CVXOPT does) from the least-squares point of P x + q = 0, G x = h, shifted inside.
@@ -110,7 +112,7 @@ class BandedQP:
             qz = q + Gtv(z)
             Px = self._times_P(x)
             r_d, r_p = Px + qz, Gx(x) + s - h
-            center = -_solve(self._chol_P, qz)
+            center = -_solve(self.factor, qz)
             g = float(0.5 * qz @ center - h @ z)  # g(z)
             f = float(0.5 * x @ Px + q @ x)
             if g >= cutoff:

@@ -60,7 +60,7 @@ import itertools
 import time
 from dataclasses import dataclass
 from enum import Enum
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -113,8 +113,10 @@ class _Metric:
         self.G, self.h = np.vstack(facet_G), np.concatenate(facet_h)
         self.facet_step = np.array(facet_step) - 1
         self.facet_start = np.array(facet_start)
-        a = np.vstack(verts)
-        b = np.vstack([np.roll(v, -1, axis=0) for v in verts])
+        self.vertices = a = np.vstack(verts)  # all hulls' vertices, hull after hull
+        nxt = np.arange(1, len(a) + 1)
+        nxt[np.append(self.edge_start[1:], len(a)) - 1] = self.edge_start  # the last vertex joins the first
+        b = a[nxt]
         edge_R = np.array(edge_R)
         unused = (self.R == 0).all(axis=(1, 2))  # steps not enforced: any invertible stand-in will do
         self.R_inv = np.linalg.inv(self.R + unused[:, None, None] * np.eye(2))
@@ -203,7 +205,7 @@ class _Chain:
         steps, first = metric.steps, metric.step_start
         angle = 2 * np.pi * np.arange(self.DIRECTIONS) / self.DIRECTIONS
         self.fan = np.column_stack([np.cos(angle), np.sin(angle)])
-        support = np.vstack([(h.vertices @ self.fan.T).max(0) for t in steps for h in problem.hulls(t)])
+        support = np.maximum.reduceat(metric.vertices @ self.fan.T, metric.edge_start)  # per hull, per direction
         opposite = np.roll(support, self.DIRECTIONS // 2, axis=1)  # support of -H in each direction
         pairs = [np.stack(np.meshgrid(np.arange(first[k], first[k + 1]), np.arange(first[k + 1], first[k + 2]),
                                       indexing="ij"), -1).reshape(-1, 2) for k in range(len(steps) - 1)]
@@ -311,6 +313,10 @@ class HullSearch:
         best = self.best_obj
         return best - self.gap * gap_scale(best) if np.isfinite(best) else float("inf")
 
+    def flat(self, sequence: dict[int, int]) -> np.ndarray:
+        """{step: hull of that step} for every enforced step, as flat hull indices."""
+        return np.array([self.first[k] + sequence[t] for k, t in enumerate(self.steps)], dtype=np.int64)
+
     def sequence(self, choice: np.ndarray) -> dict[int, int]:
         """Flat hull indices, one per enforced step, as {step: hull of that step}."""
         return {t: int(j - self.first[k]) for k, (t, j) in enumerate(zip(self.steps, choice))}
@@ -410,10 +416,17 @@ class HullSearch:
         return NodeEval(NodeKind.BRANCH, total, dropped, _Parent(sol, mask, cons), tight, child, k, tuple(children))
 
 
-def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4) -> ProjectionResult:
+def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4,
+                 warm: Sequence[dict[int, int]] = (), started: float | None = None) -> ProjectionResult:
     """The stand-alone engine: `HullSearch` driven best bound first, plunging depth first into
-    the most promising child, until the gap is closed."""
-    start = time.perf_counter()
+    the most promising child, until the gap is closed.
+
+    `warm`: hull sequences ({enforced step: hull}) to try as incumbents before the search, e.g. a
+    previous solution shifted in time. `started`: the `time.perf_counter()` at which the time
+    limit's clock started, if before this call. The search never starts a node it expects to
+    finish past the limit (expected: the slowest node so far), so it returns by the limit up to
+    one node's overrun; the bound it returns holds whenever it stops."""
+    start = time.perf_counter() if started is None else started
     reason = problem.structural_infeasibility()
     if reason:
         return _finish(problem, "infeasible", None, float("inf"), 0, start, reason)
@@ -421,6 +434,9 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         sol = problem.qp.solve({})
         return _finish(problem, "optimal", (sol, {}), sol.objective, 1, start)
     search = HullSearch(problem, gap)
+    for sequence in warm:
+        search.try_incumbent(search.flat(sequence))
+    stats = {"warm_objective": search.best_obj} if warm else {}
     counter = itertools.count()
     # Open nodes: (bound, tie-break, allowed hulls, the parent to warm-start from).
     heap: list[tuple[float, int, np.ndarray, _Parent | None]] = [(-np.inf, next(counter), search.root_mask(), None)]
@@ -428,6 +444,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
     # The least bound of everything pruned within the gap: the certificate is min(open, pruned).
     pruned = np.inf
     plunge: tuple[float, np.ndarray, _Parent] | None = None
+    slowest = 0.0  # s, the longest node evaluation so far
     while heap or plunge:
         if plunge is not None:
             (estimate, mask, parent), plunge = plunge, None
@@ -437,7 +454,8 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         if relative_gap(search.best_obj, lower) <= gap:
             lower = min(lower, search.best_obj)
             break
-        if time.perf_counter() - start > time_limit:
+        now = time.perf_counter()
+        if now - start + slowest > time_limit:
             status = "time_limit"
             heapq.heappush(heap, (estimate, next(counter), mask, parent))
             break
@@ -445,6 +463,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
             pruned = min(pruned, estimate)
             continue
         node = search.evaluate(mask, parent, estimate)
+        slowest = max(slowest, time.perf_counter() - now)
         if node.kind is NodeKind.INFEASIBLE and search.nodes == 1:
             return _finish(problem, "infeasible", None, np.inf, search.nodes, start,
                            "no trajectory reaches the union of the hulls at every enforced step")
@@ -459,17 +478,18 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
     nodes = search.nodes
     if search.best is None:
         if status == "time_limit":
-            return _finish(problem, "time_limit", None, lower, nodes, start, "no feasible hull sequence found in time")
+            return _finish(problem, "time_limit", None, lower, nodes, start, "no feasible hull sequence found in time",
+                           stats)
         return _finish(problem, "infeasible", None, lower, nodes, start,
-                       "no hull sequence admits a dynamically feasible trajectory")
-    return _finish(problem, status, search.best, min(lower, search.best_obj), nodes, start)
+                       "no hull sequence admits a dynamically feasible trajectory", stats)
+    return _finish(problem, status, search.best, min(lower, search.best_obj), nodes, start, stats=stats)
 
 
-def _finish(problem, status, best, lower, nodes, start, message="") -> ProjectionResult:
+def _finish(problem, status, best, lower, nodes, start, message="", stats=None) -> ProjectionResult:
     seconds = time.perf_counter() - start
     if best is None:
         return ProjectionResult(status, float("nan"), lower, float("inf"), seconds, nodes, None, None,
-                                formulation="engine", message=message)
+                                formulation="engine", message=message, stats=stats or {})
     sol, seq = best
     return ProjectionResult(status, sol.objective, lower, relative_gap(sol.objective, lower), seconds, nodes,
-                            sol.x, sol.u, seq, formulation="engine", message=message)
+                            sol.x, sol.u, seq, formulation="engine", message=message, stats=stats or {})

@@ -12,7 +12,7 @@ control box couples the steps); both engines use it for incumbents and the final
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import clarabel
 import numpy as np
@@ -43,6 +43,9 @@ class ProjectionProblem:
     gamma: float = 0.1
     dynamics: DoubleIntegrator = DoubleIntegrator()
     u_max: float | None = None  # optional box |u_i| <= u_max on each control component
+    # The first step that may be enforced. Online (natproj_core.online) it is 2: the position at
+    # step 1 is fixed by the vehicle's current state, so no plan can change it.
+    enforce_from: int = 1
 
     def __post_init__(self):
         ref = np.asarray(self.reference, dtype=float)
@@ -62,7 +65,7 @@ class ProjectionProblem:
     @cached_property
     def enforced(self) -> tuple[int, ...]:
         last = min(self.natset.horizon - 1, self.n_steps)
-        return tuple(range(self.frame_skip, last + 1, self.frame_skip))
+        return tuple(t for t in range(self.frame_skip, last + 1, self.frame_skip) if t >= self.enforce_from)
 
     def structural_infeasibility(self) -> str | None:
         """Why no trajectory can satisfy the constraints, when that shows without solving."""
@@ -163,6 +166,42 @@ def _upper_band(P: sp.spmatrix, u: int) -> np.ndarray:
     return ab
 
 
+@dataclass(frozen=True)
+class CostStructure:
+    """What the positions-only QP's cost is apart from the reference: the maps from the positions
+    p_0 .. p_{N+1} (one coordinate) to p_1..p_N, v_1..v_N and u_0..u_{N-1}, the Hessian over the free
+    positions p_2.. (upper triangle, both coordinates interleaved), its banded Cholesky factor and
+    the position covariance. It depends on the horizon, the dynamics and gamma only, so every
+    problem of one shape shares it (the grid's cells, an online projector's successive calls)."""
+
+    Ep: sp.csc_matrix
+    Ev: sp.csc_matrix
+    Eu: sp.csc_matrix
+    P: sp.csc_matrix
+    band: np.ndarray  # P in LAPACK's upper banded storage
+    factor: np.ndarray  # its banded Cholesky factor
+    covariance: np.ndarray  # (N + 1, 2, 2), see SequenceQP.position_covariance
+
+
+@lru_cache(maxsize=16)
+def cost_structure(n_steps: int, dt: float, mass: float, gamma: float) -> CostStructure:
+    N, n = n_steps, n_steps + 2
+    Ep = sp.eye(N, n, k=1, format="csc")
+    Ev = ((sp.eye(N, n, k=2) - sp.eye(N, n, k=1)) / dt).tocsc()
+    Eu = (mass * (sp.eye(N, n, k=2) - 2 * sp.eye(N, n, k=1) + sp.eye(N, n)) / dt**2).tocsc()
+    Hfull = (Ep.T @ Ep + Ev.T @ Ev + gamma * Eu.T @ Eu).tocsc()
+    free = slice(2, n)
+    # Clarabel reads only the upper triangle of P.
+    P = sp.triu(sp.kron(2.0 * Hfull[free, free], sp.eye(2), format="csc"), format="csc")
+    band = _upper_band(P, 4)
+    qp = BandedQP(band, np.zeros(P.shape[0]))
+    covariance = np.zeros((N + 1, 2, 2))
+    covariance[2:] = 2.0 * qp.inverse_blocks()[:-1]  # the cost's Hessian is P / 2
+    for a in (band, qp.factor, covariance):
+        a.setflags(write=False)  # shared between problems
+    return CostStructure(Ep, Ev, Eu, P, band, qp.factor, covariance)
+
+
 class SequenceQP:
     """The QP with the position at chosen steps constrained to chosen polygons, in positions only.
 
@@ -183,23 +222,18 @@ class SequenceQP:
         pos = ref[:, [0, 2]]
         self._anchor = np.vstack([pos, pos[-1] + dyn.dt * ref[-1, [1, 3]]])  # (N + 2, 2)
         self._anchor[1] = pos[0] + dyn.dt * ref[0, [1, 3]]  # p_1 is fixed by x_0
-        # Affine maps from the N + 2 positions p_0 .. p_{N+1} (one coordinate) to p_1..p_N, v_1..v_N, u_0..u_{N-1}.
-        n = N + 2
-        Ep = sp.eye(N, n, k=1, format="csc")
-        Ev = ((sp.eye(N, n, k=2) - sp.eye(N, n, k=1)) / dyn.dt).tocsc()
-        Eu = (dyn.mass * (sp.eye(N, n, k=2) - 2 * sp.eye(N, n, k=1) + sp.eye(N, n)) / dyn.dt**2).tocsc()
+        self.structure = cs = cost_structure(N, float(dyn.dt), float(dyn.mass), float(problem.gamma))
+        Ep, Ev, Eu = cs.Ep, cs.Ev, cs.Eu
+        self.P = cs.P
+        free = slice(2, N + 2)
         g = problem.gamma
-        Hfull = (Ep.T @ Ep + Ev.T @ Ev + g * Eu.T @ Eu).tocsc()
-        free = slice(2, n)
-        # Clarabel reads only the upper triangle of P.
-        self.P = sp.triu(sp.kron(2.0 * Hfull[free, free], sp.eye(2), format="csc"), format="csc")
         # Residuals of the anchor trajectory against the reference, one column per coordinate.
         a = self._anchor
         rp, rv = Ep @ a - pos[1:], Ev @ a - ref[1:, [1, 3]]
         ru = Eu @ a
         self.q = 2.0 * (Ep[:, free].T @ rp + Ev[:, free].T @ rv + g * Eu[:, free].T @ ru).ravel()
         self.const = float((rp**2).sum() + (rv**2).sum() + g * (ru**2).sum())
-        self._banded = BandedQP(_upper_band(self.P, 4), self.q)
+        self._banded = BandedQP(cs.band, self.q, cs.factor)
         self._box = None
         if problem.u_max is not None:
             # |u| <= u_max on each component: u = Eu_free w + Eu a, per coordinate.
@@ -227,10 +261,8 @@ class SequenceQP:
     def position_covariance(self) -> np.ndarray:
         """(N + 1, 2, 2): for each step, the inverse of what moving its position alone costs per
         unit (the position block of the cost Hessian's inverse); zero at steps 0 and 1, which
-        x_0 fixes."""
-        out = np.zeros((self.N + 1, 2, 2))
-        out[2:] = 2.0 * self._banded.inverse_blocks()[:-1]  # the cost's Hessian is P / 2
-        return out
+        x_0 fixes. Shared, read-only."""
+        return self.structure.covariance
 
     def _rows(self, constraints, steps):
         """All polygon rows, step by step: normals, right-hand sides in deviation variables, the

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from natproj_core.errors import InputError
@@ -87,3 +89,44 @@ def feasible_start(x0: np.ndarray, step1_sets: list[tuple], dt: float) -> np.nda
     out = x0.copy()
     out[1], out[3] = (target.x - x0[0]) / dt, (target.y - x0[2]) / dt
     return out
+
+
+@dataclass(frozen=True)
+class PolylinePlanner:
+    """The grid's polyline reference, planned again from the vehicle's current state: from where
+    it is, along the waypoints it has not passed yet, at the reference's speed. The polyline's
+    points (its start first) stay fixed; the segment nearest to the vehicle tells how far along
+    it is, and its end is the first waypoint still ahead."""
+
+    points: np.ndarray  # (n + 1, 2): the start of the route, then its waypoints
+    speed: float
+    dt: float
+
+    BEYOND = 1000.0  # m: the route goes straight on past its last waypoint, this far
+
+    @classmethod
+    def along(cls, start: np.ndarray, waypoints: np.ndarray, speed: float, dt: float) -> "PolylinePlanner":
+        pts = np.vstack([np.asarray(start, dtype=float), np.asarray(waypoints, dtype=float)])
+        last = pts[-1] - pts[-2]
+        return cls(np.vstack([pts, pts[-1] + cls.BEYOND * last / np.linalg.norm(last)]), speed, dt)
+
+    def remaining(self, position: np.ndarray) -> np.ndarray:
+        a, b = self.points[:-1], self.points[1:]
+        ab = b - a
+        s = np.clip(((position - a) * ab).sum(1) / np.maximum((ab**2).sum(1), 1e-12), 0.0, 1.0)
+        d = np.linalg.norm(a + s[:, None] * ab - position, axis=1)
+        k = int(np.flatnonzero(d <= d.min() + 1e-9)[-1])  # ties: the later segment
+        return self.points[k + 1:]
+
+    def __call__(self, state: np.ndarray, step: int, n_steps: int) -> np.ndarray:
+        return polyline_reference(state, self.remaining(np.asarray(state)[[0, 2]]), self.speed, n_steps, self.dt)
+
+
+@dataclass(frozen=True)
+class StraightPlanner:
+    """Constant velocity from the vehicle's current state."""
+
+    dt: float
+
+    def __call__(self, state: np.ndarray, step: int, n_steps: int) -> np.ndarray:
+        return straight_reference(np.asarray(state, dtype=float), n_steps, self.dt)

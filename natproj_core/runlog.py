@@ -215,6 +215,16 @@ class RunLog:
             self.rec.log(path, rr.Points2D(chunk, colors=[rgb], radii=size / 2))
             self._scene(topic, float(seconds[start]), [_entity(path, float(seconds[start]), spheres=_spheres(chunk, rgb, size))])
 
+    def log_line(self, path: str, topic: str, step: int, seconds: float, points: np.ndarray, rgb) -> None:
+        """A line that changes over time (one planning call's reference or projection)."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        self._at(step, seconds)
+        self.rec.log(path, rr.LineStrips2D([points], colors=[rgb], radii=0.1))
+        self._scene(topic, seconds, [_entity(path, seconds, lines=[_line(points, np.asarray(rgb), 0.2)])])
+
     def log_path(self, name: str, path: np.ndarray, rgb, topic: str) -> None:
         """A whole trajectory as a static line, e.g. a reference or a projection."""
         if not self.enabled:

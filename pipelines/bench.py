@@ -7,12 +7,10 @@ in one run compare like with like.
 
 from __future__ import annotations
 
-import json
 import statistics
 import time
 from dataclasses import asdict
 
-import numpy as np
 
 import schemas
 from natproj_core.benchmark import BenchRow, exponent, run_side_by_side, scip_checks, sequence_qp_floor
@@ -22,7 +20,7 @@ from natproj_core.natset import build_natset
 from natproj_core.projection import ProjectionProblem
 from natproj_core.references import feasible_start, offset_reference
 from natproj_core.solve import project
-from natproj_core.tableio import atomic_write_text, read_table
+from natproj_core.tableio import atomic_write_text, json_text, read_table
 from pipelines import layout
 from pipelines.config import Params
 from pipelines.project import experiment_cells, make_reference
@@ -197,16 +195,5 @@ def markdown(result: dict) -> str:
 
 def write(result: dict) -> None:
     layout.REPORTS.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(layout.BENCH_JSON, json.dumps(_json_ready(result), indent=1) + "\n")
+    atomic_write_text(layout.BENCH_JSON, json_text(result))
     atomic_write_text(layout.BENCH_MD, markdown(result))
-
-
-def _json_ready(v):
-    """Non-finite numbers (no bound, no objective) as null, so the file is strict JSON."""
-    if isinstance(v, dict):
-        return {k: _json_ready(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_json_ready(x) for x in v]
-    if isinstance(v, (float, np.floating)):
-        return float(v) if np.isfinite(v) else None
-    return v

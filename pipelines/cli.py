@@ -85,6 +85,24 @@ def _cmd_bench(a: argparse.Namespace) -> None:
     print(markdown(result))
 
 
+def _cmd_closed_loop(a: argparse.Namespace) -> None:
+    from natproj_core.closed_loop import LoopConfig
+    from pipelines.closed_loop import run
+    from pipelines.config import load_params
+
+    params = load_params(a.params)
+    config = LoopConfig(rate=a.rate, horizon=a.horizon, steps=a.steps or params.project.steps,
+                        disturbance=a.disturbance, seed=a.seed)
+    result = run(params, a.experiment, a.method, a.frame_skip, config, a.reference, a.out, compare_cold=a.compare_cold)
+    for name, r in result["runs"].items():
+        d = r["distance_to_humans_m"]
+        print(f"{name}: {r['calls']} calls, deadline {r['deadline_ms']:.0f} ms, latency p50/p99/max "
+              f"{r['latency_ms']['p50']:.1f}/{r['latency_ms']['p99']:.1f}/{r['latency_ms']['max']:.1f} ms, gap p50/p95 "
+              f"{r['gap']['p50']:.1e}/{r['gap']['p95']:.1e}, {r['status_counts']}; distance to humans: driven "
+              f"{d['driven']:.2f} m, offline projection {d['offline_projection']:.2f} m, reference {d['reference']:.2f} m")
+    print(f"wrote {a.out / 'closed_loop.json'}")
+
+
 def _cmd_stage(a: argparse.Namespace) -> None:
     from pipelines.config import load_params
 
@@ -168,6 +186,21 @@ def parser() -> argparse.ArgumentParser:
                    help="runs of engine and scip per cell, alternating; the fastest of each is reported (default 3)")
     s.add_argument("--params", type=Path, default=Path("params.yaml"))
     s.set_defaults(func=_cmd_bench)
+
+    s = sub.add_parser("closed-loop", help="drive an experiment's set in a planning loop through the online Projector")
+    s.add_argument("--experiment", required=True, help="an experiment of params.yaml, e.g. roundabout")
+    s.add_argument("--method", required=True, help="one of its sets, e.g. kmeans7")
+    s.add_argument("--frame-skip", type=COUNT, default=1, help="enforce the set every N steps (default 1)")
+    s.add_argument("--rate", type=POSITIVE, default=10.0, help="planning calls per second; deadline 1/rate (default 10)")
+    s.add_argument("--reference", nargs="*", help="the grid's references to drive (default: all of the experiment's)")
+    s.add_argument("--horizon", type=COUNT, default=40, help="steps planned ahead at every call (default 40)")
+    s.add_argument("--steps", type=COUNT, default=None, help="steps driven (default: project.steps)")
+    s.add_argument("--disturbance", type=NON_NEGATIVE, default=0.2, help="m/s^2, std of the acceleration noise (default 0.2)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--compare-cold", action="store_true", help="also drive each loop with warm starts off")
+    s.add_argument("--out", type=Path, default=Path("reports/closed_loop"), help="folder for closed_loop.json and the run log")
+    s.add_argument("--params", type=Path, default=Path("params.yaml"))
+    s.set_defaults(func=_cmd_closed_loop)
 
     s = sub.add_parser("stage", help="run one pipeline stage on params.yaml (what dvc.yaml calls)")
     s.add_argument("name", choices=STAGES)

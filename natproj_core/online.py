@@ -1,0 +1,107 @@
+"""Online projection for planners: a `Projector` built once from a naturalistic set, answering
+each planning cycle's projection within a deadline, warm from its previous answer.
+
+A vehicle at step t0 of the set hands in its reference x^a_0..x^a_Ta for the steps t0..t0+Ta of
+the set (x^a_0 its current state, or `x0`). The projection is the usual one (docs/method.md) on
+the window of the set those steps cover, enforced every `frame_skip` steps of the window from
+step 2 on (step 1's position is fixed by the current state); it is
+solved by the engine's search (`natproj_core.engine`) in this process, best bound first, and
+stops at the deadline with the best trajectory found and the gap its bound proves by then.
+
+Warm starts: the previous answer's hull sequence, shifted by the steps elapsed since, is the
+first incumbent: one fixed-sequence QP, always feasible (the positions beyond step 1 are free)
+and near optimal when the reference changed little. Steps the previous plan did not reach take
+the hull nearest to the reference. What does not change between calls is shared: the cost's Hessian, its
+factor and covariance (`projection.cost_structure`, one per horizon) and the set's hulls.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from natproj_core.dynamics import DoubleIntegrator
+from natproj_core.engine import solve_engine
+from natproj_core.errors import InputError
+from natproj_core.natset import NatSet
+from natproj_core.projection import ProjectionProblem, ProjectionResult
+
+NO_DEADLINE = 60.0  # s: what a call without a deadline may take at most
+# The position at step 1 is fixed by the current state: enforcing it would only make a call
+# infeasible whenever a disturbance moved the vehicle off the plan's boundary point.
+FIRST_ENFORCED = 2
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A previous answer: the set step its window started at and its result."""
+
+    t0: int
+    result: ProjectionResult
+
+
+class Projector:
+    """`project(reference, x0, t0, deadline, gap)` for a vehicle at step t0 of `natset`.
+
+    `warm=False` solves every call from scratch (to measure what warm starts buy)."""
+
+    def __init__(self, natset: NatSet, dynamics: DoubleIntegrator = DoubleIntegrator(), *, frame_skip: int = 1,
+                 gamma: float = 0.1, gap: float = 1e-4, warm: bool = True):
+        if frame_skip < 1:
+            raise InputError(f"frame skip must be >= 1, got {frame_skip}")
+        if natset.horizon < 2:
+            raise InputError(f"the set has {natset.horizon} step(s): nothing to project into")
+        self.natset, self.dynamics = natset, dynamics
+        self.frame_skip, self.gamma, self.gap, self.warm = frame_skip, gamma, gap, warm
+        self.last: Plan | None = None
+
+    def reset(self) -> None:
+        """Forget the previous answer (a new drive)."""
+        self.last = None
+
+    def problem(self, reference: np.ndarray, t0: int) -> ProjectionProblem:
+        """The projection of `reference` (its row 0 at step t0) into the window of the set from t0."""
+        if not 0 <= t0 < self.natset.horizon - 1:
+            raise InputError(f"t0 = {t0} is outside the set's steps 0..{self.natset.horizon - 2} that have a next step")
+        window = NatSet(self.natset.steps[t0:t0 + len(reference)])
+        return ProjectionProblem(reference, window, self.frame_skip, self.gamma, self.dynamics, enforce_from=FIRST_ENFORCED)
+
+    def project(self, reference: np.ndarray, x0: np.ndarray | None = None, t0: int = 0,
+                deadline: float | None = None, gap: float | None = None) -> ProjectionResult:
+        """Project `reference` ((Ta + 1, 4) states [px, vx, py, vy]; row 0 is replaced by `x0` if
+        given) for a vehicle at step `t0` of the set. `deadline`: seconds this call may take, from
+        its start (the setup counts); the answer is the best found by then, its `lower_bound` and
+        `gap` what is proven. States, controls and hulls are indexed from the window's start.
+        `stats`: t0, whether a warm incumbent was offered and its cost."""
+        started = time.perf_counter()
+        ref = np.array(reference, dtype=float)
+        if x0 is not None:
+            if ref.ndim != 2 or ref.shape[1] != 4:
+                raise InputError(f"reference must be (Ta + 1, 4), got shape {ref.shape}")
+            ref[0] = np.asarray(x0, dtype=float)
+        problem = self.problem(ref, t0)
+        seq = self.shifted(problem, t0) if self.warm and self.last is not None else None
+        warm = [seq] if seq else []
+        limit = NO_DEADLINE if deadline is None else float(deadline)
+        result = solve_engine(problem, limit, self.gap if gap is None else gap, warm=warm, started=started)
+        result.stats.update(t0=t0, warm=bool(warm))
+        self.last = Plan(t0, result) if result.states is not None else None
+        return result
+
+    def shifted(self, problem: ProjectionProblem, t0: int) -> dict[int, int] | None:
+        """The previous answer's hull sequence moved to the window starting at t0 ({} if it
+        cannot be: the vehicle went back in time or past the previous plan)."""
+        last = self.last
+        elapsed = t0 - last.t0
+        previous = last.result.hulls
+        if elapsed < 0 or elapsed > len(last.result.states) - 1:
+            return {}
+        seq = {}
+        for t in problem.enforced:
+            if t + elapsed in previous:  # the same step of the set, so the same hull list
+                seq[t] = previous[t + elapsed]
+            else:
+                seq[t] = int(np.argmin([h.violation(problem.reference[t, [0, 2]]) for h in problem.hulls(t)]))
+        return seq

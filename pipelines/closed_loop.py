@@ -1,0 +1,134 @@
+"""`natproj closed-loop`: one experiment's set in a planning loop, through the online Projector,
+beside the offline projection of the same reference. Reads the pipeline's outputs (dvc repro)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import schemas
+from natproj_core.closed_loop import LoopConfig, LoopRun, drive, summary
+from natproj_core.dynamics import DoubleIntegrator
+from natproj_core.errors import InputError
+from natproj_core.grid import distance_to_data
+from natproj_core.natset import NatSet
+from natproj_core.online import Projector
+from natproj_core.projection import ProjectionProblem
+from natproj_core.references import PolylinePlanner, StraightPlanner
+from natproj_core.runlog import RunLog
+from natproj_core.solve import project
+from natproj_core.tableio import atomic_write_text, json_text, read_table
+from pipelines import layout
+from pipelines.config import Params, ReferenceSpec
+from pipelines.logs import lane_lines
+from pipelines.progress import Progress
+from pipelines.project import CYAN, RED, experiment_cells
+
+OUT = layout.REPORTS / "closed_loop"
+GREEN = (40, 200, 60)  # the driven trajectory
+
+
+@dataclass(frozen=True)
+class LoopSetup:
+    """What one closed loop needs from the pipeline: the set, the start state, the grid's
+    reference (offline) and the human trajectories to measure against."""
+
+    natset: NatSet
+    x0: np.ndarray
+    references: dict[str, tuple[ReferenceSpec, np.ndarray]]
+    humans: pd.DataFrame
+
+
+def setup(params: Params, experiment: str, method: str) -> LoopSetup:
+    if experiment not in params.experiments:
+        raise InputError(f"unknown experiment {experiment!r} (params.yaml has: {', '.join(params.experiments)})")
+    exp = params.experiments[experiment]
+    if method not in exp.methods:
+        raise InputError(f"experiment {experiment!r} has no method {method!r} (params.yaml natset.methods has: "
+                         f"{', '.join(exp.methods)})")
+    if not exp.references:
+        raise InputError(f"experiment {experiment!r} has no references (params.yaml project.grid)")
+    hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
+    traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
+    hs, traj = hs[hs["experiment"] == experiment], traj[traj["experiment"] == experiment]
+    if hs.empty or not (hs["method"] == method).any():
+        raise InputError(f"{layout.NATSET / 'halfspaces'}: no set for {experiment}/{method}; run `dvc repro` first")
+    cells = [c for c in experiment_cells(exp, params, hs, traj) if c.method == method]
+    natset = cells[0].problem.natset
+    refs = {c.reference: (exp.references[c.reference], c.problem.reference) for c in cells}
+    return LoopSetup(natset, cells[0].problem.reference[0].copy(), refs, traj)
+
+
+def planner_for(spec: ReferenceSpec, x0: np.ndarray, dt: float):
+    if spec.kind == "straight":
+        return StraightPlanner(dt)
+    speed = spec.speed if spec.speed is not None else float(np.hypot(x0[1], x0[3]))
+    return PolylinePlanner.along(x0[[0, 2]], np.array(spec.waypoints, dtype=float), speed, dt)
+
+
+def run(params: Params, experiment: str, method: str, frame_skip: int, config: LoopConfig,
+        references: list[str] | None = None, out: Path = OUT, compare_cold: bool = False) -> dict:
+    cfg = params.project
+    s = setup(params, experiment, method)
+    names = references or list(s.references)
+    unknown = [n for n in names if n not in s.references]
+    if unknown:
+        raise InputError(f"experiment {experiment!r} has no reference {unknown[0]!r} (params.yaml project.grid has: "
+                         f"{', '.join(s.references)})")
+    dyn = DoubleIntegrator(cfg.dt, cfg.mass)
+    result = {"experiment": experiment, "method": method, "frame_skip": frame_skip, "rate_hz": config.rate,
+              "horizon_steps": config.horizon, "steps": config.steps, "disturbance": config.disturbance,
+              "seed": config.seed, "gap_target": cfg.gap, "runs": {}}
+    progress = Progress("closed-loop", len(names))
+    with RunLog(out, f"closed_loop-{experiment}-{method}", {"experiment": experiment, "method": method},
+                enabled=params.logs) as log:
+        log.log_map(lane_lines(params.experiments[experiment].map))
+        for name in names:
+            spec, reference = s.references[name]
+            planner = planner_for(spec, s.x0, cfg.dt)
+            loop = LoopConfig(config.rate, config.horizon, min(config.steps, s.natset.horizon - 1),
+                              config.disturbance, config.seed)
+            options = dict(frame_skip=frame_skip, gamma=cfg.gamma, gap=cfg.gap)
+            driven = drive(Projector(s.natset, dyn, **options), planner, s.x0, loop)
+            offline_problem = ProjectionProblem(reference[: loop.steps + 1], s.natset, frame_skip=frame_skip,
+                                                gamma=cfg.gamma, dynamics=dyn)
+            offline = project(offline_problem, cfg.formulation, cfg.time_limit, cfg.gap)
+            figures = summary(driven)
+            figures["distance_to_humans_m"] = {
+                "driven": distance_to_data(driven.path[:, [0, 2]], s.humans),
+                "reference": distance_to_data(reference[: loop.steps + 1, [0, 2]], s.humans),
+                "offline_projection": (distance_to_data(offline.states[:, [0, 2]], s.humans)
+                                       if offline.states is not None else None),
+            }
+            figures["offline"] = {**offline.summary()}
+            if compare_cold:
+                figures["cold"] = summary(drive(Projector(s.natset, dyn, warm=False, **options), planner, s.x0, loop))
+            result["runs"][name] = figures
+            _log_run(log, name, driven, cfg.dt)
+            progress.step(f"{name}: latency p99 {figures['latency_ms']['p99']:.1f} ms, "
+                          f"gap p50 {figures['gap']['p50']:.1e}")
+    progress.done()
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "closed_loop.json", json_text(result))
+    return result
+
+
+def _log_run(log: RunLog, name: str, run: LoopRun, dt: float) -> None:
+    """Each call's reference and projection at its time; the driven path; latency and gap."""
+    for c in run.cycles:
+        seconds = c.step * dt
+        log.log_line(f"world/{name}/reference", f"/{name}/reference", c.step, seconds, c.reference[:, [0, 2]], CYAN)
+        if c.result.states is not None:
+            log.log_line(f"world/{name}/projection", f"/{name}/projection", c.step, seconds,
+                         c.result.states[:, [0, 2]], RED)
+    path = run.path
+    steps = np.arange(len(path))
+    log.log_positions(f"world/{name}/vehicle", f"/{name}/vehicle", steps, steps * dt, path[:, [0, 2]], GREEN, size=1.5)
+    log.log_path(f"world/{name}/driven", path[:, [0, 2]], GREEN, f"/{name}/driven")
+    at = np.array([c.step for c in run.cycles])
+    log.log_series(f"metrics/{name}/latency_ms", at, at * dt, [c.result.solve_seconds * 1e3 for c in run.cycles],
+                   f"/{name}/metrics")
+    log.log_series(f"metrics/{name}/gap", at, at * dt, [c.result.gap for c in run.cycles], f"/{name}/metrics")
