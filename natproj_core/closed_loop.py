@@ -13,15 +13,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
 from natproj_core.online import Projector
 from natproj_core.projection import ProjectionResult
-
-# A planner: (current state, step of the set, steps to plan) -> reference (n + 1, 4), row 0 the state.
-Planner = Callable[[np.ndarray, int, int], np.ndarray]
+from natproj_core.references import Planner
 
 
 @dataclass(frozen=True)
@@ -75,6 +72,7 @@ def drive(projector: Projector, planner: Planner, x0: np.ndarray, config: LoopCo
     run = LoopRun(config, driven=[np.asarray(x0, dtype=float)])
     starts = cycle_starts(config, dyn.dt) + [config.steps]
     projector.reset()
+    planner.reset()
     plan: np.ndarray = np.zeros((0, 2))  # the controls still to execute
     for step, until in zip(starts[:-1], starts[1:]):
         state = run.driven[-1]

@@ -286,7 +286,7 @@ class HullSearch:
     ROUND_EVERY = 8  # nodes between roundings of a branching node's solution (and at the root)
 
     def __init__(self, problem: ProjectionProblem, gap: float = 0.0,
-                 admit: Callable[[QPSolution, dict[int, int]], bool] | None = None):
+                 admit: Callable[[QPSolution, dict[int, int]], bool] | None = None, regions: dict | None = None):
         self.problem, self.gap = problem, gap
         self.admit = admit or (lambda sol, seq: True)
         self.steps = problem.enforced
@@ -294,7 +294,9 @@ class HullSearch:
         self.chain = _Chain(problem, self.metric)
         self.first = self.metric.step_start  # flat index of each enforced step's first hull
         self.of_step = self.metric.step_pos  # for each flat hull, the position of its step in `steps`
-        self._regions: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray]] = {}
+        # Relaxed regions by (the step's hulls, which of them are allowed): domains repeat within a
+        # search, and across searches over the same set when the caller shares `regions`.
+        self._regions: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray]] = {} if regions is None else regions
         self._tried: set[bytes] = set()
         self.nodes = 0
         self.best_obj, self.best = float("inf"), None  # the incumbent: (QPSolution, sequence)
@@ -333,9 +335,10 @@ class HullSearch:
             changed = np.flatnonzero(np.add.reduceat(mask != parent.mask, first[:-1]))
         for k in changed:
             allowed = mask[first[k]:first[k + 1]]
-            key = (k, allowed.tobytes())
+            hulls = self.problem.hulls(steps[k])
+            key = (id(hulls), allowed.tobytes())
             if key not in self._regions:
-                region = union_hull(tuple(h for h, a in zip(self.problem.hulls(steps[k]), allowed) if a))
+                region = union_hull(tuple(h for h, a in zip(hulls, allowed) if a))
                 self._regions[key] = (region.G, region.h)
             cons[steps[k]] = self._regions[key]
         return self.problem.qp.solve(cons, cutoff, parent.sol if parent else None), cons
@@ -417,15 +420,17 @@ class HullSearch:
 
 
 def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4,
-                 warm: Sequence[dict[int, int]] = (), started: float | None = None) -> ProjectionResult:
+                 warm: Sequence[dict[int, int]] = (), started: float | None = None,
+                 regions: dict | None = None) -> ProjectionResult:
     """The stand-alone engine: `HullSearch` driven best bound first, plunging depth first into
     the most promising child, until the gap is closed.
 
     `warm`: hull sequences ({enforced step: hull}) to try as incumbents before the search, e.g. a
     previous solution shifted in time. `started`: the `time.perf_counter()` at which the time
     limit's clock started, if before this call. The search never starts a node it expects to
-    finish past the limit (expected: the slowest node so far), so it returns by the limit up to
-    one node's overrun; the bound it returns holds whenever it stops."""
+    finish past the limit (expected: the slowest node so far after the root), so it returns by
+    the limit up to one node's overrun; the bound it returns holds whenever it stops. `regions`: the relaxed
+    regions' cache (`HullSearch`), shared by the caller's searches over one set."""
     start = time.perf_counter() if started is None else started
     reason = problem.structural_infeasibility()
     if reason:
@@ -433,7 +438,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
     if not problem.enforced:
         sol = problem.qp.solve({})
         return _finish(problem, "optimal", (sol, {}), sol.objective, 1, start)
-    search = HullSearch(problem, gap)
+    search = HullSearch(problem, gap, regions=regions)
     for sequence in warm:
         search.try_incumbent(search.flat(sequence))
     stats = {"warm_objective": search.best_obj} if warm else {}
@@ -444,7 +449,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
     # The least bound of everything pruned within the gap: the certificate is min(open, pruned).
     pruned = np.inf
     plunge: tuple[float, np.ndarray, _Parent] | None = None
-    slowest = 0.0  # s, the longest node evaluation so far
+    slowest = 0.0  # s, the longest node evaluation so far, after the root
     while heap or plunge:
         if plunge is not None:
             (estimate, mask, parent), plunge = plunge, None
@@ -462,8 +467,10 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         if estimate >= search.cutoff():
             pruned = min(pruned, estimate)
             continue
+        root = search.nodes == 0
         node = search.evaluate(mask, parent, estimate)
-        slowest = max(slowest, time.perf_counter() - now)
+        if not root:  # the root's roundings make it slower than any node after it
+            slowest = max(slowest, time.perf_counter() - now)
         if node.kind is NodeKind.INFEASIBLE and search.nodes == 1:
             return _finish(problem, "infeasible", None, np.inf, search.nodes, start,
                            "no trajectory reaches the union of the hulls at every enforced step")

@@ -11,7 +11,8 @@ stops at the deadline with the best trajectory found and the gap its bound prove
 Warm starts: the previous answer's hull sequence, shifted by the steps elapsed since, is the
 first incumbent: one fixed-sequence QP, always feasible (the positions beyond step 1 are free)
 and near optimal when the reference changed little. Steps the previous plan did not reach take
-the hull nearest to the reference. What does not change between calls is shared: the cost's Hessian, its
+the hull nearest to where it was heading (its last state, driven on at constant velocity): a
+jump to another hull at the plan's end would cost more than all the rest. What does not change between calls is shared: the cost's Hessian, its
 factor and covariance (`projection.cost_structure`, one per horizon) and the set's hulls.
 """
 
@@ -45,7 +46,8 @@ class Plan:
 class Projector:
     """`project(reference, x0, t0, deadline, gap)` for a vehicle at step t0 of `natset`.
 
-    `warm=False` solves every call from scratch (to measure what warm starts buy)."""
+    `warm=False` solves every call from scratch, with neither the shifted incumbent nor the
+    regions of earlier calls (to measure what warm starts buy)."""
 
     def __init__(self, natset: NatSet, dynamics: DoubleIntegrator = DoubleIntegrator(), *, frame_skip: int = 1,
                  gamma: float = 0.1, gap: float = 1e-4, warm: bool = True):
@@ -56,6 +58,7 @@ class Projector:
         self.natset, self.dynamics = natset, dynamics
         self.frame_skip, self.gamma, self.gap, self.warm = frame_skip, gamma, gap, warm
         self.last: Plan | None = None
+        self.regions: dict = {}  # the relaxed regions of the set's steps, shared by every call (engine.HullSearch)
 
     def reset(self) -> None:
         """Forget the previous answer (a new drive)."""
@@ -85,7 +88,8 @@ class Projector:
         seq = self.shifted(problem, t0) if self.warm and self.last is not None else None
         warm = [seq] if seq else []
         limit = NO_DEADLINE if deadline is None else float(deadline)
-        result = solve_engine(problem, limit, self.gap if gap is None else gap, warm=warm, started=started)
+        result = solve_engine(problem, limit, self.gap if gap is None else gap, warm=warm, started=started,
+                              regions=self.regions if self.warm else None)
         result.stats.update(t0=t0, warm=bool(warm))
         self.last = Plan(t0, result) if result.states is not None else None
         return result
@@ -98,10 +102,13 @@ class Projector:
         previous = last.result.hulls
         if elapsed < 0 or elapsed > len(last.result.states) - 1:
             return {}
+        states = last.result.states
+        end = len(states) - 1  # the previous plan's last step (its own indexing)
         seq = {}
         for t in problem.enforced:
             if t + elapsed in previous:  # the same step of the set, so the same hull list
                 seq[t] = previous[t + elapsed]
-            else:
-                seq[t] = int(np.argmin([h.violation(problem.reference[t, [0, 2]]) for h in problem.hulls(t)]))
+            else:  # past the previous plan: the hull nearest to where it was heading
+                y = states[end, [0, 2]] + (t + elapsed - end) * problem.dynamics.dt * states[end, [1, 3]]
+                seq[t] = int(np.argmin([h.violation(y) for h in problem.hulls(t)]))
         return seq

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from natproj_core.errors import InputError
@@ -91,18 +89,33 @@ def feasible_start(x0: np.ndarray, step1_sets: list[tuple], dt: float) -> np.nda
     return out
 
 
-@dataclass(frozen=True)
-class PolylinePlanner:
+class Planner:
+    """What a closed loop asks every cycle: a reference (n_steps + 1, 4) from the current state
+    (row 0) at a step of the set. `reset` starts a new drive."""
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, state: np.ndarray, step: int, n_steps: int) -> np.ndarray:
+        raise NotImplementedError
+
+
+class PolylinePlanner(Planner):
     """The grid's polyline reference, planned again from the vehicle's current state: from where
-    it is, along the waypoints it has not passed yet, at the reference's speed. The polyline's
-    points (its start first) stay fixed; the segment nearest to the vehicle tells how far along
-    it is, and its end is the first waypoint still ahead."""
+    it is, along the part of the route it has not driven yet, at the reference's speed.
 
-    points: np.ndarray  # (n + 1, 2): the start of the route, then its waypoints
-    speed: float
-    dt: float
+    Progress along the route only moves forward, and by at most `REACH` per call: the nearest
+    point of the route is looked for just ahead of the last one, so a route that passes near
+    itself (a roundabout's entry and exit) is never cut short."""
 
+    REACH = 10.0  # m of route a vehicle may cover between two calls
     BEYOND = 1000.0  # m: the route goes straight on past its last waypoint, this far
+
+    def __init__(self, points: np.ndarray, speed: float, dt: float):
+        self.points = np.asarray(points, dtype=float)  # (n + 1, 2): the start of the route, then its waypoints
+        self.speed, self.dt = speed, dt
+        self.knots = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.points, axis=0), axis=1))])
+        self.progress = 0.0  # m along the route
 
     @classmethod
     def along(cls, start: np.ndarray, waypoints: np.ndarray, speed: float, dt: float) -> "PolylinePlanner":
@@ -110,23 +123,35 @@ class PolylinePlanner:
         last = pts[-1] - pts[-2]
         return cls(np.vstack([pts, pts[-1] + cls.BEYOND * last / np.linalg.norm(last)]), speed, dt)
 
+    def reset(self) -> None:
+        self.progress = 0.0
+
+    def locate(self, position: np.ndarray) -> float:
+        """The arc length of the route's point nearest to `position` within reach ahead."""
+        a, b, s0, s1 = self.points[:-1], self.points[1:], self.knots[:-1], self.knots[1:]
+        lo = np.clip(self.progress, s0, s1)  # the part of each segment within reach
+        hi = np.clip(self.progress + self.REACH, s0, s1)
+        length = np.maximum(s1 - s0, 1e-12)
+        t = np.clip(((position - a) * (b - a)).sum(1) / length**2, (lo - s0) / length, (hi - s0) / length)
+        d = np.linalg.norm(a + t[:, None] * (b - a) - position, axis=1)
+        d[hi <= lo] = np.inf  # segments wholly behind or beyond reach
+        k = int(np.argmin(d))
+        return float(s0[k] + t[k] * length[k])
+
     def remaining(self, position: np.ndarray) -> np.ndarray:
-        a, b = self.points[:-1], self.points[1:]
-        ab = b - a
-        s = np.clip(((position - a) * ab).sum(1) / np.maximum((ab**2).sum(1), 1e-12), 0.0, 1.0)
-        d = np.linalg.norm(a + s[:, None] * ab - position, axis=1)
-        k = int(np.flatnonzero(d <= d.min() + 1e-9)[-1])  # ties: the later segment
-        return self.points[k + 1:]
+        """The waypoints still ahead; moves the progress forward."""
+        self.progress = max(self.progress, self.locate(position))
+        return self.points[np.searchsorted(self.knots, self.progress, side="right"):]
 
     def __call__(self, state: np.ndarray, step: int, n_steps: int) -> np.ndarray:
         return polyline_reference(state, self.remaining(np.asarray(state)[[0, 2]]), self.speed, n_steps, self.dt)
 
 
-@dataclass(frozen=True)
-class StraightPlanner:
+class StraightPlanner(Planner):
     """Constant velocity from the vehicle's current state."""
 
-    dt: float
+    def __init__(self, dt: float):
+        self.dt = dt
 
     def __call__(self, state: np.ndarray, step: int, n_steps: int) -> np.ndarray:
         return straight_reference(np.asarray(state, dtype=float), n_steps, self.dt)

@@ -102,10 +102,22 @@ def test_cycles_follow_the_rate_on_the_sets_steps():
 def test_the_polyline_planner_drops_passed_waypoints():
     planner = PolylinePlanner.along(np.array([0.0, 0.0]), np.array([[10.0, 0.0], [10.0, 10.0]]), 5.0, 0.1)
     assert np.allclose(planner.remaining(np.array([2.0, 0.5]))[0], [10.0, 0.0])
-    assert np.allclose(planner.remaining(np.array([10.5, 3.0]))[0], [10.0, 10.0])
+    assert np.allclose(planner.remaining(np.array([9.5, 3.0]))[0], [10.0, 10.0])
+    assert planner.progress == pytest.approx(12.0)  # nearest at 13 m, but 10 m of reach from 2 m
+    assert np.allclose(planner.remaining(np.array([2.0, 0.5]))[0], [10.0, 10.0])  # never backwards
     ref = planner(np.array([10.5, 0.0, 3.0, 5.0]), 0, 4)
     assert ref.shape == (5, 4) and np.allclose(ref[0], [10.5, 0.0, 3.0, 5.0])
     assert (np.diff(ref[:, 2]) > 0).all()  # north, towards the waypoint still ahead
+
+
+def test_the_polyline_planner_does_not_cut_a_route_that_passes_near_itself():
+    # 40 m out east and back west 1 m further north: a point 0.6 m north of the way out is nearer
+    # to the way back, which a search not limited to the route just ahead would jump to.
+    route = np.array([[40.0, 0.0], [40.0, 1.0], [0.0, 1.0]])
+    planner = PolylinePlanner.along(np.array([0.0, 0.0]), route, 5.0, 0.1)
+    for x in (8.0, 16.0, 24.0, 30.0):  # driving out, call after call
+        planner.remaining(np.array([x, 0.0]))
+    assert planner.locate(np.array([35.0, 0.6])) == pytest.approx(35.0)  # still on the way out
 
 
 def test_a_closed_loop_drives_every_step_with_an_answer_each_cycle():
