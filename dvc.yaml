@@ -7,6 +7,7 @@ stages:
       - maps
       - natproj_core/__init__.py
       - natproj_core/checks.py
+      - natproj_core/closed_loop.py
       - natproj_core/clustering.py
       - natproj_core/errors.py
       - natproj_core/formulation.py
@@ -34,6 +35,7 @@ stages:
       - ${ingest.raw_dir}
       - natproj_core/__init__.py
       - natproj_core/checks.py
+      - natproj_core/closed_loop.py
       - natproj_core/clustering.py
       - natproj_core/errors.py
       - natproj_core/faults.py
@@ -66,6 +68,7 @@ stages:
       - data/tracks
       - natproj_core/__init__.py
       - natproj_core/checks.py
+      - natproj_core/closed_loop.py
       - natproj_core/clustering.py
       - natproj_core/errors.py
       - natproj_core/faults.py
@@ -98,6 +101,7 @@ stages:
       - data/trajectories
       - natproj_core/__init__.py
       - natproj_core/checks.py
+      - natproj_core/closed_loop.py
       - natproj_core/clustering.py
       - natproj_core/errors.py
       - natproj_core/faults.py
@@ -130,6 +134,7 @@ stages:
       - data/slices
       - natproj_core/__init__.py
       - natproj_core/checks.py
+      - natproj_core/closed_loop.py
       - natproj_core/clustering.py
       - natproj_core/errors.py
       - natproj_core/faults.py
@@ -168,6 +173,7 @@ stages:
       - natproj_core/banded.py
       - natproj_core/baseline.py
       - natproj_core/checks.py
+      - natproj_core/closed_loop.py
       - natproj_core/clustering.py
       - natproj_core/dynamics.py
       - natproj_core/engine.py
@@ -218,6 +224,7 @@ stages:
       - maps
       - natproj_core/__init__.py
       - natproj_core/checks.py
+      - natproj_core/closed_loop.py
       - natproj_core/clustering.py
       - natproj_core/errors.py
       - natproj_core/faults.py
@@ -254,4 +261,53 @@ stages:
       - reports/plots/frame_skip_quality.json:
           x: frame_skip
           y: distance_to_finest
+          cache: false
+  closed_loop:
+    cmd: natproj stage closed_loop
+    deps:
+      - data/natset
+      - data/trajectories
+      - natproj_core/__init__.py
+      - natproj_core/banded.py
+      - natproj_core/baseline.py
+      - natproj_core/checks.py
+      - natproj_core/closed_loop.py
+      - natproj_core/clustering.py
+      - natproj_core/dynamics.py
+      - natproj_core/engine.py
+      - natproj_core/errors.py
+      - natproj_core/executor.py
+      - natproj_core/faults.py
+      - natproj_core/formulation.py
+      - natproj_core/grid.py
+      - natproj_core/hulls.py
+      - natproj_core/lanelet.py
+      - natproj_core/levelx.py
+      - natproj_core/natset.py
+      - natproj_core/online.py
+      - natproj_core/projection.py
+      - natproj_core/references.py
+      - natproj_core/runlog.py
+      - natproj_core/scip_host.py
+      - natproj_core/solve.py
+      - natproj_core/tableio.py
+      - natproj_core/tasks.py
+      - pipelines/__init__.py
+      - pipelines/cli.py
+      - pipelines/closed_loop.py
+      - pipelines/config.py
+      - pipelines/layout.py
+      - pipelines/logs.py
+      - pipelines/progress.py
+      - pipelines/project.py
+      - schemas/__init__.py
+      - schemas/tables.py
+    params:
+      - closed_loop
+      - project
+      - logs
+    outs:
+      - logs/closed_loop
+    metrics:
+      - reports/closed_loop/closed_loop.json:
           cache: false

@@ -80,3 +80,14 @@ logs:
   maps:             # the lanelet map of each dataset location, drawn under the logged tracks
     inD: {1: maps/DEU_AachenBendplatz-1.xml, 2: maps/DEU_AachenFrankenburg-1.xml, 4: maps/DEU_AachenAseag-1.xml}
     rounD: {0: maps/DEU_Neuweiler-1.xml, 1: maps/DEU_Kackertstrasse-1.xml}
+
+closed_loop:  # stage closed_loop: the online Projector in a planning loop (README, "Online projection for planners")
+  experiment: roundabout
+  method: kmeans7
+  frame_skip: 1
+  references: [left, down, right]
+  rate: 10.0          # Hz: planning calls per second, each with a deadline of one cycle
+  horizon: 30         # steps planned ahead at every call (2.4 s)
+  disturbance: 0.2    # m/s^2: std of the seeded acceleration disturbance, per axis and step
+  seed: 0
+  compare_cold: false # also drive each loop with warm starts off

@@ -13,18 +13,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from natproj_core.online import Projector
-from natproj_core.projection import ProjectionResult
-from natproj_core.references import Planner
+if TYPE_CHECKING:  # params.yaml's reader imports LoopConfig: keep it light
+    from natproj_core.online import Projector
+    from natproj_core.projection import ProjectionResult
+    from natproj_core.references import Planner
 
 
 @dataclass(frozen=True)
 class LoopConfig:
     rate: float = 10.0  # Hz: planning cycles per second; each call's deadline is one cycle
-    horizon: int = 40  # steps planned ahead at every cycle
+    horizon: int = 30  # steps planned ahead at every cycle
     steps: int = 150  # steps driven
     disturbance: float = 0.2  # m/s^2: standard deviation of the acceleration disturbance, per axis and step
     seed: int = 0

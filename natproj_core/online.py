@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 
 from natproj_core.dynamics import DoubleIntegrator
 from natproj_core.engine import solve_engine
@@ -59,6 +60,17 @@ class Projector:
         self.frame_skip, self.gamma, self.gap, self.warm = frame_skip, gamma, gap, warm
         self.last: Plan | None = None
         self.regions: dict = {}  # the relaxed regions of the set's steps, shared by every call (engine.HullSearch)
+
+    @classmethod
+    def from_table(cls, halfspaces: pd.DataFrame, dynamics: DoubleIntegrator = DoubleIntegrator(),
+                   **options) -> "Projector":
+        """From one set's half-space table (`step, cluster, facet, g_x, g_y, h`; `experiment` and
+        `method` columns, if there, must hold one value each)."""
+        for key in ("experiment", "method"):
+            if key in halfspaces.columns and halfspaces[key].nunique() > 1:
+                raise InputError(f"the half-space table holds several sets (column '{key}': "
+                                 f"{', '.join(map(str, sorted(halfspaces[key].unique())[:5]))}); pass one")
+        return cls(NatSet.from_tables(halfspaces), dynamics, **options)
 
     def reset(self) -> None:
         """Forget the previous answer (a new drive)."""

@@ -15,7 +15,7 @@ from natproj_core.checks import Range
 from natproj_core.errors import EXIT_INPUT, EXIT_INTERNAL, EXIT_NO_TRAJECTORY, USER_ERRORS, InputError
 from natproj_core.formulation import DEFAULT_FORMULATION, Formulation
 
-STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report")
+STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report", "closed_loop")
 
 
 def _cmd_simulate(a: argparse.Namespace) -> None:
@@ -86,20 +86,33 @@ def _cmd_bench(a: argparse.Namespace) -> None:
 
 
 def _cmd_closed_loop(a: argparse.Namespace) -> None:
-    from natproj_core.closed_loop import LoopConfig
-    from pipelines.closed_loop import run
-    from pipelines.config import load_params
+    from dataclasses import replace
+
+    from natproj_core.runlog import RunLog
+    from pipelines.closed_loop import drive_loops
+    from pipelines.config import ClosedLoopSpec, load_params
 
     params = load_params(a.params)
-    config = LoopConfig(rate=a.rate, horizon=a.horizon, steps=a.steps or params.project.steps,
-                        disturbance=a.disturbance, seed=a.seed)
-    result = run(params, a.experiment, a.method, a.frame_skip, config, a.reference, a.out, compare_cold=a.compare_cold)
+    spec = params.closed_loop or ClosedLoopSpec(loop=replace(ClosedLoopSpec().loop, steps=params.project.steps))
+    given = {k: getattr(a, k) for k in ("experiment", "method", "frame_skip", "compare_cold")
+             if getattr(a, k) not in (None, False)}
+    if a.references:
+        given["references"] = tuple(a.references)
+    loop = replace(spec.loop, **{k: getattr(a, k) for k in ("rate", "horizon", "steps", "disturbance", "seed")
+                                 if getattr(a, k) is not None})
+    spec = replace(spec, **given, loop=loop)
+    if "experiment" in given and "references" not in given:
+        spec = replace(spec, references=())  # the given experiment's own
+    log = RunLog(a.out, f"closed_loop-{spec.experiment}-{spec.method}", {"experiment": spec.experiment},
+                 enabled=params.logs)
+    result = drive_loops(params, spec, a.out / "closed_loop.json", lambda: log)
     for name, r in result["runs"].items():
         d = r["distance_to_humans_m"]
+        offline = "none" if d["offline_projection"] is None else f"{d['offline_projection']:.2f} m"
         print(f"{name}: {r['calls']} calls, deadline {r['deadline_ms']:.0f} ms, latency p50/p99/max "
               f"{r['latency_ms']['p50']:.1f}/{r['latency_ms']['p99']:.1f}/{r['latency_ms']['max']:.1f} ms, gap p50/p95 "
               f"{r['gap']['p50']:.1e}/{r['gap']['p95']:.1e}, {r['status_counts']}; distance to humans: driven "
-              f"{d['driven']:.2f} m, offline projection {d['offline_projection']:.2f} m, reference {d['reference']:.2f} m")
+              f"{d['driven']:.2f} m, offline projection {offline}, reference {d['reference']:.2f} m")
     print(f"wrote {a.out / 'closed_loop.json'}")
 
 
@@ -187,16 +200,17 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--params", type=Path, default=Path("params.yaml"))
     s.set_defaults(func=_cmd_bench)
 
-    s = sub.add_parser("closed-loop", help="drive an experiment's set in a planning loop through the online Projector")
-    s.add_argument("--experiment", required=True, help="an experiment of params.yaml, e.g. roundabout")
-    s.add_argument("--method", required=True, help="one of its sets, e.g. kmeans7")
-    s.add_argument("--frame-skip", type=COUNT, default=1, help="enforce the set every N steps (default 1)")
-    s.add_argument("--rate", type=POSITIVE, default=10.0, help="planning calls per second; deadline 1/rate (default 10)")
-    s.add_argument("--reference", nargs="*", help="the grid's references to drive (default: all of the experiment's)")
-    s.add_argument("--horizon", type=COUNT, default=40, help="steps planned ahead at every call (default 40)")
-    s.add_argument("--steps", type=COUNT, default=None, help="steps driven (default: project.steps)")
-    s.add_argument("--disturbance", type=NON_NEGATIVE, default=0.2, help="m/s^2, std of the acceleration noise (default 0.2)")
-    s.add_argument("--seed", type=int, default=0)
+    s = sub.add_parser("closed-loop", help="drive an experiment's set in a planning loop through the online Projector",
+                       description="Options left out come from params.yaml's closed_loop section.")
+    s.add_argument("--experiment", help="an experiment of params.yaml, e.g. roundabout")
+    s.add_argument("--method", help="one of its sets, e.g. kmeans7")
+    s.add_argument("--frame-skip", type=COUNT, help="enforce the set every N steps")
+    s.add_argument("--rate", type=POSITIVE, help="planning calls per second; each call's deadline is 1/rate")
+    s.add_argument("--reference", dest="references", nargs="+", help="the grid's references to drive (default: all)")
+    s.add_argument("--horizon", type=COUNT, help="steps planned ahead at every call")
+    s.add_argument("--steps", type=COUNT, help="steps driven")
+    s.add_argument("--disturbance", type=NON_NEGATIVE, help="m/s^2, std of the acceleration disturbance")
+    s.add_argument("--seed", type=int)
     s.add_argument("--compare-cold", action="store_true", help="also drive each loop with warm starts off")
     s.add_argument("--out", type=Path, default=Path("reports/closed_loop"), help="folder for closed_loop.json and the run log")
     s.add_argument("--params", type=Path, default=Path("params.yaml"))

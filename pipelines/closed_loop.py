@@ -3,8 +3,10 @@ beside the offline projection of the same reference. Reads the pipeline's output
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -22,8 +24,8 @@ from natproj_core.runlog import RunLog
 from natproj_core.solve import project
 from natproj_core.tableio import atomic_write_text, json_text, read_table
 from pipelines import layout
-from pipelines.config import Params, ReferenceSpec
-from pipelines.logs import lane_lines
+from pipelines.config import ClosedLoopSpec, Params, ProjectConfig, ReferenceSpec
+from pipelines.logs import lane_lines, stage_log
 from pipelines.progress import Progress
 from pipelines.project import CYAN, RED, experiment_cells
 
@@ -69,51 +71,64 @@ def planner_for(spec: ReferenceSpec, x0: np.ndarray, dt: float):
     return PolylinePlanner.along(x0[[0, 2]], np.array(spec.waypoints, dtype=float), speed, dt)
 
 
-def run(params: Params, experiment: str, method: str, frame_skip: int, config: LoopConfig,
-        references: list[str] | None = None, out: Path = OUT, compare_cold: bool = False) -> dict:
-    cfg = params.project
-    s = setup(params, experiment, method)
-    names = references or list(s.references)
+def run(params: Params) -> None:
+    """Stage closed_loop: params.yaml's closed_loop section."""
+    if params.closed_loop is None:
+        raise InputError("params.yaml has no closed_loop section (README: \"Online projection for planners\")")
+    drive_loops(params, params.closed_loop, OUT / "closed_loop.json",
+                partial(stage_log, params, "closed_loop", params.closed_loop.experiment))
+
+
+def drive_loops(params: Params, spec: ClosedLoopSpec, out: Path, open_log: Callable[[], RunLog]) -> dict:
+    """Every reference of `spec` through the loop, beside its offline projection; writes `out`
+    and the run log `open_log()` opens (once the inputs are known to be good)."""
+    cfg, loop = params.project, spec.loop
+    s = setup(params, spec.experiment, spec.method)
+    names = list(spec.references) or list(s.references)
     unknown = [n for n in names if n not in s.references]
     if unknown:
-        raise InputError(f"experiment {experiment!r} has no reference {unknown[0]!r} (params.yaml project.grid has: "
-                         f"{', '.join(s.references)})")
+        raise InputError(f"experiment {spec.experiment!r} has no reference {unknown[0]!r} (params.yaml "
+                         f"project.grid has: {', '.join(s.references)})")
     dyn = DoubleIntegrator(cfg.dt, cfg.mass)
-    result = {"experiment": experiment, "method": method, "frame_skip": frame_skip, "rate_hz": config.rate,
-              "horizon_steps": config.horizon, "steps": config.steps, "disturbance": config.disturbance,
-              "seed": config.seed, "gap_target": cfg.gap, "runs": {}}
+    loop = replace(loop, steps=min(loop.steps, s.natset.horizon - 1))
+    result = {"experiment": spec.experiment, "method": spec.method, "frame_skip": spec.frame_skip,
+              "rate_hz": loop.rate, "horizon_steps": loop.horizon, "steps": loop.steps,
+              "disturbance": loop.disturbance, "seed": loop.seed, "gap_target": cfg.gap, "runs": {}}
     progress = Progress("closed-loop", len(names))
-    with RunLog(out, f"closed_loop-{experiment}-{method}", {"experiment": experiment, "method": method},
-                enabled=params.logs) as log:
-        log.log_map(lane_lines(params.experiments[experiment].map))
+    with open_log() as log:
+        log.log_map(lane_lines(params.experiments[spec.experiment].map))
         for name in names:
-            spec, reference = s.references[name]
-            planner = planner_for(spec, s.x0, cfg.dt)
-            loop = LoopConfig(config.rate, config.horizon, min(config.steps, s.natset.horizon - 1),
-                              config.disturbance, config.seed)
-            options = dict(frame_skip=frame_skip, gamma=cfg.gamma, gap=cfg.gap)
-            driven = drive(Projector(s.natset, dyn, **options), planner, s.x0, loop)
-            offline_problem = ProjectionProblem(reference[: loop.steps + 1], s.natset, frame_skip=frame_skip,
-                                                gamma=cfg.gamma, dynamics=dyn)
-            offline = project(offline_problem, cfg.formulation, cfg.time_limit, cfg.gap)
-            figures = summary(driven)
-            figures["distance_to_humans_m"] = {
-                "driven": distance_to_data(driven.path[:, [0, 2]], s.humans),
-                "reference": distance_to_data(reference[: loop.steps + 1, [0, 2]], s.humans),
-                "offline_projection": (distance_to_data(offline.states[:, [0, 2]], s.humans)
-                                       if offline.states is not None else None),
-            }
-            figures["offline"] = {**offline.summary()}
-            if compare_cold:
-                figures["cold"] = summary(drive(Projector(s.natset, dyn, warm=False, **options), planner, s.x0, loop))
-            result["runs"][name] = figures
-            _log_run(log, name, driven, cfg.dt)
-            progress.step(f"{name}: latency p99 {figures['latency_ms']['p99']:.1f} ms, "
-                          f"gap p50 {figures['gap']['p50']:.1e}")
+            result["runs"][name] = _drive_one(s, spec, name, dyn, loop, cfg, log)
+            r = result["runs"][name]
+            progress.step(f"{name}: latency p99 {r['latency_ms']['p99']:.1f} ms, gap p50 {r['gap']['p50']:.1e}")
     progress.done()
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "closed_loop.json", json_text(result))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out, json_text(result))
     return result
+
+
+def _drive_one(s: LoopSetup, spec: ClosedLoopSpec, name: str, dyn: DoubleIntegrator, loop: LoopConfig,
+               cfg: ProjectConfig, log: RunLog) -> dict:
+    """One reference through the loop (and, with compare_cold, without warm starts), and offline."""
+    options = dict(frame_skip=spec.frame_skip, gamma=cfg.gamma, gap=cfg.gap)
+    ref_spec, reference = s.references[name]
+    planner = planner_for(ref_spec, s.x0, cfg.dt)
+    driven = drive(Projector(s.natset, dyn, **options), planner, s.x0, loop)
+    offline_problem = ProjectionProblem(reference[: loop.steps + 1], s.natset, frame_skip=spec.frame_skip,
+                                        gamma=cfg.gamma, dynamics=dyn)
+    offline = project(offline_problem, cfg.formulation, cfg.time_limit, cfg.gap)
+    figures = summary(driven)
+    figures["distance_to_humans_m"] = {
+        "driven": distance_to_data(driven.path[:, [0, 2]], s.humans),
+        "reference": distance_to_data(reference[: loop.steps + 1, [0, 2]], s.humans),
+        "offline_projection": (distance_to_data(offline.states[:, [0, 2]], s.humans)
+                               if offline.states is not None else None),
+    }
+    figures["offline"] = offline.summary()
+    if spec.compare_cold:
+        figures["cold"] = summary(drive(Projector(s.natset, dyn, warm=False, **options), planner, s.x0, loop))
+    _log_run(log, name, driven, cfg.dt)
+    return figures
 
 
 def _log_run(log: RunLog, name: str, run: LoopRun, dt: float) -> None:

@@ -9,6 +9,7 @@ from typing import Any, Mapping
 import yaml
 
 from natproj_core import checks
+from natproj_core.closed_loop import LoopConfig
 from natproj_core.clustering import make_strategy
 from natproj_core.errors import InputError
 from natproj_core.hulls import MIN_WIDTH
@@ -75,6 +76,18 @@ class ProjectConfig:
 
 
 @dataclass(frozen=True)
+class ClosedLoopSpec:
+    """Stage closed_loop: which set the online Projector drives the grid's references through."""
+
+    experiment: str = "roundabout"
+    method: str = "kmeans7"
+    frame_skip: int = 1
+    references: tuple[str, ...] = ()  # the grid's references to drive; () is all of the experiment's
+    loop: LoopConfig = LoopConfig()
+    compare_cold: bool = False  # also drive each loop with warm starts off
+
+
+@dataclass(frozen=True)
 class Experiment:
     name: str
     dataset: str
@@ -105,12 +118,14 @@ class Params:
     project: ProjectConfig = ProjectConfig()
     logs: bool = True
     location_maps: Mapping[tuple[str, int], str] = field(default_factory=dict)
+    closed_loop: ClosedLoopSpec | None = None  # None: params.yaml has no closed_loop section
 
 
 SECTIONS = {  # top-level key -> the keys it may hold (None: any key, checked where it is read)
     "simulate": {"recordings"}, "ingest": {"raw_dir"}, "select": {"rate", "min_travel"}, "experiments": None,
     "natset": {"seed", "min_width", "methods"}, "project": {f.name for f in fields(ProjectConfig)} | {"grid"},
     "logs": {"enabled", "maps"},
+    "closed_loop": {f.name for f in fields(ClosedLoopSpec) if f.name != "loop"} | {f.name for f in fields(LoopConfig)},
 }
 REQUIRED = ("simulate", "ingest", "select", "experiments", "natset")
 DATASETS = ("inD", "rounD")
@@ -120,6 +135,8 @@ NUMBERS = {  # key -> what its value must be
     "natset.seed": checks.ANY_INT, "natset.min_width": checks.POSITIVE,
     "project.time_limit": checks.POSITIVE, "project.gap": checks.GAP, "project.gamma": checks.NON_NEGATIVE,
     "project.mass": checks.POSITIVE, "project.dt": checks.POSITIVE, "project.steps": checks.COUNT,
+    "closed_loop.frame_skip": checks.COUNT, "closed_loop.rate": checks.POSITIVE, "closed_loop.horizon": checks.COUNT,
+    "closed_loop.steps": checks.COUNT, "closed_loop.disturbance": checks.NON_NEGATIVE, "closed_loop.seed": checks.ANY_INT,
 }
 SIM_NUMBERS = {"recording_id": checks.INDEX, "location_id": checks.INDEX, "duration": checks.POSITIVE,
                "seed": checks.ANY_INT, "arrivals_per_minute": checks.POSITIVE}
@@ -248,6 +265,7 @@ def load_params(path: str | Path = "params.yaml") -> Params:
     enabled = logs.get("enabled", True)
     if not isinstance(enabled, bool):
         raise ParamsError(f"{path}: logs.enabled: {enabled!r} is not true or false")
+    closed_loop = _closed_loop(sections["closed_loop"], experiments, cfg, path)
     if "raw_dir" not in sections["ingest"]:
         raise ParamsError(f"{path}: ingest.raw_dir: missing")
     return Params(
@@ -262,4 +280,34 @@ def load_params(path: str | Path = "params.yaml") -> Params:
         location_maps={(ds, _number(loc, f"logs.maps.{ds}", path, checks.INDEX)): _file(m, f"{path}: logs.maps.{ds}.{loc}")
                        for ds, locs in maps.items() for loc, m in (locs or {}).items()},
         project=cfg,
+        closed_loop=closed_loop,
     )
+
+
+def _closed_loop(spec: Mapping, experiments: Mapping[str, Experiment], project: ProjectConfig,
+                 path: Path) -> ClosedLoopSpec | None:
+    """The closed_loop section; the loop drives project.steps steps unless it says otherwise."""
+    if not spec:
+        return None
+    where = f"{path}: closed_loop"
+    loop_keys = {f.name for f in fields(LoopConfig)}
+    numbers = {k: _number(v, f"closed_loop.{k}", path) for k, v in spec.items() if f"closed_loop.{k}" in NUMBERS}
+    loop = LoopConfig(**{"steps": project.steps, **{k: v for k, v in numbers.items() if k in loop_keys}})
+    built = _build(ClosedLoopSpec, {**{k: v for k, v in spec.items() if k not in loop_keys}, **{
+        k: v for k, v in numbers.items() if k not in loop_keys}, "loop": loop}, where)
+    if built.experiment not in experiments:
+        raise ParamsError(f"{where}.experiment: {built.experiment!r} is not an experiment "
+                          f"(experiments: {', '.join(experiments)})")
+    exp = experiments[built.experiment]
+    if built.method not in exp.methods:
+        raise ParamsError(f"{where}.method: {built.method!r} is not a method of {built.experiment} "
+                          f"(natset.methods.{built.experiment}: {', '.join(exp.methods)})")
+    refs = tuple(spec.get("references") or ())
+    unknown = [r for r in refs if r not in exp.references]
+    if unknown or (not refs and not exp.references):
+        raise ParamsError(f"{where}.references: {unknown[0]!r} is not a reference of {built.experiment} "
+                          f"(project.grid.{built.experiment}.references: {', '.join(exp.references) or 'none'})"
+                          if unknown else f"{where}: experiment {built.experiment} has no references to drive")
+    if not isinstance(built.compare_cold, bool):
+        raise ParamsError(f"{where}.compare_cold: {built.compare_cold!r} is not true or false")
+    return ClosedLoopSpec(built.experiment, built.method, built.frame_skip, refs, loop, built.compare_cold)

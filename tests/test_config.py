@@ -26,6 +26,11 @@ def test_the_shipped_params_load(tmp_path, monkeypatch):
     p = _load(tmp_path, monkeypatch, lambda p: None)
     assert set(p.experiments) == {"curved_road", "intersection", "roundabout"}
     assert p.project.formulation == "scip" and p.rate == 2
+    assert p.closed_loop.method == "kmeans7" and p.closed_loop.loop.steps == p.project.steps
+
+
+def test_a_closed_loop_section_is_optional(tmp_path, monkeypatch):
+    assert _load(tmp_path, monkeypatch, _drop("closed_loop")).closed_loop is None
 
 
 def _set(path: str, value):
@@ -56,6 +61,13 @@ def _drop(path: str):
     (_set("logs.enable", False), "logs: unknown key(s) enable"),
     (_set("project.gapp", 1e-3), "project: unknown key(s) gapp"),
     (_set("experiments.roundabout.start", {}), "experiments.roundabout: unknown key(s) start"),
+    (_set("closed_loop.rates", 10), "closed_loop: unknown key(s) rates"),
+    (_set("closed_loop.rate", 0), "closed_loop.rate: 0 is not a finite number > 0"),
+    (_set("closed_loop.horizon", 2.5), "closed_loop.horizon: 2.5 is not an integer >= 1"),
+    (_set("closed_loop.method", "kmeans9"), "closed_loop.method: 'kmeans9' is not a method of roundabout"),
+    (_set("closed_loop.experiment", "highway"), "closed_loop.experiment: 'highway' is not an experiment"),
+    (_set("closed_loop.references", ["up"]), "closed_loop.references: 'up' is not a reference of roundabout"),
+    (_set("closed_loop.compare_cold", "yes"), "closed_loop.compare_cold: 'yes' is not true or false"),
     (_set("select.rate", 2.7), "select.rate: 2.7 is not an integer >= 1"),
     (_set("select.rate", "two"), "select.rate: 'two' is not an integer >= 1"),
     (_set("select.min_travel", -1), "select.min_travel: -1 is not a finite number >= 0"),

@@ -24,9 +24,22 @@ def _module_file(name: str) -> Path | None:
     return None
 
 
+def _type_checking(node: ast.AST) -> bool:
+    return isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING"
+
+
+def _walk(tree: ast.AST):
+    """Every node, except what `if TYPE_CHECKING:` guards (it never runs)."""
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        yield node
+        todo += [c for c in ast.iter_child_nodes(node) if not _type_checking(c)]
+
+
 def _imports(path: Path, top_level_only: bool = False) -> set[Path]:
     tree = ast.parse(path.read_text())
-    nodes = tree.body if top_level_only else ast.walk(tree)
+    nodes = tree.body if top_level_only else _walk(tree)
     found = set()
     for node in nodes:
         names = []

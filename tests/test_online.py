@@ -16,6 +16,7 @@ import pytest
 from natproj_core.closed_loop import LoopConfig, cycle_starts, drive, summary
 from natproj_core.online import FIRST_ENFORCED, Projector
 from natproj_core.references import PolylinePlanner, StraightPlanner
+from tests.conftest import ROOT
 from tests.oracle import brute_force
 from tests.test_projection import random_problem
 
@@ -158,3 +159,13 @@ def test_closed_loop_command_on_the_pipeline_data(project, tmp_path):
     bad = _natproj(project, "closed-loop", "--experiment", "roundabout", "--method", "kmeans99", "--out", str(tmp_path / "x"))
     assert bad.returncode == 1 and "no method 'kmeans99'" in bad.stderr and "kmeans5" in bad.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_the_readme_example_runs(project):
+    text = (ROOT / "README.md").read_text()
+    example = text.split("## Online projection for planners")[1].split("```python\n")[1].split("```")[0]
+    out = subprocess.run([sys.executable, "-c", example], cwd=project, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert [line.split()[0] for line in lines] == ["0", "1", "2"]
+    assert all(line.split()[1] in ("optimal", "time_limit") for line in lines)

@@ -113,19 +113,20 @@ def scratch(project, tmp_path):
     return work
 
 
-def test_a_frame_skip_change_reruns_only_project_and_report(scratch):
+def test_a_frame_skip_change_reruns_only_the_stages_reading_the_project_section(scratch):
     params = yaml.safe_load((scratch / "params.yaml").read_text())
     params["project"]["grid"]["roundabout"]["frame_skips"] = [8]
     (scratch / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     log = _dvc(scratch, "repro")
     ran = set(re.findall(r"Running stage '([\w@.-]+)'", log))
-    assert ran == {"project", "report"}, log
+    assert ran == {"project", "report", "closed_loop"}, log  # the loop reads the project section too
 
 
 @pytest.mark.parametrize("module,stages", [
-    ("pipelines/project.py", {"project"}),
-    ("natproj_core/solve.py", {"project"}),
-    ("schemas/tables.py", {"ingest", "select", "slice", "natset", "project", "report"}),
+    ("pipelines/project.py", {"project", "closed_loop"}),
+    ("natproj_core/solve.py", {"project", "closed_loop"}),
+    ("natproj_core/online.py", {"closed_loop"}),
+    ("schemas/tables.py", {"ingest", "select", "slice", "natset", "project", "report", "closed_loop"}),
 ])
 def test_a_code_change_shows_in_status(scratch, module, stages):
     with open(scratch / module, "a") as fh:

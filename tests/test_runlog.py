@@ -15,7 +15,7 @@ import schemas
 from natproj_core.tableio import read_table
 from pipelines import layout
 
-STAGES = ("simulate", "ingest", "select", "slice", "natset", "project")
+STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "closed_loop")
 
 
 def _rerun(*args) -> str:
@@ -55,6 +55,8 @@ def test_rrd_files_verify_and_hold_the_expected_entities(project):
         "ingest-rounD-00.rrd": ["/world/map", "/world/tracks/car", "/world/tracks/pedestrian", "/world/tracks/trailer"],
         "select-roundabout.rrd": ["/world/map", "/world/selected", "/world/regions/start_set"],
         "natset-roundabout.rrd": ["/world/natset/kmeans7/hulls", "/world/natset/hdbscan/noise", "/metrics/kmeans7/area"],
+        "closed_loop-roundabout.rrd": ["/world/map", "/world/left/reference", "/world/left/projection",
+                                       "/world/left/driven", "/world/left/vehicle", "/metrics/left/latency_ms"],
         "project-roundabout.rrd": ["/world/projection/left/reference", "/world/projection/left/kmeans7/fs8",
                                    "/metrics/distance/left/kmeans7/fs8", "/metrics/solve/left/kmeans7/fs8"],
     }
@@ -63,7 +65,7 @@ def test_rrd_files_verify_and_hold_the_expected_entities(project):
         printed = _rerun("rrd", "print", "-v", str(rrd))
         for entity in expected.get(rrd.name, []):
             assert entity in printed, (rrd.name, entity)
-        if rrd.parent.name in ("simulate", "slice", "natset", "project"):
+        if rrd.parent.name in ("simulate", "slice", "natset", "project", "closed_loop"):
             assert {"frame", "time"} <= _timelines(rrd), rrd.name
 
 
