@@ -103,10 +103,11 @@ class Projector:
         result = solve_engine(problem, limit, self.gap if gap is None else gap, warm=warm, started=started,
                               regions=self.regions if self.warm else None)
         result.stats.update(t0=t0, warm=bool(warm))
-        self.last = Plan(t0, result) if result.states is not None else None
+        if result.states is not None:  # an answer without a trajectory leaves the last one to be warm from
+            self.last = Plan(t0, result)
         return result
 
-    def shifted(self, problem: ProjectionProblem, t0: int) -> dict[int, int] | None:
+    def shifted(self, problem: ProjectionProblem, t0: int) -> dict[int, int]:
         """The previous answer's hull sequence moved to the window starting at t0 ({} if it
         cannot be: the vehicle went back in time or past the previous plan)."""
         last = self.last

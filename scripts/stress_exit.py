@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pandas as pd
 
-STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report")
+from pipelines.cli import STAGES
 
 
 def _project_files(work: Path) -> list[str]:
