@@ -429,8 +429,9 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
     previous solution shifted in time. `started`: the `time.perf_counter()` at which the time
     limit's clock started, if before this call. The search never starts a node it expects to
     finish past the limit (expected: the slowest node so far after the root), so it returns by
-    the limit up to one node's overrun; the bound it returns holds whenever it stops. `regions`: the relaxed
-    regions' cache (`HullSearch`), shared by the caller's searches over one set."""
+    the limit up to one node's overrun; the bound it returns holds whenever it stops.
+    `regions`: the relaxed regions' cache (`HullSearch`), shared by the caller's searches over
+    one set."""
     start = time.perf_counter() if started is None else started
     reason = problem.structural_infeasibility()
     if reason:

@@ -19,7 +19,7 @@ from natproj_core.grid import distance_to_data
 from natproj_core.natset import NatSet
 from natproj_core.online import Projector
 from natproj_core.projection import ProjectionProblem
-from natproj_core.references import PolylinePlanner, StraightPlanner
+from natproj_core.references import Planner, PolylinePlanner, StraightPlanner
 from natproj_core.runlog import RunLog
 from natproj_core.solve import project
 from natproj_core.tableio import atomic_write_text, json_text, read_table
@@ -27,7 +27,7 @@ from pipelines import layout
 from pipelines.config import ClosedLoopSpec, Params, ProjectConfig, ReferenceSpec
 from pipelines.logs import lane_lines, stage_log
 from pipelines.progress import Progress
-from pipelines.project import CYAN, RED, experiment_cells
+from pipelines.project import CYAN, RED, experiment_cells, reference_speed
 
 OUT = layout.REPORTS / "closed_loop"
 GREEN = (40, 200, 60)  # the driven trajectory
@@ -64,11 +64,11 @@ def setup(params: Params, experiment: str, method: str) -> LoopSetup:
     return LoopSetup(natset, cells[0].problem.reference[0].copy(), refs, traj)
 
 
-def planner_for(spec: ReferenceSpec, x0: np.ndarray, dt: float):
+def planner_for(spec: ReferenceSpec, x0: np.ndarray, dt: float) -> Planner:
+    """The grid's reference, planned again at every call from the current state."""
     if spec.kind == "straight":
         return StraightPlanner(dt)
-    speed = spec.speed if spec.speed is not None else float(np.hypot(x0[1], x0[3]))
-    return PolylinePlanner.along(x0[[0, 2]], np.array(spec.waypoints, dtype=float), speed, dt)
+    return PolylinePlanner.along(x0[[0, 2]], np.array(spec.waypoints, dtype=float), reference_speed(spec, x0), dt)
 
 
 def run(params: Params) -> None:

@@ -79,12 +79,16 @@ def project_file(halfspaces: Path, reference: Path, out: Path, *, frame_skip: in
 # -- the grid stage -----------------------------------------------------------------------
 
 
+def reference_speed(spec: ReferenceSpec, x0: np.ndarray) -> float:
+    """A polyline's speed: its own, or the start state's."""
+    return spec.speed if spec.speed is not None else float(np.hypot(x0[1], x0[3]))
+
+
 def make_reference(spec: ReferenceSpec, x0: np.ndarray, steps: int, dt: float) -> np.ndarray:
     if spec.kind == "straight":
         return straight_reference(x0, steps, dt)
     if spec.kind == "polyline":
-        speed = spec.speed if spec.speed is not None else float(np.hypot(x0[1], x0[3]))
-        return polyline_reference(x0, np.array(spec.waypoints), speed, steps, dt)
+        return polyline_reference(x0, np.array(spec.waypoints), reference_speed(spec, x0), steps, dt)
     raise InputError(f"unknown reference kind {spec.kind!r} (straight or polyline)")
 
 
