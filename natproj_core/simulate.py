@@ -1,26 +1,41 @@
-"""The digital twin: human-like traffic on a real lanelet map, written as an inD/rounD recording.
+"""The digital twin: SUMO traffic on a real lanelet map, with human habits on top, written as an
+inD/rounD recording.
 
-Drivers follow routes of the lane graph with their own desired speed, comfort limits, lateral
-offset and a habit of hugging the outside of curves; at conflict points (stop lines, the first
-junction or roundabout entry, crosswalks, merges) each one either stops for a while or rolls
-through slowly. A few slow outliers, parked cars, pedestrians and cyclists complete the scene.
-Everything is drawn from one seeded generator, so a (map, seed, config) triple is reproducible.
+SUMO does the interaction: car following (IDM), right of way at junctions and on the roundabout
+ring, vehicles giving way to pedestrians on the zebra crossings, queues. On top of SUMO's
+longitudinal motion each driver keeps their own lateral offset and hugs the outside of curves;
+a few drivers are far slower than the rest, a small named share is cautious and stops briefly
+before a junction with nobody there; parked cars stand at the roadside, rounD trucks may pull a
+trailer. A (map, seed, config) triple gives identical files.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import subprocess
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import sumo
 from scipy.ndimage import gaussian_filter1d
+from shapely import STRtree, box as shapely_box
+from shapely.affinity import rotate, translate
+from shapely.geometry import Polygon
 
 from natproj_core.errors import InputError
-from natproj_core.lanelet import LaneletMap, Route
+from natproj_core.lanelet import Lanelet, LaneletMap, smooth_polyline
 from natproj_core.levelx import Recording
+from natproj_core.sumo_net import SumoNetwork, build_network
 
 DATASETS = ("inD", "rounD")
+SUMO = Path(sumo.SUMO_HOME) / "bin" / "sumo"
 _WEEKDAYS = ("monday", "tuesday", "wednesday", "thursday", "friday", "saturday", "sunday")
+FCD_ATTRIBUTES = "x,y,angle,speed,lane,pos,edge,leaderID,leaderGap"
+POLYLINE_SMOOTHING = 0.16  # s; SUMO moves along polylines, turning at each vertex: take the corners off
+TRAILER_GAP = 1.0  # m between a truck's rear and its trailer's front
+PARKED_CLEARANCE = 0.3  # m between a parked car and the lane border it stands beside
 
 
 @dataclass(frozen=True)
@@ -31,36 +46,74 @@ class SimConfig:
     speed_limit: float = 50 / 3.6  # m/s
     outlier_share: float = 0.06  # drivers far slower than the rest
     heavy_share: float = 0.08  # trucks and buses
+    cautious_share: float = 0.03  # drivers who stop briefly before a junction with no one there
     parked: int = 4
     pedestrians_per_minute: float = 2.0
     bicycles_per_minute: float = 1.0
-    # Probability of a full stop at each kind of conflict point (else a slow roll through).
-    stop_probability: tuple[tuple[str, float], ...] = (
-        ("stop_line", 0.5), ("junction", 0.35), ("crosswalk", 0.3), ("merge", 0.3),
-    )
+    trailer_share: float = 0.4  # rounD trucks that pull a trailer
 
 
 @dataclass(frozen=True)
-class _Track:
-    xy: np.ndarray  # (n, 2) position at each frame from frame0 on
-    frame0: int
+class Driver:
+    """One road user's vehicle and habits; SUMO gets the longitudinal ones as its own vType."""
+
+    agent_class: str
+    vclass: str  # SUMO's vehicle class
     length: float
     width: float
-    agent_class: str
-    heading: float | None = None  # rad; for tracks that never move
-
-
-@dataclass(frozen=True)
-class _Driver:
-    v_des: float
-    a_lat: float
+    speed_factor: float  # desired speed / speed limit
     accel: float
     decel: float
-    offset: float
-    hug: float
-    length: float
-    width: float
-    agent_class: str
+    tau: float  # desired time headway, s
+    min_gap: float  # m kept to the leader when standing
+    offset: float = 0.0  # m, + is left of the lane centre
+    hug: float = 0.0  # share of the room used to hug the outside of curves
+    trailer: float = 0.0  # trailer length, m; 0 for none
+
+
+@dataclass(frozen=True)
+class Stop:
+    """A planned stop of a cautious driver: where, and for how long."""
+
+    lane: str
+    duration: float
+
+
+@dataclass
+class Demand:
+    """Everyone who enters the map: vehicles with their routes, people with their walks."""
+
+    vehicles: list[tuple[str, float, Driver, list[str], Stop | None]] = field(default_factory=list)
+    people: list[tuple[str, float, float, str, str]] = field(default_factory=list)  # id, depart, speed, from, to
+
+    def routes_xml(self) -> str:
+        items: list[tuple[float, str]] = []
+        for vid, depart, d, edges, stop in self.vehicles:
+            stop_xml = (f'<stop lane="{stop.lane}" endPos="-1.0" duration="{stop.duration:.1f}"/>' if stop else "")
+            items.append((depart, (
+                f'<vType id="t{vid}" vClass="{d.vclass}" length="{d.length + d.trailer + (TRAILER_GAP if d.trailer else 0):.2f}" '
+                f'width="{d.width:.2f}" minGap="{d.min_gap:.2f}" accel="{d.accel:.2f}" decel="{d.decel:.2f}" '
+                f'emergencyDecel="{max(d.decel + 2.0, 6.0):.2f}" tau="{d.tau:.2f}" speedFactor="{d.speed_factor:.3f}" '
+                f'speedDev="0" sigma="0" carFollowModel="IDM" maxSpeed="{50 if d.vclass != "bicycle" else 7}"/>\n'
+                f'<vehicle id="{vid}" type="t{vid}" depart="{depart:.2f}" departSpeed="max" departLane="best">'
+                f'<route edges="{" ".join(edges)}"/>{stop_xml}</vehicle>'
+            )))
+        for pid, depart, speed, start, end in self.people:
+            items.append((depart, f'<person id="{pid}" depart="{depart:.2f}" type="ped"><walk from="{start}" to="{end}" speed="{speed:.2f}"/></person>'))
+        items.sort(key=lambda it: it[0])
+        ped = '<vType id="ped" vClass="pedestrian" width="0.5" length="0.5"/>'
+        return "<routes>\n" + ped + "\n" + "\n".join(body for _, body in items) + "\n</routes>\n"
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """A simulated recording and what SUMO said about each vehicle at each frame."""
+
+    recording: Recording
+    fcd: pd.DataFrame  # trackId, frame, lane, pos, leader (trackId or -1), leader_gap, speed
+    planned_stops: pd.DataFrame  # trackId, lane: the cautious drivers' stops
+    pedestrians_crossed: int  # people who walked over a zebra crossing
+    network: SumoNetwork
 
 
 def simulate(
@@ -71,54 +124,30 @@ def simulate(
     config: SimConfig = SimConfig(),
     seed: int = 0,
 ) -> Recording:
+    return run_simulation(lmap, recording_id, dataset, location_id, config, seed).recording
+
+
+def run_simulation(
+    lmap: LaneletMap,
+    recording_id: int,
+    dataset: str = "inD",
+    location_id: int = 0,
+    config: SimConfig = SimConfig(),
+    seed: int = 0,
+) -> Simulation:
     if dataset not in DATASETS:
         raise InputError(f"dataset must be one of {DATASETS}, got {dataset!r}")
     rng = np.random.default_rng(seed)
-    dt = 1.0 / config.frame_rate
-    n_frames = int(round(config.duration * config.frame_rate))
-    tracks: list[_Track] = []
-
-    entries = [e for e in lmap.entries() if lmap.routes_from(e)]
-    stop_p = dict(config.stop_probability)
-    for entry in entries:
-        routes = lmap.routes_from(entry)
-        for t0 in _arrivals(rng, config.arrivals_per_minute / 60.0, config.duration, min_gap=2.0):
-            route = routes[rng.integers(len(routes))]
-            driver = _draw_driver(rng, config, dataset)
-            xy = _drive(route, driver, rng, stop_p, dt)
-            frame0 = int(t0 * config.frame_rate)
-            tracks.append(_Track(xy, frame0, driver.length, driver.width, driver.agent_class))
-            if driver.agent_class == "truck" and dataset == "rounD" and rng.random() < 0.4:
-                tracks.append(_trailer(xy, frame0, driver))
-
-    all_routes = [r for e in entries for r in lmap.routes_from(e)]
-    for t0 in _arrivals(rng, config.bicycles_per_minute / 60.0, config.duration, min_gap=3.0):
-        route = all_routes[rng.integers(len(all_routes))]
-        bike = _Driver(rng.uniform(3.5, 6.0), 1.5, 0.8, 1.5, 0.0, 0.0, 1.8, 0.6, "bicycle")
-        room = float(np.median(route.half_width)) - 0.5
-        bike = _Driver(**{**bike.__dict__, "offset": -max(room, 0.0)})
-        tracks.append(_Track(_drive(route, bike, rng, {}, dt), int(t0 * config.frame_rate), 1.8, 0.6, "bicycle"))
-
-    walks = lmap.pedestrian_paths()
-    for t0 in _arrivals(rng, config.pedestrians_per_minute / 60.0, config.duration, min_gap=1.0) if walks else []:
-        walk = walks[rng.integers(len(walks))]
-        walk = walk[::-1] if rng.random() < 0.5 else walk
-        tracks.append(_Track(_walk(walk, rng.uniform(1.0, 1.6), dt), int(t0 * config.frame_rate), 0.5, 0.5, "pedestrian"))
-
-    tracks += _parked(lmap, rng, config.parked, n_frames)
-    track_table, meta = _to_tables(recording_id, tracks, n_frames, dt)
-    n_vru = int(meta["class"].isin(["pedestrian", "bicycle"]).sum())
-    rec_meta = pd.DataFrame([{
-        "recordingId": recording_id, "locationId": location_id, "frameRate": config.frame_rate,
-        "speedLimit": config.speed_limit, "weekday": _WEEKDAYS[seed % 7], "startTime": 8 + seed % 10,
-        "duration": config.duration, "numTracks": len(meta), "numVehicles": len(meta) - n_vru,
-        "numVRUs": n_vru, "latLocation": 50.77, "lonLocation": 6.08, "xUtmOrigin": 0.0,
-        "yUtmOrigin": 0.0, "orthoPxToMeter": 0.0126999352667008,
-    }])
-    return Recording(recording_id, track_table, meta, rec_meta)
+    with tempfile.TemporaryDirectory(prefix="natproj-sumo-") as tmp:
+        folder = Path(tmp)
+        net = build_network(lmap, folder, config.speed_limit)
+        demand = _demand(lmap, net, config, dataset, rng)
+        (folder / "demand.rou.xml").write_text(demand.routes_xml())
+        fcd = _run_sumo(net, folder, config, seed)
+    return _recording(lmap, net, demand, fcd, recording_id, dataset, location_id, config, seed, rng)
 
 
-# -- drivers and their motion ----------------------------------------------------------------
+# -- demand ----------------------------------------------------------------------------------
 
 
 def _arrivals(rng: np.random.Generator, rate: float, duration: float, min_gap: float) -> list[float]:
@@ -132,136 +161,250 @@ def _arrivals(rng: np.random.Generator, rate: float, duration: float, min_gap: f
     return out
 
 
-def _draw_driver(rng: np.random.Generator, config: SimConfig, dataset: str) -> _Driver:
-    v_des = float(np.clip(rng.normal(0.8, 0.1), 0.55, 1.05) * config.speed_limit)
-    length, width, cls = rng.uniform(4.0, 5.0), rng.uniform(1.7, 2.0), "car"
+def _draw_driver(rng: np.random.Generator, config: SimConfig, dataset: str) -> Driver:
+    factor = float(np.clip(rng.normal(0.85, 0.1), 0.6, 1.1))
+    length, width, cls, vclass = rng.uniform(4.0, 5.0), rng.uniform(1.7, 2.0), "car", "passenger"
+    trailer = 0.0
     u = rng.random()
     if u < config.heavy_share:
         cls = "truck_bus" if dataset == "inD" else ("truck" if rng.random() < 0.6 else "bus")
-        length, width, v_des = rng.uniform(8.0, 12.0), 2.5, 0.85 * v_des
+        vclass = "bus" if cls == "bus" else "truck"
+        length, width, factor = rng.uniform(8.0, 12.0), 2.5, 0.85 * factor
+        if cls == "truck" and rng.random() < config.trailer_share:
+            length, trailer = rng.uniform(6.0, 8.0), 7.0
     elif dataset == "rounD" and u < config.heavy_share + 0.08:
         cls = "van" if rng.random() < 0.7 else "motorcycle"
+        vclass = "delivery" if cls == "van" else "motorcycle"
         length, width = (rng.uniform(5.0, 6.0), 2.1) if cls == "van" else (2.2, 0.9)
     if rng.random() < config.outlier_share:
-        v_des *= 0.45
-    return _Driver(
-        v_des=v_des, a_lat=rng.uniform(1.5, 2.8), accel=rng.uniform(1.0, 2.2), decel=rng.uniform(1.5, 3.0),
-        offset=float(rng.normal(0.0, 0.25)), hug=rng.uniform(0.2, 1.0), length=length, width=width,
-        agent_class=cls,
+        factor *= 0.5
+    return Driver(
+        agent_class=cls, vclass=vclass, length=length, width=width, speed_factor=factor,
+        accel=rng.uniform(1.0, 2.2), decel=rng.uniform(2.0, 3.0), tau=rng.uniform(1.0, 1.8),
+        min_gap=rng.uniform(1.5, 3.0), offset=float(rng.normal(0.0, 0.25)), hug=rng.uniform(0.2, 1.0),
+        trailer=trailer,
     )
 
 
-def _smooth_line(line: np.ndarray, sigma: float) -> np.ndarray:
-    """Gaussian smoothing that keeps the ends in place and the spacing even (linear extension)."""
-    pad = int(3 * sigma) + 1
-    head = line[0] + np.outer(np.arange(-pad, 0), line[1] - line[0])
-    tail = line[-1] + np.outer(np.arange(1, pad + 1), line[-1] - line[-2])
-    padded = np.vstack([head, line, tail])
-    return gaussian_filter1d(padded, sigma=sigma, axis=0, mode="nearest")[pad:-pad]
+def _bicycle(rng: np.random.Generator) -> Driver:
+    return Driver("bicycle", "bicycle", 1.8, 0.6, float(rng.uniform(0.3, 0.45)), 0.8, 1.5, 1.5, 1.5,
+                  offset=-0.6, hug=0.0)
 
 
-def _driven_path(route: Route, driver: _Driver) -> tuple[np.ndarray, np.ndarray]:
-    """The line this driver follows (smoothed centre line plus lateral offset) and its curvature."""
-    ds = route.s[1] - route.s[0]
-    center = _smooth_line(route.center, 2.0 / ds)
-    tangent = np.gradient(center, axis=0)
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
-    kappa = gaussian_filter1d(_curvature(center, ds), sigma=3.0 / ds, mode="nearest")
-    normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])  # points left
-    room = np.maximum(route.half_width - 0.5 * driver.width - 0.2, 0.0)
-    # Outside of a left curve (kappa > 0) is to the right: negative offset.
-    lateral = driver.offset - driver.hug * np.clip(kappa * 15.0, -1.0, 1.0) * room
-    lateral = gaussian_filter1d(np.clip(lateral, -room, room), sigma=5.0 / ds, mode="nearest")
-    path = center + lateral[:, None] * normal
-    return path, _curvature(path, ds)
+def _demand(lmap: LaneletMap, net: SumoNetwork, config: SimConfig, dataset: str, rng: np.random.Generator) -> Demand:
+    demand = Demand()
+    entries = [e for e in lmap.entries() if lmap.routes_from(e) and e in net.edge_of]
+    junction_approach = _junction_approaches(lmap, net)
+    for entry in entries:
+        routes = lmap.routes_from(entry)
+        for t0 in _arrivals(rng, config.arrivals_per_minute / 60.0, config.duration, min_gap=2.0):
+            edges = net.route(routes[rng.integers(len(routes))].lanelets)
+            driver = _draw_driver(rng, config, dataset)
+            stop = None
+            if rng.random() < config.cautious_share:
+                approach = [e for e in edges if e in junction_approach]
+                stop = Stop(f"{approach[0]}_0", float(rng.uniform(1.0, 3.0))) if approach else None
+            demand.vehicles.append((f"v{len(demand.vehicles)}", t0, driver, edges, stop))
+    all_routes = [r for e in entries for r in lmap.routes_from(e)]
+    for t0 in _arrivals(rng, config.bicycles_per_minute / 60.0, config.duration, min_gap=3.0) if all_routes else []:
+        edges = net.route(all_routes[rng.integers(len(all_routes))].lanelets)
+        demand.vehicles.append((f"v{len(demand.vehicles)}", t0, _bicycle(rng), edges, None))
+    crossings = net.crossings
+    for t0 in _arrivals(rng, config.pedestrians_per_minute / 60.0, config.duration, min_gap=1.0) if crossings else []:
+        c = crossings[rng.integers(len(crossings))]
+        start, end = c.ends if rng.random() < 0.5 else c.ends[::-1]
+        demand.people.append((f"p{len(demand.people)}", t0, float(rng.uniform(1.0, 1.6)), start, end))
+    return demand
 
 
-def _curvature(line: np.ndarray, ds: float) -> np.ndarray:
-    tangent = np.gradient(line, axis=0)
-    heading = np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]))
-    return gaussian_filter1d(np.gradient(heading, ds), sigma=1.0 / ds, mode="nearest")
-
-
-def _drive(route: Route, driver: _Driver, rng: np.random.Generator, stop_p: dict[str, float], dt: float) -> np.ndarray:
-    """Positions at every frame while the vehicle is on the map."""
-    path, kappa = _driven_path(route, driver)
-    s_grid, ds = route.s, route.s[1] - route.s[0]
-    v_prof = np.minimum(driver.v_des, np.sqrt(driver.a_lat / np.maximum(np.abs(kappa), 1e-6)))
-    for i in range(len(v_prof) - 2, -1, -1):  # brake in time for curves ahead
-        v_prof[i] = min(v_prof[i], np.sqrt(v_prof[i + 1] ** 2 + 2 * driver.decel * ds))
-    # Each conflict point: a full stop for a while, or (at junctions) a slow roll through.
-    stops: list[tuple[float, float]] = []
-    for c in route.conflicts:
-        if rng.random() < stop_p.get(c.kind, 0.0):
-            stops.append((c.s, rng.uniform(0.8, 5.0)))
-        elif c.kind in ("junction", "merge", "stop_line"):
-            before = s_grid <= c.s
-            v_roll = np.sqrt(rng.uniform(3.0, 6.0) ** 2 + 2 * driver.decel * (c.s - s_grid[before]))
-            v_prof[before] = np.minimum(v_prof[before], v_roll)
-
-    s, v = 0.0, float(v_prof[0])
-    out_s: list[float] = []
-    while s < route.length and len(out_s) < 250_000:  # 10000 s at 25 Hz: a stuck vehicle leaves
-        out_s.append(s)
-        v_lim = float(np.interp(s, s_grid, v_prof))
-        if stops:  # the next stop, in closed form: constant deceleration to rest at s_stop
-            s_stop, wait = stops[0]
-            if s_stop - s < 0.01:
-                out_s.extend([s_stop] * int(wait / dt))
-                s, v = s_stop, 0.0
-                stops.pop(0)
-                continue
-            v_lim = min(v_lim, np.sqrt(2 * driver.decel * (s_stop - s)))
-        v = min(v + driver.accel * dt, v_lim)
-        s = min(s + v * dt, stops[0][0]) if stops else s + v * dt
-    s_arr = np.asarray(out_s)
-    return np.column_stack([np.interp(s_arr, s_grid, path[:, 0]), np.interp(s_arr, s_grid, path[:, 1])])
-
-
-def _trailer(xy: np.ndarray, frame0: int, truck: _Driver) -> _Track:
-    """A trailer is its own track in rounD: the truck's path, a truck length behind."""
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
-    lag = 0.5 * truck.length + 4.0
-    s_tr = s - lag
-    keep = s_tr >= 0
-    trailer_xy = np.column_stack([np.interp(s_tr[keep], s, xy[:, 0]), np.interp(s_tr[keep], s, xy[:, 1])])
-    first = int(np.argmax(keep))
-    return _Track(trailer_xy, frame0 + first, 7.0, 2.5, "trailer")
-
-
-def _walk(line: np.ndarray, speed: float, dt: float) -> np.ndarray:
-    seg = np.linalg.norm(np.diff(line, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    t = np.arange(0.0, s[-1] / speed, dt)
-    return np.column_stack([np.interp(t * speed, s, line[:, 0]), np.interp(t * speed, s, line[:, 1])])
-
-
-def _parked(lmap: LaneletMap, rng: np.random.Generator, n: int, n_frames: int) -> list[_Track]:
-    """Cars standing beside a lane for the whole recording."""
-    lanes = [ll for ll in lmap.drivable.values() if not ll.is_intersection]
-    out = []
-    for _ in range(n if lanes else 0):
-        ll = lanes[rng.integers(len(lanes))]
-        k = rng.integers(len(ll.center) - 1)
-        a, b = ll.center[k], ll.center[k + 1]
-        t = (b - a) / max(np.linalg.norm(b - a), 1e-9)
-        p = a + rng.random() * (b - a) - (0.5 * ll.width + 1.2) * np.array([-t[1], t[0]])
-        xy = np.repeat(p[None, :], n_frames, axis=0)
-        out.append(_Track(xy, 0, rng.uniform(4.0, 4.8), 1.8, "car", heading=float(np.arctan2(t[1], t[0]))))
+def _junction_approaches(lmap: LaneletMap, net: SumoNetwork) -> set[str]:
+    """Edges long enough to stop on that lead into a junction lanelet."""
+    out = set()
+    for i, e in net.edge_of.items():
+        if lmap.drivable[i].length > 10.0 and any(s in lmap.junction for s in lmap.graph.successors(i)):
+            out.add(e)
     return out
 
 
-def _to_tables(recording_id: int, tracks: list[_Track], n_frames: int, dt: float) -> tuple[pd.DataFrame, pd.DataFrame]:
+def _run_sumo(net: SumoNetwork, folder: Path, config: SimConfig, seed: int) -> pd.DataFrame:
+    out = folder / "fcd.csv"
+    cmd = [
+        str(SUMO), "--net-file", str(net.net_file), "--route-files", str(folder / "demand.rou.xml"),
+        "--step-length", f"{1.0 / config.frame_rate}", "--begin", "0", "--end", f"{config.duration}",
+        "--fcd-output", str(out), "--fcd-output.attributes", FCD_ATTRIBUTES,
+        "--fcd-output.max-leader-distance", "50", "--precision", "3", "--seed", str(seed),
+        "--time-to-teleport", "-1", "--collision.check-junctions", "true", "--collision.action", "warn",
+        "--no-step-log", "true", "--no-warnings", "true", "--ignore-route-errors", "true",
+    ]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"sumo failed: {done.stderr.strip()[-2000:]}")
+    fcd = pd.read_csv(out, sep=";", dtype={"vehicle_id": str, "vehicle_lane": str, "vehicle_edge": str, "vehicle_leaderID": str})
+    fcd = fcd.dropna(subset=["vehicle_id"])
+    fcd.columns = [c.removeprefix("vehicle_").removeprefix("timestep_") for c in fcd.columns]
+    return fcd
+
+
+# -- from SUMO's output to a recording --------------------------------------------------------
+
+
+def _recording(lmap, net, demand, fcd, recording_id, dataset, location_id, config, seed, rng) -> Simulation:
+    dt = 1.0 / config.frame_rate
+    n_frames = int(round(config.duration * config.frame_rate))
+    fcd = fcd.assign(frame=np.rint(fcd["time"] * config.frame_rate).astype(np.int64))
+    drivers = {vid: d for vid, _, d, _, _ in demand.vehicles}
+    tracks: list[_Track] = []
+    sumo_ids: list[str] = []
+    for sid, g in fcd.groupby("id", sort=False):
+        g = g.sort_values("frame")
+        theta = np.radians(g["angle"].to_numpy())  # SUMO: degrees clockwise from north
+        direction = np.column_stack([np.sin(theta), np.cos(theta)])
+        front = smooth_polyline(g[["x", "y"]].to_numpy(), POLYLINE_SMOOTHING / dt)
+        if sid in drivers:
+            d = drivers[sid]
+            frame0 = int(g["frame"].iloc[0])
+            centre, heading = _body(front, direction, 0.0, d.length)
+            centre = _with_habits(centre, heading, g, d, net, dt)
+            tracks.append(_Track(centre, frame0, d.length, d.width, d.agent_class, heading))
+            sumo_ids.append(sid)
+            if d.trailer:  # a trailer is its own track in rounD: on the truck's path, behind it
+                centre, heading = _body(front, direction, d.length + TRAILER_GAP, d.trailer)
+                tracks.append(_Track(centre, frame0, d.trailer, d.width, "trailer", heading))
+                sumo_ids.append(f"{sid}#trailer")
+        else:  # a person: SUMO's position is their centre
+            tracks.append(_Track(front, int(g["frame"].iloc[0]), 0.5, 0.5, "pedestrian"))
+            sumo_ids.append(sid)
+    tracks += _parked(lmap, rng, config.parked, n_frames, tracks)
+    track_table, meta, order = _to_tables(recording_id, tracks, n_frames, dt)
+    n_vru = int(meta["class"].isin(["pedestrian", "bicycle"]).sum())
+    rec_meta = pd.DataFrame([{
+        "recordingId": recording_id, "locationId": location_id, "frameRate": config.frame_rate,
+        "speedLimit": config.speed_limit, "weekday": _WEEKDAYS[seed % 7], "startTime": 8 + seed % 10,
+        "duration": config.duration, "numTracks": len(meta), "numVehicles": len(meta) - n_vru,
+        "numVRUs": n_vru, "latLocation": 50.77, "lonLocation": 6.08, "xUtmOrigin": 0.0,
+        "yUtmOrigin": 0.0, "orthoPxToMeter": 0.0126999352667008,
+    }])
+    track_of = {sumo_ids[k]: tid for tid, k in enumerate(order) if k < len(sumo_ids)}
+    veh = fcd[fcd["id"].isin(drivers)]
+    sim_fcd = pd.DataFrame({
+        "trackId": veh["id"].map(track_of), "frame": veh["frame"], "lane": veh["lane"].fillna(""),
+        "pos": veh["pos"], "speed": veh["speed"],
+        "leader": veh["leaderID"].map(track_of).fillna(-1).astype(np.int64),
+        "leader_gap": veh["leaderGap"],
+    }).dropna(subset=["trackId"]).astype({"trackId": np.int64})
+    planned = pd.DataFrame(
+        [(track_of[vid], stop.lane) for vid, _, _, _, stop in demand.vehicles if stop and vid in track_of],
+        columns=["trackId", "lane"],
+    )
+    people = fcd[~fcd["id"].isin(drivers)]
+    crossed = people.loc[people["edge"].fillna("").str.contains(r"^:.*_c\d+$", regex=True), "id"].nunique()
+    return Simulation(Recording(recording_id, track_table, meta, rec_meta), sim_fcd, planned, int(crossed), net)
+
+
+@dataclass(frozen=True)
+class _Track:
+    xy: np.ndarray  # (n, 2) position at each frame from frame0 on
+    frame0: int
+    length: float
+    width: float
+    agent_class: str
+    heading: float | np.ndarray | None = None  # rad, at each frame or for good; else from the velocity
+
+
+def _behind(front: np.ndarray, direction: np.ndarray, lag: float) -> np.ndarray:
+    """Points `lag` metres behind the front along the path the front drove (straight back
+    along the first heading before the path is that long)."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(front, axis=0), axis=1))])
+    back = s - lag
+    on_path = np.column_stack([np.interp(back, s, front[:, 0]), np.interp(back, s, front[:, 1])])
+    before = back < 0
+    on_path[before] = front[0] + back[before, None] * direction[0]
+    return on_path
+
+
+def _body(front: np.ndarray, direction: np.ndarray, lag: float, length: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centre and heading of a rigid body whose front and rear ride on the path `lag` metres
+    behind SUMO's front bumper: on a curve its middle sits inside the path, as a car's does."""
+    head = _behind(front, direction, lag) if lag else front
+    rear = _behind(front, direction, lag + length)
+    return 0.5 * (head + rear), np.arctan2(head[:, 1] - rear[:, 1], head[:, 0] - rear[:, 0])
+
+
+def _with_habits(centre: np.ndarray, heading: np.ndarray, g: pd.DataFrame, d: Driver, net: SumoNetwork, dt: float) -> np.ndarray:
+    """The driver's own line on SUMO's lane: a lateral offset, and hugging the outside of curves."""
+    if len(centre) < 3:
+        return centre
+    step = np.linalg.norm(np.diff(centre, axis=0), axis=1)
+    heading = np.unwrap(heading)
+    ds = np.maximum(np.concatenate([step, step[-1:]]), 1e-3)
+    moving = ds > 0.02
+    kappa = np.where(moving, np.gradient(heading) / ds, 0.0)
+    kappa = gaussian_filter1d(kappa, sigma=1.0 / dt, mode="nearest")
+    width = g["lane"].map(net.lane_width).ffill().bfill().fillna(3.2).to_numpy()
+    room = np.maximum(0.5 * width - 0.5 * d.width - 0.25, 0.0)
+    # Outside of a left curve (kappa > 0) is to the right: a negative offset.
+    lateral = d.offset - d.hug * np.clip(kappa * 15.0, -1.0, 1.0) * room
+    lateral = gaussian_filter1d(np.clip(lateral, -room, room), sigma=1.5 / dt, mode="nearest")
+    normal = np.column_stack([-np.sin(heading), np.cos(heading)])  # points left
+    return centre + lateral[:, None] * normal
+
+
+def _parked(lmap: LaneletMap, rng: np.random.Generator, n: int, n_frames: int, moving: list[_Track]) -> list[_Track]:
+    """Cars standing at the roadside for the whole recording, clear of every lane and road user."""
+    lanes = [ll for i, ll in lmap.drivable.items() if i not in lmap.junction and ll.length > 15.0]
+    road = STRtree([_polygon(ll) for ll in lmap.lanelets.values()])
+    out: list[_Track] = []
+    for _ in range(50 * n if lanes else 0):
+        if len(out) == n:
+            break
+        ll = lanes[rng.integers(len(lanes))]
+        k = int(rng.integers(1, len(ll.center)))
+        a, b = ll.center[k - 1], ll.center[k]
+        t = (b - a) / max(np.linalg.norm(b - a), 1e-9)
+        length, width = rng.uniform(4.0, 4.8), 1.8
+        half_lane = 0.5 * float(np.linalg.norm(ll.left[k] - ll.right[k]))
+        p = a + rng.random() * (b - a) - (half_lane + 0.5 * width + PARKED_CLEARANCE) * np.array([-t[1], t[0]])
+        heading = float(np.arctan2(t[1], t[0]))
+        footprint = _box(p, heading, length + 1.0, width + 0.4)
+        if len(road.query(footprint, predicate="intersects")) or _touches_tracks(footprint, moving + out):
+            continue
+        out.append(_Track(np.repeat(p[None, :], n_frames, axis=0), 0, length, width, "car", heading=heading))
+    return out
+
+
+def _polygon(ll: Lanelet) -> Polygon:
+    return Polygon(np.vstack([ll.left, ll.right[::-1]])).buffer(0)
+
+
+def _box(p: np.ndarray, heading: float, length: float, width: float):
+    b = shapely_box(-0.5 * length, -0.5 * width, 0.5 * length, 0.5 * width)
+    return translate(rotate(b, heading, use_radians=True, origin=(0, 0)), float(p[0]), float(p[1]))
+
+
+def _touches_tracks(footprint, tracks: list[_Track]) -> bool:
+    for tr in tracks:
+        d = np.linalg.norm(tr.xy[::5] - np.asarray(footprint.centroid.coords[0]), axis=1)
+        if (d < 0.5 * tr.length + 4.0).any():
+            return True
+    return False
+
+
+def _to_tables(recording_id: int, tracks: list[_Track], n_frames: int, dt: float) -> tuple[pd.DataFrame, pd.DataFrame, list[int]]:
+    """The tracks as the inD tables, ordered by first frame; and which input track each row is."""
     blocks, meta = [], []
-    kept = [tr for tr in sorted(tracks, key=lambda tr: tr.frame0) if min(len(tr.xy), n_frames - tr.frame0) >= 2]
-    for track_id, tr in enumerate(kept):
+    order = [k for k in sorted(range(len(tracks)), key=lambda k: tracks[k].frame0)
+             if min(len(tracks[k].xy), n_frames - tracks[k].frame0) >= 2]
+    for track_id, k in enumerate(order):
+        tr = tracks[k]
         n = min(len(tr.xy), n_frames - tr.frame0)
         xy, frame0, length, width, cls = tr.xy[:n], tr.frame0, tr.length, tr.width, tr.agent_class
         vel = np.gradient(xy, dt, axis=0)
         acc = np.gradient(vel, dt, axis=0)
         speed = np.linalg.norm(vel, axis=1)
-        heading = (np.full(n, tr.heading) if tr.heading is not None
-                   else _hold_heading(np.arctan2(vel[:, 1], vel[:, 0]), speed))
+        if tr.heading is None:
+            heading = _hold_heading(np.arctan2(vel[:, 1], vel[:, 0]), speed)
+        else:
+            heading = np.broadcast_to(np.asarray(tr.heading, float), (len(tr.xy),))[:n]
         tan = np.column_stack([np.cos(heading), np.sin(heading)])
         nor = np.column_stack([-tan[:, 1], tan[:, 0]])
         frames = frame0 + np.arange(n)
@@ -276,7 +419,7 @@ def _to_tables(recording_id: int, tracks: list[_Track], n_frames: int, dt: float
         meta.append({"recordingId": recording_id, "trackId": track_id, "initialFrame": int(frames[0]),
                      "finalFrame": int(frames[-1]), "numFrames": n, "width": width, "length": length,
                      "class": cls})
-    return pd.concat(blocks, ignore_index=True), pd.DataFrame(meta)
+    return pd.concat(blocks, ignore_index=True), pd.DataFrame(meta), order
 
 
 def _hold_heading(raw: np.ndarray, speed: np.ndarray) -> np.ndarray:

@@ -1,0 +1,187 @@
+"""What a recording says about its road users' interaction: overlapping boxes, gaps and
+headways, full stops and their causes, and the human ranges of speed and acceleration."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from natproj_core.levelx import VEHICLE_CLASSES
+
+MOVING = 1.0  # m/s; a vehicle faster than this is under way
+STANDING = 0.05  # m/s; slower than this is a full stop
+QUEUE_GAP = 10.0  # m; a standing vehicle this close behind its leader waits in a queue
+PEDESTRIAN_REACH = 10.0  # m from a vehicle's front within which a pedestrian makes it wait
+FOE_REACH = 40.0  # m; a moving vehicle this near a vehicle standing at a junction is its foe
+JUNCTION_REACH = 6.0  # m before its lane's end a vehicle stands at the junction
+BOXED = VEHICLE_CLASSES | {"trailer", "bicycle"}
+
+
+class StopCause(enum.Enum):
+    LEADER = "leader"
+    PEDESTRIAN = "pedestrian"
+    PRIORITY_VEHICLE = "priority_vehicle"
+    STOP_SIGN = "stop_sign"
+    CAUTIOUS = "cautious"
+    NONE = "none"
+
+
+def _corners(x, y, heading, length, width) -> np.ndarray:
+    """(n, 4, 2) corners of oriented boxes."""
+    c, s = np.cos(heading), np.sin(heading)
+    hl, hw = 0.5 * length, 0.5 * width
+    local = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]], float)
+    dx = local[None, :, 0] * hl[:, None]
+    dy = local[None, :, 1] * hw[:, None]
+    return np.stack([x[:, None] + c[:, None] * dx - s[:, None] * dy, y[:, None] + s[:, None] * dx + c[:, None] * dy], axis=-1)
+
+
+def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Separating-axis test for pairs of convex quadrilaterals, (n, 4, 2) each -> (n,) bool."""
+    overlap = np.ones(len(a), bool)
+    for poly in (a, b):
+        edges = np.roll(poly, -1, axis=1) - poly
+        axes = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)  # (n, 4, 2)
+        pa = np.einsum("nkd,njd->nkj", axes, a)
+        pb = np.einsum("nkd,njd->nkj", axes, b)
+        separated = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
+        overlap &= ~separated.any(axis=1)
+    return overlap
+
+
+def overlap_frames(tracks: pd.DataFrame, meta: pd.DataFrame, chunk: int = 2000) -> tuple[int, int]:
+    """Frames in which two vehicles' boxes overlap, and in which a vehicle's box covers a pedestrian."""
+    t = tracks.merge(meta[["trackId", "class"]], on="trackId")
+    t = t[t["class"].isin(BOXED | {"pedestrian"})]
+    corners = _corners(t["xCenter"].to_numpy(), t["yCenter"].to_numpy(), np.radians(t["heading"].to_numpy()),
+                       t["length"].to_numpy(), t["width"].to_numpy())
+    radius = 0.5 * np.hypot(t["length"].to_numpy(), t["width"].to_numpy())
+    df = pd.DataFrame({"frame": t["frame"].to_numpy(), "row": np.arange(len(t)), "ped": (t["class"] == "pedestrian").to_numpy(),
+                       "x": t["xCenter"].to_numpy(), "y": t["yCenter"].to_numpy(), "r": radius})
+    vv, vp = set(), set()
+    frames = np.unique(df["frame"])
+    for start in range(0, len(frames), chunk):
+        part = df[df["frame"].isin(frames[start:start + chunk])]
+        pairs = part.merge(part, on="frame", suffixes=("_a", "_b"))
+        pairs = pairs[(pairs["row_a"] < pairs["row_b"]) & ~(pairs["ped_a"] & pairs["ped_b"])]
+        near = np.hypot(pairs["x_a"] - pairs["x_b"], pairs["y_a"] - pairs["y_b"]) < pairs["r_a"] + pairs["r_b"]
+        pairs = pairs[near.to_numpy()]
+        hit = boxes_overlap(corners[pairs["row_a"].to_numpy()], corners[pairs["row_b"].to_numpy()])
+        hits = pairs[hit]
+        with_ped = (hits["ped_a"] | hits["ped_b"]).to_numpy()
+        vv |= set(hits["frame"].to_numpy()[~with_ped])
+        vp |= set(hits["frame"].to_numpy()[with_ped])
+    return len(vv), len(vp)
+
+
+@dataclass(frozen=True)
+class StopCauses:
+    """Every full stop of a vehicle under way, with its cause."""
+
+    stops: pd.DataFrame  # trackId, frame, cause (StopCause value)
+
+    def counts(self) -> dict[str, int]:
+        return {c.value: int((self.stops["cause"] == c.value).sum()) for c in StopCause}
+
+    @property
+    def caused_share(self) -> float:
+        """Share of the stops of drivers who are not cautious that have a cause."""
+        rest = self.stops[self.stops["cause"] != StopCause.CAUTIOUS.value]
+        return float((rest["cause"] != StopCause.NONE.value).mean()) if len(rest) else 1.0
+
+
+def stop_causes(fcd: pd.DataFrame, tracks: pd.DataFrame, meta: pd.DataFrame, planned: pd.DataFrame,
+                lane_length: dict[str, float], stop_sign_lanes: frozenset[str]) -> StopCauses:
+    """Each full stop's cause, from what was around the vehicle when it came to rest."""
+    fcd = fcd.sort_values(["trackId", "frame"])
+    standing = fcd["speed"].to_numpy() < STANDING
+    same = fcd["trackId"].to_numpy()
+    start = standing & np.concatenate([[False], ~standing[:-1] & (same[1:] == same[:-1])])
+    moved = fcd.groupby("trackId")["speed"].cummax().to_numpy() > MOVING
+    events = fcd[start & moved]
+    classes = meta.set_index("trackId")["class"]
+    t = tracks.assign(cls=tracks["trackId"].map(classes))
+    peds = t[t["cls"] == "pedestrian"].groupby("frame")[["xCenter", "yCenter"]]
+    movers = t[t["cls"].isin(BOXED) & (np.hypot(t["xVelocity"], t["yVelocity"]) > MOVING)]
+    movers = movers.groupby("frame")
+    pose = tracks.set_index(["trackId", "frame"])[["xCenter", "yCenter", "heading", "length"]]
+    plan = dict(zip(planned["trackId"], planned["lane"]))
+    causes = []
+    for ev in events.itertuples(index=False):
+        x, y, heading, length = pose.loc[(ev.trackId, ev.frame)]
+        front = np.array([x, y]) + 0.5 * length * np.array([np.cos(np.radians(heading)), np.sin(np.radians(heading))])
+        causes.append(_cause(ev, front, plan, peds, movers, lane_length, stop_sign_lanes).value)
+    return StopCauses(pd.DataFrame({"trackId": events["trackId"].to_numpy(), "frame": events["frame"].to_numpy(), "cause": causes}))
+
+
+def _near(groups, frame: int, point: np.ndarray, reach: float, exclude: int | None = None) -> bool:
+    try:
+        g = groups.get_group(frame)
+    except KeyError:
+        return False
+    if exclude is not None and "trackId" in g:
+        g = g[g["trackId"] != exclude]
+    return bool((np.hypot(g["xCenter"] - point[0], g["yCenter"] - point[1]) < reach).any())
+
+
+def _cause(ev, front, plan, peds, movers, lane_length, stop_sign_lanes) -> StopCause:
+    if plan.get(ev.trackId) == ev.lane:
+        return StopCause.CAUTIOUS
+    if ev.leader >= 0 and 0 <= ev.leader_gap < QUEUE_GAP:
+        return StopCause.LEADER
+    if _near(peds, ev.frame, front, PEDESTRIAN_REACH):
+        return StopCause.PEDESTRIAN
+    at_junction = ev.lane.startswith(":") or lane_length.get(ev.lane, np.inf) - ev.pos < JUNCTION_REACH
+    if at_junction and ev.lane in stop_sign_lanes:
+        return StopCause.STOP_SIGN
+    if at_junction and _near(movers, ev.frame, front, FOE_REACH, exclude=ev.trackId):
+        return StopCause.PRIORITY_VEHICLE
+    return StopCause.NONE
+
+
+@dataclass(frozen=True)
+class InteractionReport:
+    overlap_frames_vehicles: int
+    overlap_frames_pedestrian: int
+    gap_m: dict[str, float]  # bumper-to-bumper gap to the leader, quantiles
+    headway_s: dict[str, float]  # time headway of vehicles under way, quantiles
+    stops: int
+    stop_causes: dict[str, int]
+    caused_share: float
+    pedestrians_crossed: int
+    speed_limit: float
+    speed_max: float
+    speed_p99: float
+    lon_accel_p99: float
+    lat_accel_p99: float
+
+
+def _quantiles(values: np.ndarray) -> dict[str, float]:
+    if not len(values):
+        return {}
+    return {"min": float(values.min()), **{f"p{q}": float(np.percentile(values, q)) for q in (1, 5, 50)}}
+
+
+def interaction_report(tracks: pd.DataFrame, meta: pd.DataFrame, fcd: pd.DataFrame, causes: StopCauses,
+                       pedestrians_crossed: int, speed_limit: float) -> InteractionReport:
+    vv, vp = overlap_frames(tracks, meta)
+    following = fcd[(fcd["leader"] >= 0) & (fcd["leader_gap"] >= 0)]
+    under_way = following[following["speed"] > MOVING]
+    t = tracks.merge(meta[["trackId", "class"]], on="trackId")
+    veh = t[t["class"].isin(VEHICLE_CLASSES)]
+    speed = np.hypot(veh["xVelocity"], veh["yVelocity"]).to_numpy()
+    moving = speed > MOVING
+    return InteractionReport(
+        overlap_frames_vehicles=vv, overlap_frames_pedestrian=vp,
+        gap_m=_quantiles(following["leader_gap"].to_numpy()),
+        headway_s=_quantiles((under_way["leader_gap"] / under_way["speed"]).to_numpy()),
+        stops=len(causes.stops), stop_causes=causes.counts(), caused_share=causes.caused_share,
+        pedestrians_crossed=pedestrians_crossed, speed_limit=speed_limit,
+        speed_max=float(speed.max()) if len(speed) else 0.0,
+        speed_p99=float(np.percentile(speed[moving], 99)) if moving.any() else 0.0,
+        lon_accel_p99=float(np.percentile(np.abs(veh["lonAcceleration"]), 99)) if len(veh) else 0.0,
+        lat_accel_p99=float(np.percentile(np.abs(veh["latAcceleration"]), 99)) if len(veh) else 0.0,
+    )
