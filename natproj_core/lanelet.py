@@ -24,7 +24,7 @@ from commonroad.common.reader.file_reader_xml import XMLFileReader
 from commonroad.scenario.lanelet import Lanelet as CrLanelet
 from commonroad.scenario.lanelet import LaneletType, RoadUser
 from commonroad.scenario.traffic_sign import TrafficSignIDGermany as SignId
-from shapely.geometry import LineString
+from shapely.geometry import LineString, Polygon
 
 from natproj_core.errors import InputError
 
@@ -36,6 +36,7 @@ NON_DRIVABLE_TYPES = frozenset({
 VEHICLE_USERS = frozenset({RoadUser.VEHICLE, RoadUser.CAR})
 YIELDING_SIGNS = frozenset({SignId.YIELD, SignId.STOP})
 MIN_ROUTE_LENGTH = 20.0  # m; shorter dead-end stubs are map artefacts, not routes
+MERGE_OVERLAP = 1.0  # m^2; two lanes that merge or fork and overlap more than this meet in a junction
 
 
 class MapError(InputError):
@@ -110,22 +111,32 @@ class LaneletMap:
 
     @cached_property
     def junction(self) -> frozenset[int]:
-        """Drivable lanelets inside a junction: typed as intersection, or crossing another lane.
+        """Drivable lanelets inside a junction: typed as intersection, crossing another lane, or
+        the minor one of two lanes that overlap (as merging and forking lanes do before they meet).
 
         Lanes that fork from or merge into the same lanelet touch where they split, which is not
         a crossing; any other pair whose centre lines cross must share a junction's right of way.
+        Where two lanes overlap, vehicles on them would drive through each other (before a merge
+        point, say), so the minor lane (not the ring's; else the shorter) joins a junction.
         """
         drv = self.drivable
         typed = {i for i, ll in drv.items() if LaneletType.INTERSECTION in ll.types}
         lines = {i: LineString(ll.center) for i, ll in drv.items()}
+        areas = {i: Polygon(np.vstack([ll.left, ll.right[::-1]])).buffer(0) for i, ll in drv.items()}
         ids = sorted(drv)
-        crossing = set()
+        crossing: set[int] = set()
+        overlapping: list[tuple[int, int]] = []
         for k, a in enumerate(ids):
             for b in ids[k + 1:]:
-                if self._neighbours(a, b) or not lines[a].crosses(lines[b]):
-                    continue
-                crossing |= {a, b}
-        return frozenset(typed | crossing)
+                if not self._neighbours(a, b) and lines[a].crosses(lines[b]):
+                    crossing |= {a, b}
+                elif not self._consecutive(a, b) and areas[a].intersection(areas[b]).area > MERGE_OVERLAP:
+                    overlapping.append((a, b))
+        inside = typed | crossing
+        for a, b in overlapping:  # in id order, so the result does not depend on set order
+            if a not in inside and b not in inside:
+                inside.add(self._minor(a, b))
+        return frozenset(inside)
 
     @cached_property
     def ring(self) -> frozenset[int]:
@@ -162,6 +173,14 @@ class LaneletMap:
         return pts.min(axis=0), pts.max(axis=0)
 
     # -- construction -----------------------------------------------------------------------
+
+    def _consecutive(self, a: int, b: int) -> bool:
+        return b in self.drivable[a].successors or a in self.drivable[b].successors
+
+    def _minor(self, a: int, b: int) -> int:
+        if (a in self.ring) != (b in self.ring):
+            return b if a in self.ring else a
+        return a if self.drivable[a].length < self.drivable[b].length else b
 
     def _neighbours(self, a: int, b: int) -> bool:
         la, lb = self.drivable[a], self.drivable[b]

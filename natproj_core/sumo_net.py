@@ -13,11 +13,10 @@ import subprocess
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 import sumo
-from shapely.geometry import MultiPoint
+from shapely.geometry import LineString
 
 from natproj_core.errors import InputError
 from natproj_core.lanelet import LaneletMap, resample, smooth_polyline
@@ -28,6 +27,7 @@ ARM_GAP = np.radians(40)  # incident edges closer in bearing than this belong to
 FOOTPATH_LENGTH = 8.0  # m; the sidewalk stub at each corner where pedestrians appear and leave
 CROSSING_WIDTH = 3.0  # m
 SMOOTHING = 2.0  # m; the Gaussian that takes the corners off the map's polylines
+SWEPT_CLEARANCE = 3.5  # m between two links' centre lines below which two vehicles on them may touch (bodies cut inside curves)
 MIN_DEPART_LENGTH = 20.0  # m; SUMO inserts vehicles badly on shorter lanes, so routes start later
 
 
@@ -176,15 +176,12 @@ def build_network(lmap: LaneletMap, folder: Path, speed_limit: float) -> SumoNet
     plain = _Plain([], [], [])
     for nid, pos in position.items():
         kind = "priority_stop" if nid in stop_nodes else "priority"
-        shape = ""
-        if nid in junction_nodes:
-            pts = np.vstack([np.vstack([drv[j].left, drv[j].right]) for j in junction_nodes[nid]])
-            hull = np.asarray(MultiPoint([tuple(p) for p in pts]).convex_hull.exterior.coords)
-            shape = f" shape={quoteattr(_fmt(hull))}"
-        plain.nodes.append(f'  <node id="{nid}" x="{pos[0]:.3f}" y="{pos[1]:.3f}" type="{kind}"{shape}/>')
+        plain.nodes.append(f'  <node id="{nid}" x="{pos[0]:.3f}" y="{pos[1]:.3f}" type="{kind}"/>')
+    priority = {e: Priority.RING if i in lmap.ring else Priority.YIELDING if i in yielding else Priority.ROAD
+                for i, e in edge_of.items()}
     for i, e in edge_of.items():
         ll = drv[i]
-        prio = Priority.RING if i in lmap.ring else Priority.YIELDING if i in yielding else Priority.ROAD
+        prio = priority[e]
         plain.edges.append(
             f'  <edge id="{e}" from="{ends[e][0]}" to="{ends[e][1]}" priority="{prio}" numLanes="1" '
             f'speed="{_curve_speed(ll.center, speed_limit):.2f}" width="{ll.width:.2f}" spreadType="center" '
@@ -200,11 +197,44 @@ def build_network(lmap: LaneletMap, folder: Path, speed_limit: float) -> SumoNet
     net_file = folder / "map.net.xml"
     nod, edg, con = plain.write(folder)
     _netconvert(lmap.name, nod, edg, con, net_file)
+    prohibitions = _swept_conflicts(ET.parse(net_file).getroot(), priority)
+    if prohibitions:  # build again, with the conflicts netconvert's centre lines missed
+        plain.connections += prohibitions
+        nod, edg, con = plain.write(folder)
+        _netconvert(lmap.name, nod, edg, con, net_file)
     lane_length = {lane.get("id"): float(lane.get("length")) for lane in ET.parse(net_file).getroot().iter("lane")}
     return SumoNetwork(
         net_file, edge_of, crossings, {f"{e}_0": drv[i].width for i, e in edge_of.items()}, lane_length,
         frozenset(f"{e}_0" for e, (_, to) in ends.items() if to in stop_nodes),
     )
+
+
+def _swept_conflicts(net: ET.Element, priority: dict[str, int]) -> list[str]:
+    """Prohibitions for pairs of links whose vehicles' boxes would touch though their centre lines
+    never cross (netconvert lets opposite left turns pass each other): one of them yields, the one
+    from the lower-priority approach, else the one that comes later in the junction's order."""
+    shapes = {lane.get("id"): LineString([tuple(map(float, p.split(","))) for p in lane.get("shape").split()])
+              for lane in net.iter("lane") if lane.get("id", "").startswith(":")}
+    links: dict[str, list[tuple[int, str, str, LineString]]] = {}
+    for c in net.iter("connection"):
+        via, frm = c.get("via"), c.get("from", "")
+        if via and not frm.startswith(":") and via in shapes:
+            node, index, _ = via[1:].rsplit("_", 2)  # ':<node>_<link index>_<lane>'
+            links.setdefault(node, []).append((int(index), frm, c.get("to"), shapes[via]))
+    foes = {j.get("id"): {int(r.get("index")): r.get("foes")[::-1] for r in j.iter("request")}
+            for j in net.iter("junction") if j.get("type") != "internal"}
+    out = []
+    for node, group in sorted(links.items()):
+        group.sort()
+        for k, (i, a_from, a_to, a_shape) in enumerate(group):
+            for j, b_from, b_to, b_shape in group[k + 1:]:
+                if a_from == b_from or a_to == b_to or foes[node][i][j] == "1":
+                    continue
+                if a_shape.distance(b_shape) < SWEPT_CLEARANCE:
+                    first = (a_from, a_to) if priority.get(a_from, 0) >= priority.get(b_from, 0) else (b_from, b_to)
+                    second = (b_from, b_to) if first == (a_from, a_to) else (a_from, a_to)
+                    out.append(f'  <prohibition prohibitor="{first[0]}->{first[1]}" prohibited="{second[0]}->{second[1]}"/>')
+    return out
 
 
 def _junction_paths(lmap: LaneletMap, junction: set[int], edge_of: dict[int, str]) -> dict[tuple[int, int], tuple[int, ...]]:
