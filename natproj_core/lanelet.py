@@ -33,6 +33,7 @@ NON_DRIVABLE_TYPES = frozenset({
     LaneletType.SIDEWALK, LaneletType.CROSSWALK, LaneletType.BORDER, LaneletType.BICYCLE_LANE,
     LaneletType.BUS_LANE, LaneletType.RESTRICTED, LaneletType.RESTRICTED_AREA, LaneletType.PARKING,
 })
+PEDESTRIAN_TYPES = frozenset({LaneletType.SIDEWALK, LaneletType.CROSSWALK})
 VEHICLE_USERS = frozenset({RoadUser.VEHICLE, RoadUser.CAR})
 YIELDING_SIGNS = frozenset({SignId.YIELD, SignId.STOP})
 MIN_ROUTE_LENGTH = 20.0  # m; shorter dead-end stubs are map artefacts, not routes

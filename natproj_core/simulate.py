@@ -11,6 +11,7 @@ trailer. A (map, seed, config) triple gives identical files.
 
 from __future__ import annotations
 
+import re
 import subprocess
 import tempfile
 from dataclasses import dataclass, field
@@ -193,7 +194,7 @@ def _bicycle(rng: np.random.Generator) -> Driver:
 
 def _demand(lmap: LaneletMap, net: SumoNetwork, config: SimConfig, dataset: str, rng: np.random.Generator) -> Demand:
     demand = Demand()
-    entries = [e for e in lmap.entries() if lmap.routes_from(e) and e in net.edge_of]
+    entries = [e for e in lmap.entries() if lmap.routes_from(e) and e in net.edges_of]
     junction_approach = _junction_approaches(lmap, net)
     for entry in entries:
         routes = lmap.routes_from(entry)
@@ -220,14 +221,15 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, config: SimConfig, dataset: str,
 def _junction_approaches(lmap: LaneletMap, net: SumoNetwork) -> set[str]:
     """Edges long enough to stop on that lead into a junction lanelet."""
     out = set()
-    for i, e in net.edge_of.items():
-        if lmap.drivable[i].length > 10.0 and any(s in lmap.junction for s in lmap.graph.successors(i)):
-            out.add(e)
+    for i, edges in net.edges_of.items():
+        last = edges[-1]
+        if net.lane_length[f"{last}_0"] > 10.0 and any(s in lmap.junction for s in lmap.graph.successors(i)):
+            out.add(last)
     return out
 
 
 def _run_sumo(net: SumoNetwork, folder: Path, config: SimConfig, seed: int) -> pd.DataFrame:
-    out = folder / "fcd.csv"
+    out = folder / "fcd.xml"
     cmd = [
         str(SUMO), "--net-file", str(net.net_file), "--route-files", str(folder / "demand.rou.xml"),
         "--step-length", f"{1.0 / config.frame_rate}", "--begin", "0", "--end", f"{config.duration}",
@@ -239,9 +241,29 @@ def _run_sumo(net: SumoNetwork, folder: Path, config: SimConfig, seed: int) -> p
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         raise RuntimeError(f"sumo failed: {done.stderr.strip()[-2000:]}")
-    fcd = pd.read_csv(out, sep=";", dtype={"vehicle_id": str, "vehicle_lane": str, "vehicle_edge": str, "vehicle_leaderID": str})
-    fcd = fcd.dropna(subset=["vehicle_id"])
-    fcd.columns = [c.removeprefix("vehicle_").removeprefix("timestep_") for c in fcd.columns]
+    return read_fcd(out)
+
+
+_ATTRIBUTE = re.compile(r'(\w+)="([^"]*)"')
+FCD_COLUMNS = ("time", "id", "x", "y", "angle", "speed", "pos", "lane", "edge", "leaderID", "leaderGap")
+
+
+def read_fcd(path: Path) -> pd.DataFrame:
+    """SUMO's floating car data (XML: its CSV writer drops columns when a person comes first)."""
+    rows: list[tuple] = []
+    time = 0.0
+    with open(path) as f:
+        for line in f:
+            line = line.strip()
+            if line.startswith("<timestep"):
+                time = float(line.split('"')[1])
+            elif line.startswith(("<vehicle ", "<person ")):
+                a = dict(_ATTRIBUTE.findall(line))
+                rows.append((time, a["id"], a["x"], a["y"], a["angle"], a["speed"], a.get("pos", "nan"),
+                             a.get("lane", ""), a.get("edge", ""), a.get("leaderID", ""), a.get("leaderGap", "-1")))
+    fcd = pd.DataFrame(rows, columns=list(FCD_COLUMNS))
+    for col in ("x", "y", "angle", "speed", "pos", "leaderGap"):
+        fcd[col] = pd.to_numeric(fcd[col])
     return fcd
 
 

@@ -16,16 +16,22 @@ from pathlib import Path
 
 import numpy as np
 import sumo
-from shapely.geometry import LineString
+from commonroad.scenario.lanelet import LaneletType
+from shapely import STRtree
+from shapely.geometry import LineString, Polygon
 
 from natproj_core.errors import InputError
 from natproj_core.lanelet import LaneletMap, resample, smooth_polyline
 
 NETCONVERT = Path(sumo.SUMO_HOME) / "bin" / "netconvert"
 A_LAT_CURVE = 2.5  # m/s^2; edge speed limits keep the lateral acceleration in curves below this
-ARM_GAP = np.radians(40)  # incident edges closer in bearing than this belong to one arm
+ARM_GAP = np.radians(45)  # lanes of one arm run within this angle of each other
+ARM_REACH = 14.0  # m; the lanes of one arm are this close where the crossing spans them
 FOOTPATH_LENGTH = 8.0  # m; the sidewalk stub at each corner where pedestrians appear and leave
 CROSSING_WIDTH = 3.0  # m
+ROAD_LANE_TYPES = frozenset({LaneletType.BUS_LANE, LaneletType.BICYCLE_LANE})  # a footpath stub keeps off these too
+CROSSWALK_SETBACK = 5.0  # m from a junction to where a zebra crossing spans its arm
+MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
 SMOOTHING = 2.0  # m; the Gaussian that takes the corners off the map's polylines
 SWEPT_CLEARANCE = 3.5  # m between two links' centre lines below which two vehicles on them may touch (bodies cut inside curves)
 MIN_DEPART_LENGTH = 20.0  # m; SUMO inserts vehicles badly on shorter lanes, so routes start later
@@ -51,7 +57,7 @@ class Crossing:
 @dataclass(frozen=True)
 class SumoNetwork:
     net_file: Path
-    edge_of: dict[int, str]  # lanelet id -> edge id, for every lanelet outside a junction
+    edges_of: dict[int, tuple[str, ...]]  # lanelet id -> its edges in driving order, outside junctions
     crossings: tuple[Crossing, ...]
     lane_width: dict[str, float]  # SUMO lane id -> width, for the lanes of those edges
     lane_length: dict[str, float]  # SUMO lane id -> length, for every lane, internal ones too
@@ -59,7 +65,7 @@ class SumoNetwork:
 
     def route(self, lanelets: tuple[int, ...]) -> list[str]:
         """The edges of a route of lanelets, starting on the first edge long enough to depart on."""
-        edges = [self.edge_of[i] for i in lanelets if i in self.edge_of]
+        edges = [e for i in lanelets for e in self.edges_of.get(i, ())]
         while len(edges) > 1 and self.lane_length[f"{edges[0]}_0"] < MIN_DEPART_LENGTH:
             edges.pop(0)
         return edges
@@ -151,62 +157,191 @@ class _Plain:
         return files
 
 
+@dataclass
+class _Edge:
+    id: str
+    lanelet: int
+    start: str  # node ids
+    end: str
+    shape: np.ndarray
+
+
 def build_network(lmap: LaneletMap, folder: Path, speed_limit: float) -> SumoNetwork:
     folder.mkdir(parents=True, exist_ok=True)
     junction, nodes = _junction_lanelets(lmap)
     drv = lmap.drivable
     node_id: dict[tuple[str, int], str] = {}
     members: dict[str, list[np.ndarray]] = {}
-    junction_nodes: dict[str, list[int]] = {}
     for i, ll in drv.items():
         for end, point in (("s", ll.center[0]), ("e", ll.center[-1])):
             nid = node_id.setdefault(nodes.find((end, i)), f"n{len(node_id)}")
             members.setdefault(nid, []).append(point)
-        if i in junction:
-            junction_nodes.setdefault(node_id[nodes.find(("s", i))], []).append(i)
     position = {nid: np.mean(pts, axis=0) for nid, pts in members.items()}
+    junction_nodes = sorted({node_id[nodes.find(("s", i))] for i in junction}, key=lambda n: int(n[1:]))
 
-    edge_of = {i: f"L{i}" for i in drv if i not in junction}
-    ends = {e: (node_id[nodes.find(("s", i))], node_id[nodes.find(("e", i))]) for i, e in edge_of.items()}
-    paths = _junction_paths(lmap, junction, edge_of)
+    parts = {i: [_Edge(f"L{i}", i, node_id[nodes.find(("s", i))], node_id[nodes.find(("e", i))],
+                       _smooth_edge(lmap, i, junction))] for i in drv if i not in junction}
+    paths = _junction_paths(lmap, junction, set(parts))
     yielding = {a for (a, _), via in paths.items() if drv[a].yields or any(drv[j].yields for j in via)}
-    stop_nodes = {ends[edge_of[a]][1] for (a, _), via in paths.items()
+    stop_nodes = {parts[a][-1].end for (a, _), via in paths.items()
                   if any(s.name == "STOP" for j in (a, *via) for s in drv[j].signs)}
+    priority = {i: Priority.RING if i in lmap.ring else Priority.YIELDING if i in yielding else Priority.ROAD for i in parts}
 
     plain = _Plain([], [], [])
+    crossings = _Crosswalks(lmap, parts, position, plain).place(junction_nodes)
     for nid, pos in position.items():
         kind = "priority_stop" if nid in stop_nodes else "priority"
         plain.nodes.append(f'  <node id="{nid}" x="{pos[0]:.3f}" y="{pos[1]:.3f}" type="{kind}"/>')
-    priority = {e: Priority.RING if i in lmap.ring else Priority.YIELDING if i in yielding else Priority.ROAD
-                for i, e in edge_of.items()}
-    for i, e in edge_of.items():
+    for i, pieces in parts.items():
         ll = drv[i]
-        prio = priority[e]
-        plain.edges.append(
-            f'  <edge id="{e}" from="{ends[e][0]}" to="{ends[e][1]}" priority="{prio}" numLanes="1" '
-            f'speed="{_curve_speed(ll.center, speed_limit):.2f}" width="{ll.width:.2f}" spreadType="center" '
-            f'disallow="pedestrian" shape="{_fmt(_smooth_edge(lmap, i, junction))}"/>'
-        )
+        for e in pieces:
+            plain.edges.append(
+                f'  <edge id="{e.id}" from="{e.start}" to="{e.end}" priority="{priority[i]}" numLanes="1" '
+                f'speed="{_curve_speed(ll.center, speed_limit):.2f}" width="{ll.width:.2f}" spreadType="center" '
+                f'disallow="pedestrian" shape="{_fmt(e.shape)}"/>'
+            )
+        for a, b in zip(pieces, pieces[1:]):
+            plain.connections.append(f'  <connection from="{a.id}" to="{b.id}" fromLane="0" toLane="0"/>')
     for a, b in paths:
-        plain.connections.append(f'  <connection from="{edge_of[a]}" to="{edge_of[b]}" fromLane="0" toLane="0"/>')
-    ring_edges = [edge_of[i] for i in sorted(lmap.ring) if i in edge_of]
+        plain.connections.append(f'  <connection from="{parts[a][-1].id}" to="{parts[b][0].id}" fromLane="0" toLane="0"/>')
+    ring_edges = [e for i in sorted(lmap.ring) if i in parts for e in parts[i]]
     if ring_edges:
-        ring_nodes = sorted({ends[e][0] for e in ring_edges} | {ends[e][1] for e in ring_edges})
-        plain.edges.append(f'  <roundabout nodes="{" ".join(ring_nodes)}" edges="{" ".join(ring_edges)}"/>')
-    crossings = _crossings(plain, junction_nodes, position, ends, set(ring_edges))
+        ring_nodes = sorted({e.start for e in ring_edges} | {e.end for e in ring_edges})
+        plain.edges.append(f'  <roundabout nodes="{" ".join(ring_nodes)}" edges="{" ".join(e.id for e in ring_edges)}"/>')
     net_file = folder / "map.net.xml"
     nod, edg, con = plain.write(folder)
     _netconvert(lmap.name, nod, edg, con, net_file)
-    prohibitions = _swept_conflicts(ET.parse(net_file).getroot(), priority)
+    edge_priority = {e.id: priority[i] for i, pieces in parts.items() for e in pieces}
+    prohibitions = _swept_conflicts(ET.parse(net_file).getroot(), edge_priority)
     if prohibitions:  # build again, with the conflicts netconvert's centre lines missed
         plain.connections += prohibitions
         nod, edg, con = plain.write(folder)
         _netconvert(lmap.name, nod, edg, con, net_file)
     lane_length = {lane.get("id"): float(lane.get("length")) for lane in ET.parse(net_file).getroot().iter("lane")}
     return SumoNetwork(
-        net_file, edge_of, crossings, {f"{e}_0": drv[i].width for i, e in edge_of.items()}, lane_length,
-        frozenset(f"{e}_0" for e, (_, to) in ends.items() if to in stop_nodes),
+        net_file, {i: tuple(e.id for e in pieces) for i, pieces in parts.items()}, crossings,
+        {f"{e.id}_0": drv[i].width for i, pieces in parts.items() for e in pieces}, lane_length,
+        frozenset(f"{parts[a][-1].id}_0" for (a, _) in paths if parts[a][-1].end in stop_nodes),
     )
+
+
+@dataclass(frozen=True)
+class _Site:
+    """Where a crossing may span a lane: the lanelet, its arc length there, and the direction
+    pointing away from the junction."""
+
+    lanelet: int
+    incoming: bool
+    at: float
+    point: np.ndarray
+    away: np.ndarray
+
+    def beside(self, other: _Site) -> bool:
+        return float(np.linalg.norm(self.point - other.point)) < ARM_REACH and float(self.away @ other.away) > np.cos(ARM_GAP)
+
+
+class _Crosswalks:
+    """Zebra crossings on the arms of junctions, a few metres out: each edge of the arm is split
+    there at one shared node, with a footpath stub on either side of the road."""
+
+    def __init__(self, lmap: LaneletMap, parts: dict[int, list[_Edge]], position: dict[str, np.ndarray], plain: _Plain):
+        self.lmap, self.parts, self.position, self.plain = lmap, parts, position, plain
+        lanes = [ll for ll in lmap.lanelets.values() if ll.drivable or ll.types & ROAD_LANE_TYPES]
+        self.road = STRtree([Polygon(np.vstack([ll.left, ll.right[::-1]])).buffer(0) for ll in lanes])
+
+    def place(self, junction_nodes: list[str]) -> tuple[Crossing, ...]:
+        """One crossing per arm: the lane ends that leave or enter junctions, a setback out, side
+        by side and parallel, whichever junction node each of them meets (a roundabout's entry
+        and exit meet the ring at different nodes but are one arm)."""
+        at_junction = set(junction_nodes)
+        sites: list[_Site] = []
+        for i, pieces in self.parts.items():
+            if i in self.lmap.ring:
+                continue
+            for incoming in (True, False):
+                if (pieces[-1].end if incoming else pieces[0].start) in at_junction:
+                    site = self._site(i, incoming)
+                    if site and all(site.lanelet != other.lanelet for other in sites):
+                        sites.append(site)
+        arms: list[list[_Site]] = []
+        for site in sites:
+            arm = next((arm for arm in arms if all(site.beside(other) for other in arm)), None)
+            if arm is None:
+                arms.append([site])
+            else:
+                arm.append(site)
+        return tuple(c for c in (self._cross(arm, k) for k, arm in enumerate(arms)) if c)
+
+    def _site(self, i: int, incoming: bool) -> _Site | None:
+        found = self._setback(i, incoming)
+        if found is None:
+            return None
+        j, at = found
+        line = LineString(self.parts[j][0].shape)
+        ahead = np.asarray(line.interpolate(min(at + 0.5, line.length)).coords[0]) - np.asarray(line.interpolate(max(at - 0.5, 0.0)).coords[0])
+        return _Site(j, incoming, at, np.asarray(line.interpolate(at).coords[0]), _unit(ahead) * (-1.0 if incoming else 1.0))
+
+    def _cross(self, arm: list[_Site], k: int) -> Crossing | None:
+        splits = [(site.lanelet, site.incoming, self.parts[site.lanelet][0], site.at, site.point) for site in arm]
+        tangents = [site.away for site in arm]
+        node = np.mean([p for *_, p in splits], axis=0)
+        along = _unit(np.sum(tangents, axis=0))
+        normal = np.array([-along[1], along[0]])
+        half = max(abs(float((p - node) @ normal)) + 0.5 * self.lmap.drivable[i].width for i, _, _, _, p in splits) + 0.5
+        stubs = [node + side * (half + FOOTPATH_LENGTH) * normal for side in (1.0, -1.0)]
+        if any(len(self.road.query(LineString([node + side * half * normal, stub]), predicate="intersects"))
+               for side, stub in zip((1.0, -1.0), stubs)):
+            return None  # a stub would lead pedestrians over another lane
+        xid = f"x{k}"
+        self.position[xid] = node
+        inner = []
+        for i, incoming, edge, at, _ in splits:
+            head, tail = _split(edge.shape, at)
+            if incoming:
+                self.parts[i] = [_Edge(edge.id, i, edge.start, xid, head), _Edge(f"{edge.id}x", i, xid, edge.end, tail)]
+                inner.append(self.parts[i][1].id)
+            else:
+                self.parts[i] = [_Edge(f"{edge.id}x", i, edge.start, xid, head), _Edge(edge.id, i, xid, edge.end, tail)]
+                inner.append(self.parts[i][0].id)
+        feet = []
+        for side, stub in zip("lr", stubs):
+            fid = f"F{xid}{side}"
+            self.plain.nodes.append(f'  <node id="p{fid}" x="{stub[0]:.3f}" y="{stub[1]:.3f}" type="priority"/>')
+            self.plain.edges.append(f'  <edge id="{fid}" from="p{fid}" to="{xid}" numLanes="1" allow="pedestrian" '
+                                    f'width="2.00" speed="2.00"/>')
+            feet.append(fid)
+        self.plain.connections.append(f'  <crossing node="{xid}" edges="{" ".join(sorted(inner))}" priority="true" width="{CROSSING_WIDTH}"/>')
+        return Crossing(xid, tuple(sorted(inner)), (feet[0], feet[1]))
+
+
+    def _setback(self, i: int, incoming: bool) -> tuple[int, float] | None:
+        """The lanelet CROSSWALK_SETBACK metres out from the junction along the arm, walking over
+        lanelet joints where the lane neither forks nor merges, and the arc length there."""
+        g, covered = self.lmap.graph, 0.0
+        while True:
+            if len(self.parts[i]) > 1:
+                return None  # already split by another crossing
+            length = LineString(self.parts[i][0].shape).length
+            if covered + length >= CROSSWALK_SETBACK + MIN_PART:
+                at = CROSSWALK_SETBACK - covered
+                at = min(max(at, MIN_PART), length - MIN_PART)
+                return i, (length - at if incoming else at)
+            covered += length
+            nxt = list(g.predecessors(i)) if incoming else list(g.successors(i))
+            if len(nxt) != 1 or nxt[0] not in self.parts or (g.out_degree(nxt[0]) if incoming else g.in_degree(nxt[0])) != 1:
+                return None
+            i = nxt[0]
+
+
+def _split(shape: np.ndarray, at: float) -> tuple[np.ndarray, np.ndarray]:
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(shape, axis=0), axis=1))])
+    cut = np.array([np.interp(at, s, shape[:, 0]), np.interp(at, s, shape[:, 1])])
+    return np.vstack([shape[s < at], cut]), np.vstack([cut, shape[s > at]])
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-9 else np.array([1.0, 0.0])
 
 
 def _swept_conflicts(net: ET.Element, priority: dict[str, int]) -> list[str]:
@@ -237,10 +372,11 @@ def _swept_conflicts(net: ET.Element, priority: dict[str, int]) -> list[str]:
     return out
 
 
-def _junction_paths(lmap: LaneletMap, junction: set[int], edge_of: dict[int, str]) -> dict[tuple[int, int], tuple[int, ...]]:
-    """Each way from an edge to an edge, through the junction lanelets in between (maybe none)."""
+def _junction_paths(lmap: LaneletMap, junction: set[int], outside: set[int]) -> dict[tuple[int, int], tuple[int, ...]]:
+    """Each way from a lanelet outside junctions to the next, through the junction lanelets in
+    between (maybe none)."""
     paths: dict[tuple[int, int], tuple[int, ...]] = {}
-    for a in edge_of:
+    for a in sorted(outside):
         stack: list[tuple[int, ...]] = [(s,) for s in lmap.graph.successors(a)]
         while stack:
             via = stack.pop()
@@ -249,64 +385,6 @@ def _junction_paths(lmap: LaneletMap, junction: set[int], edge_of: dict[int, str
                 continue
             stack.extend(via + (s,) for s in lmap.graph.successors(via[-1]) if s not in via)
     return paths
-
-
-def _crossings(plain: _Plain, junction_nodes: dict[str, list[int]], position: dict[str, np.ndarray],
-               ends: dict[str, tuple[str, str]], ring_edges: set[str]) -> tuple[Crossing, ...]:
-    """A zebra crossing over every arm of every junction (not over a roundabout's ring), and a
-    footpath stub in every corner between two arms."""
-    out: list[Crossing] = []
-    shapes = {e: line for e, line in _edge_shapes(plain).items()}
-    for nid in sorted(junction_nodes):
-        centre = position[nid]
-        incident = []
-        for e, (a, b) in ends.items():
-            if b == nid:
-                incident.append((e, shapes[e][-1]))
-            if a == nid:
-                incident.append((e, shapes[e][0]))
-        if len(incident) < 2:
-            continue
-        bearing = {e: float(np.arctan2(*(p - centre)[::-1])) for e, p in incident}
-        order = sorted(bearing, key=bearing.get)
-        arms: list[list[str]] = [[order[0]]]
-        for prev, e in zip(order, order[1:]):
-            if _angle_between(bearing[prev], bearing[e]) < ARM_GAP:
-                arms[-1].append(e)
-            else:
-                arms.append([e])
-        if len(arms) > 1 and _angle_between(bearing[order[-1]], bearing[order[0]]) < ARM_GAP:
-            arms[0] = arms.pop() + arms[0]  # the arm that wraps round -pi
-        if len(arms) < 2:
-            continue
-        reach = max(np.linalg.norm(p - centre) for _, p in incident) + FOOTPATH_LENGTH
-        feet = []
-        for k, arm in enumerate(arms):  # the corner after arm k, counter-clockwise
-            nxt = arms[(k + 1) % len(arms)]
-            a, b = bearing[arm[-1]], bearing[nxt[0]]
-            mid = a + ((b - a) % (2 * np.pi)) / 2
-            outer = centre + reach * np.array([np.cos(mid), np.sin(mid)])
-            fid = f"F{nid}_{k}"
-            plain.nodes.append(f'  <node id="p{fid}" x="{outer[0]:.3f}" y="{outer[1]:.3f}" type="priority"/>')
-            plain.edges.append(f'  <edge id="{fid}" from="p{fid}" to="{nid}" numLanes="1" allow="pedestrian" '
-                               f'width="2.00" speed="2.00"/>')
-            feet.append(fid)
-        for k, arm in enumerate(arms):
-            if set(arm) & ring_edges:
-                continue
-            plain.connections.append(f'  <crossing node="{nid}" edges="{" ".join(arm)}" priority="true" width="{CROSSING_WIDTH}"/>')
-            out.append(Crossing(nid, tuple(arm), (feet[k - 1], feet[k])))
-    return tuple(out)
-
-
-def _edge_shapes(plain: _Plain) -> dict[str, np.ndarray]:
-    out = {}
-    for line in plain.edges:
-        if 'shape="' in line and line.lstrip().startswith("<edge"):
-            eid = line.split('id="', 1)[1].split('"', 1)[0]
-            pts = line.split('shape="', 1)[1].split('"', 1)[0]
-            out[eid] = np.array([[float(v) for v in p.split(",")] for p in pts.split()])
-    return out
 
 
 def _angle_between(a: float, b: float) -> float:
