@@ -134,9 +134,17 @@ class LaneletMap:
                 elif not self._consecutive(a, b) and areas[a].intersection(areas[b]).area > MERGE_OVERLAP:
                     overlapping.append((a, b))
         inside = typed | crossing
-        for a, b in overlapping:  # in id order, so the result does not depend on set order
-            if a not in inside and b not in inside:
-                inside.add(self._minor(a, b))
+        grown = True
+        while grown:  # a lane overlapping a junction's lane is in that junction too
+            grown = False
+            for a, b in overlapping:  # in id order, so the result does not depend on set order
+                if a in inside and b in inside:
+                    continue
+                add = self._minor(a, b) if a not in inside and b not in inside else a if b in inside else b
+                if add in self.ring:  # the ring stays a ring; its entries and exits join junctions
+                    continue
+                inside.add(add)
+                grown = True
         return frozenset(inside)
 
     @cached_property

@@ -18,6 +18,7 @@ import numpy as np
 import sumo
 from commonroad.scenario.lanelet import LaneletType
 from shapely import STRtree
+from shapely.ops import substring
 from shapely.geometry import LineString, Polygon
 
 from natproj_core.errors import InputError
@@ -33,7 +34,11 @@ ROAD_LANE_TYPES = frozenset({LaneletType.BUS_LANE, LaneletType.BICYCLE_LANE})  #
 CROSSWALK_SETBACK = 5.0  # m from a junction to where a zebra crossing spans its arm
 MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
 SMOOTHING = 2.0  # m; the Gaussian that takes the corners off the map's polylines
-SWEPT_CLEARANCE = 3.5  # m between two links' centre lines below which two vehicles on them may touch (bodies cut inside curves)
+SWEPT_CLEARANCE = 2.8  # m between two links' centre lines below which two vehicles on them may touch (bodies cut inside curves)
+FORK_LENGTH = 5.0  # m over which two links from one lane may run close before they must have parted
+STRAY_TOLERANCE = 0.3  # m taken off each side of a lane before looking for overlaps
+STRAY_AREA = 0.5  # m^2 of overlap that makes a lane a junction's stray
+MAX_REBUILDS = 4
 MIN_DEPART_LENGTH = 20.0  # m; SUMO inserts vehicles badly on shorter lanes, so routes start later
 
 
@@ -62,6 +67,7 @@ class SumoNetwork:
     lane_width: dict[str, float]  # SUMO lane id -> width, for the lanes of those edges
     lane_length: dict[str, float]  # SUMO lane id -> length, for every lane, internal ones too
     stop_sign_lanes: frozenset[str]  # lanes that end at a stop sign
+    junctions: frozenset[str]  # the nodes that are junctions of the map (not joints of two lanelets)
 
     def route(self, lanelets: tuple[int, ...]) -> list[str]:
         """The edges of a route of lanelets, starting on the first edge long enough to depart on."""
@@ -100,9 +106,9 @@ def _cluster(lmap: LaneletMap, junction: set[int]) -> _Nodes:
     return nodes
 
 
-def _junction_lanelets(lmap: LaneletMap) -> tuple[set[int], _Nodes]:
-    """The map's junction lanelets, plus any lanelet whose two ends fell into one junction."""
-    junction = set(lmap.junction)
+def _junction_lanelets(lmap: LaneletMap, extra: set[int]) -> tuple[set[int], _Nodes]:
+    """The map's junction lanelets and `extra`, plus any lanelet whose two ends fell into one junction."""
+    junction = set(lmap.junction) | extra
     while True:
         nodes = _cluster(lmap, junction)
         inside = {i for i in lmap.drivable if i not in junction and nodes.find(("s", i)) == nodes.find(("e", i))}
@@ -167,8 +173,58 @@ class _Edge:
 
 
 def build_network(lmap: LaneletMap, folder: Path, speed_limit: float) -> SumoNetwork:
+    """Build the network; where netconvert's junction geometry lies over a lane that does not
+    enter or leave that junction, the lane joins the junction and the network is built again."""
     folder.mkdir(parents=True, exist_ok=True)
-    junction, nodes = _junction_lanelets(lmap)
+    extra: set[int] = set()
+    for _ in range(MAX_REBUILDS):
+        net = _build(lmap, folder, speed_limit, extra)
+        strays = _stray_lanelets(ET.parse(net.net_file).getroot(), net, lmap)
+        if not strays:
+            break
+        extra |= strays
+    return net
+
+
+def _stray_lanelets(root: ET.Element, net: SumoNetwork, lmap: LaneletMap) -> set[int]:
+    """Lanelets whose lane lies under a junction's internal lanes without entering or leaving it."""
+    lanelet_of = {e: i for i, edges in net.edges_of.items() for e in edges}
+    ends: dict[str, tuple[str, str]] = {}
+    areas: list[tuple[str, str, Polygon]] = []  # owner (edge or junction), lane id, footprint
+    for edge in root.iter("edge"):
+        internal = edge.get("function") == "internal"
+        if edge.get("function") not in (None, "internal"):
+            continue
+        if not internal:
+            ends[edge.get("id")] = (edge.get("from"), edge.get("to"))
+        for lane in edge.iter("lane"):
+            if "pedestrian" == lane.get("allow"):
+                continue
+            pts = [tuple(map(float, p.split(","))) for p in lane.get("shape").split()]
+            if len(pts) < 2:
+                continue
+            owner = edge.get("id")[1:].rsplit("_", 1)[0] if internal else edge.get("id")
+            areas.append((owner if not internal else f"J:{owner}", lane.get("id"), LineString(pts).buffer(0.5 * float(lane.get("width", 3.2)) - STRAY_TOLERANCE)))
+    tree = STRtree([a for *_, a in areas])
+    strays = set()
+    for k, (owner, _, area) in enumerate(areas):
+        if owner.startswith("J:") or owner not in lanelet_of:
+            continue
+        for j in tree.query(area, predicate="intersects"):
+            other, _, foot = areas[j]
+            if not other.startswith("J:"):
+                continue
+            node = other[2:].rsplit("_", 1)[0]
+            if node not in net.junctions or node in ends[owner] or area.intersection(foot).area < STRAY_AREA:
+                continue
+            i = lanelet_of[owner]
+            if i not in lmap.ring:
+                strays.add(i)
+    return strays
+
+
+def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int]) -> SumoNetwork:
+    junction, nodes = _junction_lanelets(lmap, extra)
     drv = lmap.drivable
     node_id: dict[tuple[str, int], str] = {}
     members: dict[str, list[np.ndarray]] = {}
@@ -222,6 +278,7 @@ def build_network(lmap: LaneletMap, folder: Path, speed_limit: float) -> SumoNet
         net_file, {i: tuple(e.id for e in pieces) for i, pieces in parts.items()}, crossings,
         {f"{e.id}_0": drv[i].width for i, pieces in parts.items() for e in pieces}, lane_length,
         frozenset(f"{parts[a][-1].id}_0" for (a, _) in paths if parts[a][-1].end in stop_nodes),
+        frozenset(junction_nodes),
     )
 
 
@@ -363,9 +420,14 @@ def _swept_conflicts(net: ET.Element, priority: dict[str, int]) -> list[str]:
         group.sort()
         for k, (i, a_from, a_to, a_shape) in enumerate(group):
             for j, b_from, b_to, b_shape in group[k + 1:]:
-                if a_from == b_from or a_to == b_to or foes[node][i][j] == "1":
+                if a_to == b_to or foes[node][i][j] == "1":
                     continue
-                if a_shape.distance(b_shape) < SWEPT_CLEARANCE:
+                if a_from == b_from:  # a fork: do they part soon after the stop line?
+                    a_part, b_part = (substring(x, FORK_LENGTH, x.length) for x in (a_shape, b_shape))
+                    close = a_part.length > 0 and b_part.length > 0 and a_part.distance(b_part) < SWEPT_CLEARANCE
+                else:
+                    close = a_shape.distance(b_shape) < SWEPT_CLEARANCE
+                if close:
                     first = (a_from, a_to) if priority.get(a_from, 0) >= priority.get(b_from, 0) else (b_from, b_to)
                     second = (b_from, b_to) if first == (a_from, a_to) else (a_from, a_to)
                     out.append(f'  <prohibition prohibitor="{first[0]}->{first[1]}" prohibited="{second[0]}->{second[1]}"/>')
