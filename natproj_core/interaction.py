@@ -29,8 +29,8 @@ class StopCause(enum.Enum):
     NONE = "none"
 
 
-def _corners(x, y, heading, length, width) -> np.ndarray:
-    """(n, 4, 2) corners of oriented boxes."""
+def box_corners(x, y, heading, length, width) -> np.ndarray:
+    """(n, 4, 2) corners of oriented boxes (heading in radians), counter-clockwise."""
     c, s = np.cos(heading), np.sin(heading)
     hl, hw = 0.5 * length, 0.5 * width
     local = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]], float)
@@ -56,7 +56,7 @@ def overlap_frames(tracks: pd.DataFrame, meta: pd.DataFrame, chunk: int = 2000) 
     """Frames in which two vehicles' boxes overlap, and in which a vehicle's box covers a pedestrian."""
     t = tracks.merge(meta[["trackId", "class"]], on="trackId")
     t = t[t["class"].isin(BOXED | {"pedestrian"})]
-    corners = _corners(t["xCenter"].to_numpy(), t["yCenter"].to_numpy(), np.radians(t["heading"].to_numpy()),
+    corners = box_corners(t["xCenter"].to_numpy(), t["yCenter"].to_numpy(), np.radians(t["heading"].to_numpy()),
                        t["length"].to_numpy(), t["width"].to_numpy())
     radius = 0.5 * np.hypot(t["length"].to_numpy(), t["width"].to_numpy())
     df = pd.DataFrame({"frame": t["frame"].to_numpy(), "row": np.arange(len(t)), "ped": (t["class"] == "pedestrian").to_numpy(),

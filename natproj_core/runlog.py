@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from natproj_core.interaction import box_corners
+
 PALETTE = np.array([
     [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75],
     [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207], [174, 199, 232], [255, 187, 120],
@@ -170,6 +172,41 @@ class RunLog:
                 now = g[g["frame"] % every == 0].sort_values("frame")
                 self.log_positions(f"{path}/{cls}/now", f"{topic}/{cls}", now["frame"].to_numpy(), now["time"].to_numpy(),
                                    now[["x", "y"]].to_numpy(), rgb)
+
+    def log_boxes(self, tracks, every: int, path: str = "world/boxes", topic: str = "/boxes") -> None:
+        """Every road user's oriented box (centre x, y, heading, length, width) at every `every`-th
+        frame, by class: queues, yielding and people on crossings, frame by frame."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        now = tracks[tracks["frame"] % every == 0]
+        classes = sorted(now["agent_class"].unique())
+        for frame, g in now.groupby("frame", sort=True):
+            seconds = float(g["time"].iloc[0])
+            self._at(int(frame), seconds)
+            entities = []
+            for cls in classes:  # every class at every frame, so boxes of road users gone are cleared
+                c = g[g["agent_class"] == cls]
+                rgb = PALETTE[CLASS_COLORS.get(cls, 7) % len(PALETTE)]
+                corners = box_corners(c["x"].to_numpy(), c["y"].to_numpy(), np.radians(c["heading"].to_numpy()),
+                                      c["length"].to_numpy(), c["width"].to_numpy())
+                rings = list(np.concatenate([corners, corners[:, :1]], axis=1))
+                self.rec.log(f"{path}/{cls}", rr.LineStrips2D(rings, colors=[rgb], radii=0.08))
+                entities += [_entity(f"{cls}-{k}", seconds, lines=[_line(r, rgb, 0.15)]) for k, r in enumerate(rings)]
+            self._scene(topic, seconds, entities)
+
+    def log_events(self, name: str, frames: np.ndarray, seconds: np.ndarray, points: np.ndarray, labels: list[str]) -> None:
+        """Point events (a full stop and its cause, say), each shown at its frame with its label."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        rgb = np.array([214, 39, 40], dtype=np.uint8)
+        for frame, t, p, label in zip(frames, seconds, points, labels):
+            self._at(int(frame), float(t))
+            self.rec.log(f"world/{name}", rr.Points2D([p], colors=[rgb], radii=0.6, labels=[label]))
+            self._scene(f"/{name}", float(t), [_entity(f"{name}-{frame}", float(t), spheres=_spheres(np.asarray([p]), rgb, 1.2))])
 
     def log_regions(self, regions: dict[str, np.ndarray]) -> None:
         if not self.enabled:

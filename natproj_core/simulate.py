@@ -26,6 +26,7 @@ from shapely.affinity import rotate, translate
 from shapely.geometry import Polygon
 
 from natproj_core.errors import InputError
+from natproj_core.interaction import InteractionReport, StopCauses, interaction_report, stop_causes
 from natproj_core.lanelet import Lanelet, LaneletMap, smooth_polyline
 from natproj_core.levelx import Recording
 from natproj_core.sumo_net import SumoNetwork, build_network
@@ -115,6 +116,16 @@ class Simulation:
     planned_stops: pd.DataFrame  # trackId, lane: the cautious drivers' stops
     pedestrians_crossed: int  # people who walked over a zebra crossing
     network: SumoNetwork
+
+    def stops(self) -> StopCauses:
+        r = self.recording
+        return stop_causes(self.fcd, r.tracks, r.tracks_meta, self.planned_stops, self.network.lane_length,
+                           self.network.stop_sign_lanes)
+
+    def interaction(self, stops: StopCauses | None = None) -> InteractionReport:
+        r = self.recording
+        return interaction_report(r.tracks, r.tracks_meta, self.fcd, stops or self.stops(), self.pedestrians_crossed,
+                                  float(r.recording_meta["speedLimit"].iloc[0]))
 
 
 def simulate(

@@ -16,5 +16,6 @@ SOLVES = DATA / "solves.parquet"
 PROJECT_SUMMARY = REPORTS / "project.json"
 FIGURES = REPORTS / "figures"
 REFRESH = Path("refresh")  # lock, log.jsonl, quarantine/ and the pending marker of natproj refresh
+SIMULATE_REPORTS = REPORTS / "simulate"
 BENCH_JSON = REPORTS / "bench.json"
 BENCH_MD = REPORTS / "bench.md"

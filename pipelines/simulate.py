@@ -1,34 +1,56 @@
-"""Stage `simulate`: the default data, digital-twin recordings on the shipped maps."""
+"""Stage `simulate`: the default data, digital-twin recordings on the shipped maps, each with a
+report of its road users' interaction (box overlaps, gaps, headways, stops and their causes)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from natproj_core.interaction import STANDING
 from natproj_core.lanelet import load_map
-from natproj_core.levelx import Recording, to_canonical, write_recording
-from natproj_core.simulate import SimConfig, simulate
+from natproj_core.levelx import to_canonical, write_recording
+from natproj_core.simulate import SimConfig, Simulation, run_simulation
+from natproj_core.tableio import json_text
 from pipelines import layout
 from pipelines.config import Params, SimRecording
 from pipelines.logs import lane_lines, stage_log
 
 LOG_EVERY = 25  # frames between logged positions: one per second at 25 Hz
+BOXES_EVERY = 10  # frames between logged boxes: 2.5 Hz, enough to watch queues form and clear
 
 
-def simulate_one(sim: SimRecording, out_dir: Path) -> Recording:
-    rec = simulate(
+def simulate_one(sim: SimRecording, out_dir: Path) -> Simulation:
+    simulation = run_simulation(
         load_map(sim.map), sim.recording_id, sim.dataset, sim.location_id,
         SimConfig(duration=sim.duration, arrivals_per_minute=sim.arrivals_per_minute), seed=sim.seed,
     )
-    write_recording(rec, out_dir)
-    return rec
+    write_recording(simulation.recording, out_dir)
+    return simulation
 
 
 def run(params: Params) -> None:
+    layout.SIMULATE_REPORTS.mkdir(parents=True, exist_ok=True)
     for sim in params.simulations:
-        rec = simulate_one(sim, layout.RAW / sim.dataset)
-        print(f"simulate: {sim.dataset} {sim.recording_id:02d} on {Path(sim.map).stem}: {len(rec.tracks_meta)} tracks")
+        simulation = simulate_one(sim, layout.RAW / sim.dataset)
+        rec, stops = simulation.recording, simulation.stops()
+        report = simulation.interaction(stops)
         key = f"{sim.dataset}-{sim.recording_id:02d}"
+        tmp = layout.SIMULATE_REPORTS / f".{key}.json.tmp"
+        tmp.write_text(json_text({"map": sim.map, **report.__dict__}))
+        tmp.replace(layout.SIMULATE_REPORTS / f"{key}.json")
+        print(f"simulate: {sim.dataset} {sim.recording_id:02d} on {Path(sim.map).stem}: {len(rec.tracks_meta)} tracks, "
+              f"{report.overlap_frames_vehicles} + {report.overlap_frames_pedestrian} overlap frames, "
+              f"{report.stops} stops ({100 * report.caused_share:.0f} % caused), {report.pedestrians_crossed} people crossed")
         with stage_log(params, "simulate", key, dataset=sim.dataset, recording_id=sim.recording_id,
                        location_id=sim.location_id, map=sim.map) as log:
+            tracks = to_canonical(rec, sim.dataset)
             log.log_map(lane_lines(sim.map))
-            log.log_tracks(to_canonical(rec, sim.dataset), every=LOG_EVERY)
+            log.log_tracks(tracks, every=LOG_EVERY)
+            log.log_boxes(tracks, every=BOXES_EVERY)
+            events = stops.stops.merge(rec.tracks[["trackId", "frame", "xCenter", "yCenter"]], on=["trackId", "frame"])
+            log.log_events("stops", events["frame"].to_numpy(), events["frame"].to_numpy() / rec.frame_rate,
+                           events[["xCenter", "yCenter"]].to_numpy(), [f"stop: {c}" for c in events["cause"]])
+            log.log_figures("metrics/interaction", report.__dict__)
+            standing = simulation.fcd.assign(still=simulation.fcd["speed"] < STANDING).groupby("frame")["still"].sum()
+            standing = standing[standing.index % LOG_EVERY == 0]
+            log.log_series("metrics/standing_vehicles", standing.index.to_numpy(), standing.index.to_numpy() / rec.frame_rate,
+                           standing.to_numpy(), topic="/metrics")
