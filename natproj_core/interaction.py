@@ -53,14 +53,16 @@ def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def overlap_frames(tracks: pd.DataFrame, meta: pd.DataFrame, chunk: int = 2000) -> tuple[int, int]:
-    """Frames in which two vehicles' boxes overlap, and in which a vehicle's box covers a pedestrian."""
+    """Frames in which two vehicles' boxes overlap, and in which a vehicle's box covers a
+    pedestrian (their centre: a walker's own box is a shoulder's width)."""
     t = tracks.merge(meta[["trackId", "class"]], on="trackId")
     t = t[t["class"].isin(BOXED | {"pedestrian"})]
-    corners = box_corners(t["xCenter"].to_numpy(), t["yCenter"].to_numpy(), np.radians(t["heading"].to_numpy()),
-                       t["length"].to_numpy(), t["width"].to_numpy())
-    radius = 0.5 * np.hypot(t["length"].to_numpy(), t["width"].to_numpy())
-    df = pd.DataFrame({"frame": t["frame"].to_numpy(), "row": np.arange(len(t)), "ped": (t["class"] == "pedestrian").to_numpy(),
-                       "x": t["xCenter"].to_numpy(), "y": t["yCenter"].to_numpy(), "r": radius})
+    ped = (t["class"] == "pedestrian").to_numpy()
+    length = np.where(ped, 0.0, t["length"].to_numpy())
+    width = np.where(ped, 0.0, t["width"].to_numpy())
+    corners = box_corners(t["xCenter"].to_numpy(), t["yCenter"].to_numpy(), np.radians(t["heading"].to_numpy()), length, width)
+    df = pd.DataFrame({"frame": t["frame"].to_numpy(), "row": np.arange(len(t)), "ped": ped,
+                       "x": t["xCenter"].to_numpy(), "y": t["yCenter"].to_numpy(), "r": 0.5 * np.hypot(length, width)})
     vv, vp = set(), set()
     frames = np.unique(df["frame"])
     for start in range(0, len(frames), chunk):

@@ -37,6 +37,9 @@ PEDESTRIAN_TYPES = frozenset({LaneletType.SIDEWALK, LaneletType.CROSSWALK})
 VEHICLE_USERS = frozenset({RoadUser.VEHICLE, RoadUser.CAR})
 YIELDING_SIGNS = frozenset({SignId.YIELD, SignId.STOP})
 MIN_ROUTE_LENGTH = 20.0  # m; shorter dead-end stubs are map artefacts, not routes
+U_TURN = np.radians(150)  # a route whose heading turns by more than this within U_TURN_REACH turns back
+U_TURN_REACH = 40.0  # m
+U_TURN_WIDTH = 12.0  # m
 MERGE_OVERLAP = 1.0  # m^2; two lanes that merge or fork and overlap more than this meet in a junction
 
 
@@ -90,6 +93,20 @@ class Route:
     @property
     def length(self) -> float:
         return float(self.s[-1])
+
+    @property
+    def turns_back(self) -> bool:
+        """A U-turn on the spot: the heading reverses within U_TURN_REACH metres of arc while the
+        line comes back within U_TURN_WIDTH of where it turned (a roundabout's ring turns as far,
+        but round a wide island)."""
+        d = np.diff(self.center, axis=0)
+        heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+        k = max(int(U_TURN_REACH / max(self.s[1] - self.s[0], 1e-6)), 1)
+        if len(heading) <= k:
+            return False
+        turned = np.abs(heading[k:] - heading[:-k]) > U_TURN
+        close = np.linalg.norm(self.center[k:-1] - self.center[:-k - 1], axis=1) < U_TURN_WIDTH
+        return bool((turned & close).any())
 
 
 @dataclass
@@ -171,7 +188,8 @@ class LaneletMap:
                 elif len(path) < max_lanelets:
                     stack.extend(path + (s,) for s in succ if s not in path)
             routes = [self._build_route(p) for p in sorted(set(paths))]
-            self._routes[entry] = [r for r in routes if r.length > MIN_ROUTE_LENGTH and r.lanelets[-1] not in self.junction]
+            self._routes[entry] = [r for r in routes if r.length > MIN_ROUTE_LENGTH and r.lanelets[-1] not in self.junction
+                                   and not r.turns_back]
         return self._routes[entry]
 
     def all_routes(self) -> list[Route]:

@@ -36,7 +36,7 @@ SUMO = Path(sumo.SUMO_HOME) / "bin" / "sumo"
 _WEEKDAYS = ("monday", "tuesday", "wednesday", "thursday", "friday", "saturday", "sunday")
 FCD_ATTRIBUTES = "x,y,angle,speed,lane,pos,edge,leaderID,leaderGap"
 POLYLINE_SMOOTHING = 0.16  # s; SUMO moves along polylines, turning at each vertex: take the corners off
-TRAILER_GAP = 1.0  # m between a truck's rear and its trailer's front
+TRAILER_GAP = 2.0  # m between a truck's rear and its trailer's front: the coupling
 PARKED_CLEARANCE = 0.3  # m between a parked car and the lane border it stands beside
 
 
