@@ -37,6 +37,7 @@ _WEEKDAYS = ("monday", "tuesday", "wednesday", "thursday", "friday", "saturday",
 FCD_ATTRIBUTES = "x,y,angle,speed,lane,pos,edge,leaderID,leaderGap"
 POLYLINE_SMOOTHING = 0.16  # s; SUMO moves along polylines, turning at each vertex: take the corners off
 TRAILER_GAP = 2.0  # m between a truck's rear and its trailer's front: the coupling
+CAUTIOUS_ROOM = 4.0  # m of lane a cautious driver needs to stop on before a junction
 PARKED_CLEARANCE = 0.3  # m between a parked car and the lane border it stands beside
 
 
@@ -230,13 +231,9 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, config: SimConfig, dataset: str,
 
 
 def _junction_approaches(lmap: LaneletMap, net: SumoNetwork) -> set[str]:
-    """Edges long enough to stop on that lead into a junction lanelet."""
-    out = set()
-    for i, edges in net.edges_of.items():
-        last = edges[-1]
-        if net.lane_length[f"{last}_0"] > 10.0 and any(s in lmap.junction for s in lmap.graph.successors(i)):
-            out.add(last)
-    return out
+    """Edges long enough to stop on that lead into a junction."""
+    ends = {e: i for i, edges in net.edges_of.items() for e in edges[-1:]}
+    return {e for e, i in ends.items() if net.lane_length[f"{e}_0"] > CAUTIOUS_ROOM and net.ends_at_junction(e)}
 
 
 def _run_sumo(net: SumoNetwork, folder: Path, config: SimConfig, seed: int) -> pd.DataFrame:

@@ -33,6 +33,7 @@ CROSSING_WIDTH = 3.0  # m
 ROAD_LANE_TYPES = frozenset({LaneletType.BUS_LANE, LaneletType.BICYCLE_LANE})  # a footpath stub keeps off these too
 CROSSWALK_SETBACK = 5.0  # m from a junction to where a zebra crossing spans its arm
 MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
+CURVE_WINDOW = 2.0  # m over which a bend's heading change is measured
 SMOOTHING = 2.0  # m; the Gaussian that takes the corners off the map's polylines
 SWEPT_CLEARANCE = 2.8  # m between two links' centre lines below which two vehicles on them may touch (bodies cut inside curves)
 FORK_LENGTH = 5.0  # m over which two links from one lane may run close before they must have parted
@@ -68,6 +69,10 @@ class SumoNetwork:
     lane_length: dict[str, float]  # SUMO lane id -> length, for every lane, internal ones too
     stop_sign_lanes: frozenset[str]  # lanes that end at a stop sign
     junctions: frozenset[str]  # the nodes that are junctions of the map (not joints of two lanelets)
+    edge_ends: dict[str, tuple[str, str]]  # edge id -> (from node, to node)
+
+    def ends_at_junction(self, edge: str) -> bool:
+        return self.edge_ends.get(edge, ("", ""))[1] in self.junctions
 
     def route(self, lanelets: tuple[int, ...]) -> list[str]:
         """The edges of a route of lanelets, starting on the first edge long enough to depart on."""
@@ -139,13 +144,35 @@ def _smooth_edge(lmap: LaneletMap, i: int, junction: set[int]) -> np.ndarray:
     return smooth[keep] if keep.sum() >= 2 else own
 
 
-def _curve_speed(center: np.ndarray, limit: float) -> float:
-    line, _ = resample(center, 1.0)
-    if len(line) < 3:
+def curve_speed(line: np.ndarray, limit: float) -> float:
+    """The speed at which the tightest bend of a line (its heading change over CURVE_WINDOW
+    metres) gives A_LAT_CURVE of lateral acceleration, at most `limit`."""
+    pts, _ = resample(line, 0.5)
+    k = int(CURVE_WINDOW / 0.5)
+    if len(pts) < k + 2:
         return limit
-    heading = np.unwrap(np.arctan2(*np.diff(line, axis=0).T[::-1]))
-    kappa = np.abs(np.diff(heading))  # per metre
-    return float(min(limit, np.sqrt(A_LAT_CURVE / max(np.percentile(kappa, 90), 1e-6))))
+    heading = np.unwrap(np.arctan2(*np.diff(pts, axis=0).T[::-1]))
+    kappa = np.abs(heading[k:] - heading[:-k]).max() / CURVE_WINDOW
+    return float(min(limit, np.sqrt(A_LAT_CURVE / max(kappa, 1e-6))))
+
+
+def _link_speeds(net: ET.Element, limit: float) -> dict[tuple[str, str], float]:
+    """Each link's speed through its junction, from the bends of its internal lanes and of the
+    joins to the lanes before and after (netconvert averages the radius and misses tight ends)."""
+    shapes = {lane.get("id"): np.array([[float(v) for v in p.split(",")] for p in lane.get("shape").split()])
+              for lane in net.iter("lane")}
+    out = {}
+    for c in net.iter("connection"):
+        frm, via = c.get("from", ""), c.get("via")
+        if frm.startswith(":") or not via:
+            continue
+        line = [shapes[f"{frm}_{c.get('fromLane')}"][-2:], shapes[via]]
+        nxt = next((d for d in net.iter("connection") if d.get("from") == via[:via.rindex("_")] and d.get("via")), None)
+        if nxt is not None:
+            line.append(shapes[nxt.get("via")])
+        line.append(shapes[f"{c.get('to')}_{c.get('toLane')}"][:2])
+        out[(frm, c.get("to"))] = curve_speed(np.vstack(line), limit)
+    return out
 
 
 @dataclass
@@ -244,6 +271,7 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int]) 
     priority = {i: Priority.RING if i in lmap.ring else Priority.YIELDING if i in yielding else Priority.ROAD for i in parts}
 
     plain = _Plain([], [], [])
+    links: list[tuple[str, str]] = []
     crossings = _Crosswalks(lmap, parts, position, plain).place(junction_nodes)
     for nid, pos in position.items():
         kind = "priority_stop" if nid in stop_nodes else "priority"
@@ -253,32 +281,37 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int]) 
         for e in pieces:
             plain.edges.append(
                 f'  <edge id="{e.id}" from="{e.start}" to="{e.end}" priority="{priority[i]}" numLanes="1" '
-                f'speed="{_curve_speed(ll.center, speed_limit):.2f}" width="{ll.width:.2f}" spreadType="center" '
+                f'speed="{curve_speed(e.shape, speed_limit):.2f}" width="{ll.width:.2f}" spreadType="center" '
                 f'disallow="pedestrian" shape="{_fmt(e.shape)}"/>'
             )
-        for a, b in zip(pieces, pieces[1:]):
-            plain.connections.append(f'  <connection from="{a.id}" to="{b.id}" fromLane="0" toLane="0"/>')
+        links += [(a.id, b.id) for a, b in zip(pieces, pieces[1:])]
     for a, b in paths:
-        plain.connections.append(f'  <connection from="{parts[a][-1].id}" to="{parts[b][0].id}" fromLane="0" toLane="0"/>')
+        links.append((parts[a][-1].id, parts[b][0].id))
     ring_edges = [e for i in sorted(lmap.ring) if i in parts for e in parts[i]]
     if ring_edges:
         ring_nodes = sorted({e.start for e in ring_edges} | {e.end for e in ring_edges})
         plain.edges.append(f'  <roundabout nodes="{" ".join(ring_nodes)}" edges="{" ".join(e.id for e in ring_edges)}"/>')
     net_file = folder / "map.net.xml"
+    crossing_lines = plain.connections
+    plain.connections = crossing_lines + [f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"/>' for a, b in links]
     nod, edg, con = plain.write(folder)
     _netconvert(lmap.name, nod, edg, con, net_file)
-    edge_priority = {e.id: priority[i] for i, pieces in parts.items() for e in pieces}
-    prohibitions = _swept_conflicts(ET.parse(net_file).getroot(), edge_priority)
-    if prohibitions:  # build again, with the conflicts netconvert's centre lines missed
-        plain.connections += prohibitions
-        nod, edg, con = plain.write(folder)
-        _netconvert(lmap.name, nod, edg, con, net_file)
+    # Built again with what the first build shows: the conflicts its centre lines missed and
+    # the speeds its bends allow.
+    first = ET.parse(net_file).getroot()
+    speeds = _link_speeds(first, speed_limit)
+    plain.connections = crossing_lines + [
+        f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"' + (f' speed="{speeds[(a, b)]:.2f}"/>' if (a, b) in speeds else "/>")
+        for a, b in links
+    ] + _swept_conflicts(first, {e.id: priority[i] for i, pieces in parts.items() for e in pieces})
+    nod, edg, con = plain.write(folder)
+    _netconvert(lmap.name, nod, edg, con, net_file)
     lane_length = {lane.get("id"): float(lane.get("length")) for lane in ET.parse(net_file).getroot().iter("lane")}
     return SumoNetwork(
         net_file, {i: tuple(e.id for e in pieces) for i, pieces in parts.items()}, crossings,
         {f"{e.id}_0": drv[i].width for i, pieces in parts.items() for e in pieces}, lane_length,
         frozenset(f"{parts[a][-1].id}_0" for (a, _) in paths if parts[a][-1].end in stop_nodes),
-        frozenset(junction_nodes),
+        frozenset(junction_nodes), {e.id: (e.start, e.end) for pieces in parts.values() for e in pieces},
     )
 
 

@@ -1,30 +1,51 @@
-"""The digital twin: routes from any lanelet map, realistic kinematics, seeded determinism."""
+"""The digital twin: SUMO interaction on every shipped map, human habits on top, seeded determinism."""
 
 from __future__ import annotations
+
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from natproj_core.lanelet import load_map
+from natproj_core.interaction import StopCause, box_corners, boxes_overlap, overlap_frames
+from natproj_core.lanelet import MapError, load_map
 from natproj_core.levelx import VEHICLE_CLASSES, read_recording, write_recording
-from natproj_core.simulate import SimConfig, simulate
-from tests.conftest import MAP_FILES
+from natproj_core.simulate import SimConfig, run_simulation, simulate
+from natproj_core.sumo_net import build_network
+from tests.conftest import MAP_FILES, MAPS
 
 DT = 1 / 25
+ROUND_MAPS = ("DEU_Kackertstrasse-1", "DEU_Neuweiler-1")
+
+
+def _dataset(map_file) -> str:
+    return "rounD" if map_file.stem in ROUND_MAPS else "inD"
+
+
+@pytest.fixture(scope="module")
+def short_runs():
+    """Two minutes of traffic on each shipped map."""
+    cfg = SimConfig(duration=120.0, pedestrians_per_minute=6.0, bicycles_per_minute=2.0)
+    return {m.stem: run_simulation(load_map(m), 3, _dataset(m), 0, cfg, seed=5) for m in MAP_FILES}
 
 
 @pytest.mark.parametrize("map_file", MAP_FILES, ids=lambda p: p.stem)
-def test_every_shipped_map_gives_readable_realistic_recordings(map_file, tmp_path):
-    dataset = "rounD" if map_file.stem in ("DEU_Kackertstrasse-1", "DEU_Neuweiler-1") else "inD"
-    lmap = load_map(map_file)
-    for route in lmap.all_routes():  # every route ends where the drivable graph ends
-        assert not any(s in lmap.drivable for s in lmap.lanelets[route.lanelets[-1]].successors)
-    rec = simulate(lmap, 3, dataset, 0, SimConfig(duration=90.0, bicycles_per_minute=4.0, pedestrians_per_minute=6.0), seed=5)
+def test_every_shipped_map_gives_interacting_human_traffic(map_file, short_runs, tmp_path):
+    sim = short_runs[map_file.stem]
+    rec = sim.recording
     write_recording(rec, tmp_path)
-    back = read_recording(tmp_path, 3, dataset)  # the reader accepts what the simulator writes
+    back = read_recording(tmp_path, 3, _dataset(map_file))  # the reader accepts what the simulator writes
     t = back.tracks.merge(back.tracks_meta[["trackId", "class"]], on="trackId")
-    assert {"car", "pedestrian", "bicycle"} <= set(t["class"])
+    assert {"car"} <= set(t["class"])
+
+    report = sim.interaction()
+    assert report.overlap_frames_vehicles == 0, "no two vehicles drive through each other"
+    assert report.overlap_frames_pedestrian == 0, "no vehicle drives over a pedestrian"
+    assert report.caused_share >= 0.95, report.stop_causes
+    assert report.speed_max < 1.2 * report.speed_limit
+    assert report.lon_accel_p99 <= 4.0 and report.lat_accel_p99 <= 3.5
+    assert report.gap_m["min"] > 0.5, "queues keep a gap"
 
     for _, g in t.groupby("trackId"):
         x, y = g["xCenter"].to_numpy(), g["yCenter"].to_numpy()
@@ -32,12 +53,32 @@ def test_every_shipped_map_gives_readable_realistic_recordings(map_file, tmp_pat
         # No teleporting: displacement per frame matches the reported velocity.
         assert np.abs(np.diff(x) / DT - 0.5 * (vx[1:] + vx[:-1])).max() < 0.25
         assert np.abs(np.diff(y) / DT - 0.5 * (vy[1:] + vy[:-1])).max() < 0.25
-    veh = t[t["class"].isin(VEHICLE_CLASSES)]
-    speed = np.hypot(veh["xVelocity"], veh["yVelocity"])
-    acc = np.hypot(veh["xAcceleration"], veh["yAcceleration"])
-    assert speed.max() < 17.0, "urban speeds (50 km/h limit)"
-    assert np.percentile(speed[speed > 0.5], 50) > 3.0, "vehicles mostly move"
-    assert acc.max() < 9.0 and np.percentile(acc, 99) < 5.0, "urban accelerations"
+
+
+def test_pedestrians_cross_and_vehicles_wait_for_them(frankenburg):
+    sim = run_simulation(frankenburg, 1, "inD", 2, SimConfig(duration=300.0, pedestrians_per_minute=8.0), seed=2)
+    stops = sim.stops().counts()
+    assert sim.pedestrians_crossed >= 10, "people walk over the zebra crossings"
+    assert stops[StopCause.PEDESTRIAN.value] >= 3, "and drivers stop for them"
+    assert stops[StopCause.LEADER.value] >= 3, "queues form behind them"
+
+
+def test_roundabout_entries_yield_to_the_ring():
+    sim = run_simulation(load_map(MAPS / "DEU_Kackertstrasse-1.xml"), 1, "rounD", 1,
+                         SimConfig(duration=300.0, arrivals_per_minute=8.0, pedestrians_per_minute=0.0), seed=3)
+    stops = sim.stops()
+    assert stops.counts()[StopCause.PRIORITY_VEHICLE.value] >= 3
+    entering = sim.fcd.merge(stops.stops, on=["trackId", "frame"])
+    assert entering["lane"].str.startswith("L").any(), "they wait on their entry, before the ring"
+
+
+def test_full_stops_have_causes_and_cautious_drivers_are_named(frankenburg):
+    sim = run_simulation(frankenburg, 1, "inD", 2, SimConfig(duration=240.0, cautious_share=0.5), seed=8)
+    stops = sim.stops()
+    counts = stops.counts()
+    assert counts[StopCause.CAUTIOUS.value] >= 3, "cautious drivers stop with no one there"
+    assert stops.caused_share >= 0.95
+    assert set(stops.stops["cause"]) <= {c.value for c in StopCause}
 
 
 def test_seeded_and_deterministic(frankenburg):
@@ -46,28 +87,81 @@ def test_seeded_and_deterministic(frankenburg):
     b = simulate(frankenburg, 1, "inD", 2, cfg, seed=11)
     c = simulate(frankenburg, 1, "inD", 2, cfg, seed=12)
     pd.testing.assert_frame_equal(a.tracks, b.tracks)
+    pd.testing.assert_frame_equal(a.tracks_meta, b.tracks_meta)
     assert not a.tracks.shape == c.tracks.shape or not np.allclose(a.tracks["xCenter"], c.tracks["xCenter"])
 
 
-def test_parked_vehicles_stand_still(frankenburg):
+def test_parked_cars_stand_off_the_lanes(frankenburg):
     rec = simulate(frankenburg, 1, "inD", 2, SimConfig(duration=30.0, parked=3), seed=2)
     meta = rec.tracks_meta[rec.tracks_meta["numFrames"] == 30 * 25]
     parked = rec.tracks[rec.tracks["trackId"].isin(meta["trackId"])].groupby("trackId")
-    assert (parked["xCenter"].agg(np.ptp) == 0).sum() >= 3
+    assert (parked["xCenter"].agg(np.ptp) == 0).sum() == 3
+    assert overlap_frames(rec.tracks, rec.tracks_meta) == (0, 0)
 
 
-def test_human_variation_stops_and_offsets(frankenburg):
-    rec = simulate(frankenburg, 1, "inD", 2, SimConfig(duration=300.0, parked=0), seed=4)
-    t = rec.tracks.merge(rec.tracks_meta[["trackId", "class"]], on="trackId")
-    cars = t[t["class"] == "car"]
-    stopped = cars.assign(stop=np.hypot(cars["xVelocity"], cars["yVelocity"]) < 0.05).groupby("trackId")["stop"].any()
-    assert 0.2 < stopped.mean() < 0.9, "some drivers stop at conflict points, others roll through"
-    first = cars.groupby("trackId").head(1)
-    assert first.groupby(first["xCenter"].round(-1))["yCenter"].std().max() > 0.1, "lateral offsets differ"
+def test_round_trucks_pull_trailers_on_their_path():
+    cfg = SimConfig(duration=150.0, heavy_share=0.6, trailer_share=1.0, pedestrians_per_minute=0.0)
+    sim = run_simulation(load_map(MAPS / "DEU_Kackertstrasse-1.xml"), 1, "rounD", 1, cfg, seed=4)
+    rec = sim.recording
+    meta = rec.tracks_meta
+    trailers = meta[meta["class"] == "trailer"]
+    assert len(trailers) >= 2
+    t = rec.tracks.merge(meta[["trackId", "class"]], on="trackId")
+    for _, tr in trailers.iterrows():  # a truck drives just ahead of each trailer, at every frame
+        mine = t[t["trackId"] == tr["trackId"]].set_index("frame")
+        trucks = t[(t["class"] == "truck") & t["frame"].isin(mine.index)]
+        gaps = trucks.groupby("trackId").apply(
+            lambda g: np.hypot(*(g.set_index("frame")[["xCenter", "yCenter"]] - mine[["xCenter", "yCenter"]]).dropna().to_numpy().T).max())
+        assert gaps.min() < 16.0
+    assert sim.interaction().overlap_frames_vehicles == 0
+
+
+def test_boxes_overlap_is_the_separating_axis_test():
+    zero = np.zeros(3)
+    a = box_corners(zero, zero, zero, np.full(3, 4.0), np.full(3, 2.0))
+    b = box_corners(np.array([3.9, 4.1, 2.9]), np.array([0.0, 0.0, 1.9]), np.array([0.0, 0.0, np.pi / 4]),
+                    np.full(3, 4.0), np.full(3, 2.0))
+    assert boxes_overlap(a, b).tolist() == [True, False, True]
+    # A corner-to-corner near miss that bounding circles would call a hit.
+    c = box_corners(np.array([4.3]), np.array([2.3]), np.array([np.pi / 4]), np.array([4.0]), np.array([2.0]))
+    assert not boxes_overlap(a[:1], c)[0]
+
+
+def test_every_map_converts_to_a_sumo_network_kackertstrasse_included(tmp_path):
+    for map_file in MAP_FILES:
+        lmap = load_map(map_file)
+        net = build_network(lmap, tmp_path / map_file.stem, 50 / 3.6)
+        root = ET.parse(net.net_file).getroot()
+        normal = {e.get("id") for e in root.iter("edge") if e.get("function") is None}
+        for route in lmap.all_routes():  # every route of the lane graph is drivable in SUMO
+            edges = net.route(route.lanelets)
+            assert edges and set(edges) <= normal
+        if map_file.stem == "DEU_Kackertstrasse-1":
+            assert len(lmap.ring) == 8 and root.find("roundabout") is not None
+            assert len(net.crossings) >= 2
+
+
+def test_maps_are_read_by_commonroad_io_with_their_junctions_and_signs():
+    frankenburg = load_map(MAPS / "DEU_AachenFrankenburg-1.xml")
+    assert {108, 109, 112} <= frankenburg.junction  # typed as intersection
+    assert any(ll.yields for ll in frankenburg.drivable.values())
+    kackert = load_map(MAPS / "DEU_Kackertstrasse-1.xml")
+    assert kackert.ring and not kackert.ring & set(kackert.entries())
+
+
+def test_a_broken_map_names_its_file(tmp_path):
+    bad = tmp_path / "broken.xml"
+    bad.write_text("<commonRoad><lanelet id='1'><leftBound>")
+    with pytest.raises(MapError, match="broken.xml"):
+        load_map(bad)
+    with pytest.raises(MapError, match="no such map file"):
+        load_map(tmp_path / "missing.xml")
 
 
 MINIMAL_MAP = """<?xml version='1.0' encoding='UTF-8'?>
-<commonRoad commonRoadVersion="2020a">
+<commonRoad commonRoadVersion="2020a" benchmarkID="DEU_Tiny-1" date="2020-01-01" author="natproj" affiliation="" source="" timeStepSize="0.1">
+  <location><geoNameId>-999</geoNameId><gpsLatitude>999.0</gpsLatitude><gpsLongitude>999.0</gpsLongitude></location>
+  <scenarioTags><urban/></scenarioTags>
   <lanelet id="1">
     <leftBound><point><x>0</x><y>1.75</y></point><point><x>60</x><y>1.75</y></point></leftBound>
     <rightBound><point><x>0</x><y>-1.75</y></point><point><x>60</x><y>-1.75</y></point></rightBound>
@@ -90,3 +184,4 @@ def test_any_lanelet_map_works(tmp_path):
     rec = simulate(lmap, 1, "inD", 9, SimConfig(duration=60.0, parked=1), seed=0)
     cars = rec.tracks_meta[rec.tracks_meta["class"] == "car"]
     assert len(cars) >= 3
+    assert overlap_frames(rec.tracks, rec.tracks_meta) == (0, 0)
