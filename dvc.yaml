@@ -10,12 +10,16 @@ stages:
       - natproj_core/closed_loop.py
       - natproj_core/clustering.py
       - natproj_core/errors.py
+      - natproj_core/faults.py
       - natproj_core/formulation.py
       - natproj_core/hulls.py
+      - natproj_core/interaction.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
       - natproj_core/runlog.py
       - natproj_core/simulate.py
+      - natproj_core/sumo_net.py
+      - natproj_core/tableio.py
       - natproj_core/tasks.py
       - pipelines/__init__.py
       - pipelines/cli.py
@@ -42,6 +46,7 @@ stages:
       - natproj_core/formulation.py
       - natproj_core/hulls.py
       - natproj_core/ingest.py
+      - natproj_core/interaction.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
       - natproj_core/runlog.py
@@ -74,6 +79,7 @@ stages:
       - natproj_core/faults.py
       - natproj_core/formulation.py
       - natproj_core/hulls.py
+      - natproj_core/interaction.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
       - natproj_core/runlog.py
@@ -107,6 +113,7 @@ stages:
       - natproj_core/faults.py
       - natproj_core/formulation.py
       - natproj_core/hulls.py
+      - natproj_core/interaction.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
       - natproj_core/runlog.py
@@ -140,6 +147,7 @@ stages:
       - natproj_core/faults.py
       - natproj_core/formulation.py
       - natproj_core/hulls.py
+      - natproj_core/interaction.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
       - natproj_core/natset.py
@@ -183,6 +191,7 @@ stages:
       - natproj_core/formulation.py
       - natproj_core/grid.py
       - natproj_core/hulls.py
+      - natproj_core/interaction.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
       - natproj_core/natset.py
@@ -281,6 +290,7 @@ stages:
       - natproj_core/formulation.py
       - natproj_core/grid.py
       - natproj_core/hulls.py
+      - natproj_core/interaction.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
       - natproj_core/natset.py

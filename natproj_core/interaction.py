@@ -130,10 +130,10 @@ def _near(groups, frame: int, point: np.ndarray, reach: float, exclude: int | No
 
 
 def _cause(ev, front, plan, peds, movers, lane_length, stop_sign_lanes) -> StopCause:
-    if plan.get(ev.trackId) == ev.lane:
-        return StopCause.CAUTIOUS
     if ev.leader >= 0 and 0 <= ev.leader_gap < QUEUE_GAP:
         return StopCause.LEADER
+    if plan.get(ev.trackId) == ev.lane:
+        return StopCause.CAUTIOUS
     if _near(peds, ev.frame, front, PEDESTRIAN_REACH):
         return StopCause.PEDESTRIAN
     at_junction = ev.lane.startswith(":") or lane_length.get(ev.lane, np.inf) - ev.pos < JUNCTION_REACH

@@ -29,7 +29,7 @@ from natproj_core.errors import InputError
 from natproj_core.interaction import InteractionReport, StopCauses, interaction_report, stop_causes
 from natproj_core.lanelet import Lanelet, LaneletMap, smooth_polyline
 from natproj_core.levelx import Recording
-from natproj_core.sumo_net import SumoNetwork, build_network
+from natproj_core.sumo_net import LEAD_IN, SumoNetwork, build_network
 
 DATASETS = ("inD", "rounD")
 SUMO = Path(sumo.SUMO_HOME) / "bin" / "sumo"
@@ -252,27 +252,37 @@ def _run_sumo(net: SumoNetwork, folder: Path, config: SimConfig, seed: int) -> p
     return read_fcd(out)
 
 
-_ATTRIBUTE = re.compile(r'(\w+)="([^"]*)"')
-FCD_COLUMNS = ("time", "id", "x", "y", "angle", "speed", "pos", "lane", "edge", "leaderID", "leaderGap")
+_VEHICLE = re.compile(r'<vehicle id="([^"]*)" x="([^"]*)" y="([^"]*)" angle="([^"]*)" speed="([^"]*)" pos="([^"]*)" '
+                      r'lane="([^"]*)" leaderID="([^"]*)" leaderGap="([^"]*)"/>')
+_PERSON = re.compile(r'<person id="([^"]*)" x="([^"]*)" y="([^"]*)" angle="([^"]*)" speed="([^"]*)" pos="([^"]*)" '
+                     r'edge="([^"]*)"/>')
+_NUMBERS = ("x", "y", "angle", "speed", "pos", "leaderGap")
 
 
 def read_fcd(path: Path) -> pd.DataFrame:
-    """SUMO's floating car data (XML: its CSV writer drops columns when a person comes first)."""
-    rows: list[tuple] = []
-    time = 0.0
-    with open(path) as f:
-        for line in f:
-            line = line.strip()
-            if line.startswith("<timestep"):
-                time = float(line.split('"')[1])
-            elif line.startswith(("<vehicle ", "<person ")):
-                a = dict(_ATTRIBUTE.findall(line))
-                rows.append((time, a["id"], a["x"], a["y"], a["angle"], a["speed"], a.get("pos", "nan"),
-                             a.get("lane", ""), a.get("edge", ""), a.get("leaderID", ""), a.get("leaderGap", "-1")))
-    fcd = pd.DataFrame(rows, columns=list(FCD_COLUMNS))
-    for col in ("x", "y", "angle", "speed", "pos", "leaderGap"):
-        fcd[col] = pd.to_numeric(fcd[col])
-    return fcd
+    """SUMO's floating car data: one row per road user and time step (time, id, x, y, angle,
+    speed, pos, lane, edge, leaderID, leaderGap). Read from XML with two patterns per time step:
+    SUMO's CSV writer drops the leader columns when a person happens to come first."""
+    text = path.read_text()
+    vehicles, people, vtimes, ptimes = [], [], [], []
+    for chunk in text.split('<timestep time="')[1:]:
+        t = float(chunk[:chunk.index('"')])
+        v, p = _VEHICLE.findall(chunk), _PERSON.findall(chunk)
+        vehicles += v
+        people += p
+        vtimes += [t] * len(v)
+        ptimes += [t] * len(p)
+    if len(vehicles) != text.count("<vehicle ") or len(people) != text.count("<person "):
+        raise RuntimeError(f"{path}: SUMO wrote FCD rows of an unexpected form (attribute order changed?)")
+    cols = ["id", "x", "y", "angle", "speed", "pos"]
+    veh = pd.DataFrame(vehicles, columns=cols + ["lane", "leaderID", "leaderGap"]).assign(time=vtimes, edge="")
+    ped = pd.DataFrame(people, columns=cols + ["edge"]).assign(time=ptimes, lane="", leaderID="", leaderGap="-1")
+    fcd = pd.concat([veh, ped], ignore_index=True)
+    for col in _NUMBERS:
+        fcd[col] = fcd[col].astype(float)
+    for col in ("id", "lane", "edge", "leaderID"):  # few distinct values, grouped and mapped often
+        fcd[col] = fcd[col].astype("category")
+    return fcd[["time", "id", "x", "y", "angle", "speed", "pos", "lane", "edge", "leaderID", "leaderGap"]]
 
 
 # -- from SUMO's output to a recording --------------------------------------------------------
@@ -285,6 +295,7 @@ def _recording(lmap, net, demand, fcd, recording_id, dataset, location_id, confi
     drivers = {vid: d for vid, _, d, _, _ in demand.vehicles}
     tracks: list[_Track] = []
     sumo_ids: list[str] = []
+    first_frame: dict[str, int] = {}  # when each vehicle's centre enters the map
     for sid, g in fcd.groupby("id", sort=False):
         g = g.sort_values("frame")
         theta = np.radians(g["angle"].to_numpy())  # SUMO: degrees clockwise from north
@@ -292,14 +303,19 @@ def _recording(lmap, net, demand, fcd, recording_id, dataset, location_id, confi
         front = smooth_polyline(g[["x", "y"]].to_numpy(), POLYLINE_SMOOTHING / dt)
         if sid in drivers:
             d = drivers[sid]
-            frame0 = int(g["frame"].iloc[0])
             centre, heading = _body(front, direction, 0.0, d.length)
             centre = _with_habits(centre, heading, g, d, net, dt)
-            tracks.append(_Track(centre, frame0, d.length, d.width, d.agent_class, heading))
+            k = _on_map(g, 0.5 * d.length)
+            if k is None:
+                continue
+            frame0 = int(g["frame"].iloc[k])
+            first_frame[sid] = frame0
+            tracks.append(_Track(centre[k:], frame0, d.length, d.width, d.agent_class, heading[k:]))
             sumo_ids.append(sid)
-            if d.trailer:  # a trailer is its own track in rounD: on the truck's path, behind it
+            k = _on_map(g, d.length + TRAILER_GAP + 0.5 * d.trailer)
+            if d.trailer and k is not None:  # a trailer is its own track in rounD: on the truck's path, behind it
                 centre, heading = _body(front, direction, d.length + TRAILER_GAP, d.trailer)
-                tracks.append(_Track(centre, frame0, d.trailer, d.width, "trailer", heading))
+                tracks.append(_Track(centre[k:], int(g["frame"].iloc[k]), d.trailer, d.width, "trailer", heading[k:]))
                 sumo_ids.append(f"{sid}#trailer")
         else:  # a person: SUMO's position is their centre
             tracks.append(_Track(front, int(g["frame"].iloc[0]), 0.5, 0.5, "pedestrian"))
@@ -315,7 +331,7 @@ def _recording(lmap, net, demand, fcd, recording_id, dataset, location_id, confi
         "yUtmOrigin": 0.0, "orthoPxToMeter": 0.0126999352667008,
     }])
     track_of = {sumo_ids[k]: tid for tid, k in enumerate(order) if k < len(sumo_ids)}
-    veh = fcd[fcd["id"].isin(drivers)]
+    veh = fcd[fcd["frame"] >= fcd["id"].map(first_frame).fillna(np.inf)]
     sim_fcd = pd.DataFrame({
         "trackId": veh["id"].map(track_of), "frame": veh["frame"], "lane": veh["lane"].fillna(""),
         "pos": veh["pos"], "speed": veh["speed"],
@@ -350,6 +366,14 @@ def _behind(front: np.ndarray, direction: np.ndarray, lag: float) -> np.ndarray:
     before = back < 0
     on_path[before] = front[0] + back[before, None] * direction[0]
     return on_path
+
+
+def _on_map(g: pd.DataFrame, behind: float) -> int | None:
+    """The first row at which a point `behind` metres behind the front has left the lead-in."""
+    on_lead_in = (g["lane"] == g["lane"].iloc[0]) & (g["pos"] - behind < LEAD_IN)
+    on_lead_in &= on_lead_in.cummin()  # the lead-in is only ever the first lane of a route
+    k = int(on_lead_in.sum())
+    return k if k < len(g) - 1 else None
 
 
 def _body(front: np.ndarray, direction: np.ndarray, lag: float, length: float) -> tuple[np.ndarray, np.ndarray]:

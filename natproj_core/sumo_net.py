@@ -40,7 +40,7 @@ FORK_LENGTH = 5.0  # m over which two links from one lane may run close before t
 STRAY_TOLERANCE = 0.3  # m taken off each side of a lane before looking for overlaps
 STRAY_AREA = 0.5  # m^2 of overlap that makes a lane a junction's stray
 MAX_REBUILDS = 4
-MIN_DEPART_LENGTH = 20.0  # m; SUMO inserts vehicles badly on shorter lanes, so routes start later
+LEAD_IN = 25.0  # m of straight road added before each entry: SUMO inserts vehicles there, off the map
 
 
 class Priority:
@@ -75,11 +75,7 @@ class SumoNetwork:
         return self.edge_ends.get(edge, ("", ""))[1] in self.junctions
 
     def route(self, lanelets: tuple[int, ...]) -> list[str]:
-        """The edges of a route of lanelets, starting on the first edge long enough to depart on."""
-        edges = [e for i in lanelets for e in self.edges_of.get(i, ())]
-        while len(edges) > 1 and self.lane_length[f"{edges[0]}_0"] < MIN_DEPART_LENGTH:
-            edges.pop(0)
-        return edges
+        return [e for i in lanelets for e in self.edges_of.get(i, ())]
 
 
 class _Nodes:
@@ -264,6 +260,12 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int]) 
 
     parts = {i: [_Edge(f"L{i}", i, node_id[nodes.find(("s", i))], node_id[nodes.find(("e", i))],
                        _smooth_edge(lmap, i, junction))] for i in drv if i not in junction}
+    for i in lmap.entries():  # vehicles enter the map at speed, spaced by SUMO's car following
+        if i in parts:
+            e = parts[i][0]
+            back = e.shape[0] - LEAD_IN * _unit(e.shape[1] - e.shape[0])
+            e.shape = np.vstack([back, e.shape])
+            position[e.start] = back
     paths = _junction_paths(lmap, junction, set(parts))
     yielding = {a for (a, _), via in paths.items() if drv[a].yields or any(drv[j].yields for j in via)}
     stop_nodes = {parts[a][-1].end for (a, _), via in paths.items()
