@@ -14,7 +14,7 @@ from __future__ import annotations
 import re
 import subprocess
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +37,8 @@ _WEEKDAYS = ("monday", "tuesday", "wednesday", "thursday", "friday", "saturday",
 FCD_ATTRIBUTES = "x,y,angle,speed,lane,pos,edge,leaderID,leaderGap"
 POLYLINE_SMOOTHING = 0.16  # s; SUMO moves along polylines, turning at each vertex: take the corners off
 TRAILER_GAP = 2.0  # m between a truck's rear and its trailer's front: the coupling
+LANE_MARGIN = 0.2  # m a vehicle keeps from each border of its lane
+MIN_WIDTH = 1.5  # m; the narrowest car
 CAUTIOUS_ROOM = 4.0  # m of lane a cautious driver needs to stop on before a junction
 PARKED_CLEARANCE = 0.3  # m between a parked car and the lane border it stands beside
 
@@ -211,8 +213,13 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, config: SimConfig, dataset: str,
     for entry in entries:
         routes = lmap.routes_from(entry)
         for t0 in _arrivals(rng, config.arrivals_per_minute / 60.0, config.duration, min_gap=2.0):
-            edges = net.route(routes[rng.integers(len(routes))].lanelets)
+            route = routes[rng.integers(len(routes))]
+            edges = net.route(route.lanelets)
             driver = _draw_driver(rng, config, dataset)
+            # SUMO keeps vehicles apart along lanes, not across them: a body wider than its lane
+            # would brush oncoming traffic, so nobody is wider than the narrowest lane they use.
+            fit = 2.0 * float(route.half_width.min()) - 2 * LANE_MARGIN
+            driver = replace(driver, width=min(driver.width, max(fit, MIN_WIDTH)))
             stop = None
             if rng.random() < config.cautious_share:
                 approach = [e for e in edges if e in junction_approach]

@@ -493,7 +493,7 @@ def _netconvert(name: str, nod: Path, edg: Path, con: Path, out: Path) -> None:
         str(NETCONVERT), "--node-files", str(nod), "--edge-files", str(edg), "--connection-files", str(con),
         "--output-file", str(out), "--offset.disable-normalization", "true", "--no-turnarounds", "true",
         "--roundabouts.guess", "false", "--crossings.guess", "false", "--junctions.corner-detail", "5", "--junctions.internal-link-detail", "20",
-        "--junctions.limit-turn-speed", str(A_LAT_CURVE), "--no-warnings", "true", "--aggregate-warnings", "5",
+        "--junctions.limit-turn-speed", str(A_LAT_CURVE), "--internal-junctions.vehicle-width", "2.6", "--no-warnings", "true", "--aggregate-warnings", "5",
     ]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
