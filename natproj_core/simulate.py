@@ -338,11 +338,11 @@ def _recording(lmap, net, demand, fcd, recording_id, dataset, location_id, confi
         "yUtmOrigin": 0.0, "orthoPxToMeter": 0.0126999352667008,
     }])
     track_of = {sumo_ids[k]: tid for tid, k in enumerate(order) if k < len(sumo_ids)}
-    veh = fcd[fcd["frame"] >= fcd["id"].map(first_frame).fillna(np.inf)]
+    veh = fcd[fcd["frame"] >= fcd["id"].astype(object).map(first_frame).astype(float).fillna(np.inf)]
     sim_fcd = pd.DataFrame({
-        "trackId": veh["id"].map(track_of), "frame": veh["frame"], "lane": veh["lane"].fillna(""),
+        "trackId": veh["id"].astype(object).map(track_of), "frame": veh["frame"], "lane": veh["lane"].fillna(""),
         "pos": veh["pos"], "speed": veh["speed"],
-        "leader": veh["leaderID"].map(track_of).fillna(-1).astype(np.int64),
+        "leader": veh["leaderID"].astype(object).map(track_of).fillna(-1).astype(np.int64),
         "leader_gap": veh["leaderGap"],
     }).dropna(subset=["trackId"]).astype({"trackId": np.int64})
     planned = pd.DataFrame(
@@ -401,7 +401,7 @@ def _with_habits(centre: np.ndarray, heading: np.ndarray, g: pd.DataFrame, d: Dr
     moving = ds > 0.02
     kappa = np.where(moving, np.gradient(heading) / ds, 0.0)
     kappa = gaussian_filter1d(kappa, sigma=1.0 / dt, mode="nearest")
-    width = g["lane"].map(net.lane_width).ffill().bfill().fillna(3.2).to_numpy()
+    width = g["lane"].astype(object).map(net.lane_width).ffill().bfill().fillna(3.2).to_numpy()
     room = np.maximum(0.5 * width - 0.5 * d.width - 0.25, 0.0)
     # Outside of a left curve (kappa > 0) is to the right: a negative offset.
     lateral = d.offset - d.hug * np.clip(kappa * 15.0, -1.0, 1.0) * room

@@ -18,7 +18,6 @@ import numpy as np
 import sumo
 from commonroad.scenario.lanelet import LaneletType
 from shapely import STRtree
-from shapely.ops import substring
 from shapely.geometry import LineString, Polygon
 
 from natproj_core.errors import InputError
@@ -33,10 +32,9 @@ CROSSING_WIDTH = 3.0  # m
 ROAD_LANE_TYPES = frozenset({LaneletType.BUS_LANE, LaneletType.BICYCLE_LANE})  # a footpath stub keeps off these too
 CROSSWALK_SETBACK = 5.0  # m from a junction to where a zebra crossing spans its arm
 MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
-CURVE_WINDOW = 2.0  # m over which a bend's heading change is measured
+CURVE_WINDOW = 5.0  # m over which a bend's heading change is measured
 SMOOTHING = 2.0  # m; the Gaussian that takes the corners off the map's polylines
 SWEPT_CLEARANCE = 2.8  # m between two links' centre lines below which two vehicles on them may touch (bodies cut inside curves)
-FORK_LENGTH = 5.0  # m over which two links from one lane may run close before they must have parted
 STRAY_TOLERANCE = 0.3  # m taken off each side of a lane before looking for overlaps
 STRAY_AREA = 0.5  # m^2 of overlap that makes a lane a junction's stray
 MAX_REBUILDS = 4
@@ -455,14 +453,10 @@ def _swept_conflicts(net: ET.Element, priority: dict[str, int]) -> list[str]:
         group.sort()
         for k, (i, a_from, a_to, a_shape) in enumerate(group):
             for j, b_from, b_to, b_shape in group[k + 1:]:
-                if a_to == b_to or foes[node][i][j] == "1":
+                # Links from one lane follow each other in; links into one lane are foes already.
+                if a_from == b_from or a_to == b_to or foes[node][i][j] == "1":
                     continue
-                if a_from == b_from:  # a fork: do they part soon after the stop line?
-                    a_part, b_part = (substring(x, FORK_LENGTH, x.length) for x in (a_shape, b_shape))
-                    close = a_part.length > 0 and b_part.length > 0 and a_part.distance(b_part) < SWEPT_CLEARANCE
-                else:
-                    close = a_shape.distance(b_shape) < SWEPT_CLEARANCE
-                if close:
+                if a_shape.distance(b_shape) < SWEPT_CLEARANCE:
                     first = (a_from, a_to) if priority.get(a_from, 0) >= priority.get(b_from, 0) else (b_from, b_to)
                     second = (b_from, b_to) if first == (a_from, a_to) else (a_from, a_to)
                     out.append(f'  <prohibition prohibitor="{first[0]}->{first[1]}" prohibited="{second[0]}->{second[1]}"/>')
