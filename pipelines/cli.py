@@ -22,9 +22,12 @@ def _cmd_simulate(a: argparse.Namespace) -> None:
     from pipelines.config import SimRecording
     from pipelines.simulate import simulate_one
 
-    sim = SimRecording(a.dataset, a.recording_id, a.location_id, str(a.map), a.duration, a.seed, a.arrivals_per_minute)
-    rec = simulate_one(sim, a.out)
-    print(f"wrote recording {a.recording_id:02d} ({len(rec.tracks_meta)} tracks) to {a.out}")
+    from pipelines.simulate import summary
+
+    given = {k: getattr(a, k) for k in ("duration", "seed", "arrivals_per_minute") if getattr(a, k) is not None}
+    sim = SimRecording(a.dataset, a.recording_id, a.location_id, str(a.map), **given)
+    simulation = simulate_one(sim, a.out)
+    print(f"wrote recording {a.recording_id:02d} to {a.out}: {summary(simulation)}")
 
 
 def _cmd_ingest(a: argparse.Namespace) -> None:
@@ -150,9 +153,9 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--recording-id", type=int, required=True)
     s.add_argument("--dataset", choices=("inD", "rounD"), default="inD")
     s.add_argument("--location-id", type=int, default=0)
-    s.add_argument("--duration", type=POSITIVE, default=600.0, help="seconds (default 600)")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--arrivals-per-minute", type=POSITIVE, default=6.0, help="vehicles per entry lane")
+    s.add_argument("--duration", type=POSITIVE, help="seconds (default: the simulator's, 600)")
+    s.add_argument("--seed", type=int)
+    s.add_argument("--arrivals-per-minute", type=POSITIVE, help="vehicles per entry lane (default: the simulator's)")
     s.set_defaults(func=_cmd_simulate)
 
     s = sub.add_parser("ingest", help="validate raw inD/rounD recordings into a tracks table")

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from natproj_core.interaction import STANDING
+from natproj_core.interaction import STANDING, InteractionReport
 from natproj_core.lanelet import load_map
 from natproj_core.levelx import to_canonical, write_recording
 from natproj_core.simulate import SimConfig, Simulation, run_simulation
@@ -27,6 +27,13 @@ def simulate_one(sim: SimRecording, out_dir: Path) -> Simulation:
     return simulation
 
 
+def summary(simulation: Simulation, report: InteractionReport | None = None) -> str:
+    report = report or simulation.interaction()
+    return (f"{len(simulation.recording.tracks_meta)} tracks, {report.overlap_frames_vehicles} + "
+            f"{report.overlap_frames_pedestrian} frames of overlapping boxes, {report.stops} full stops "
+            f"({100 * report.caused_share:.0f} % caused), {report.pedestrians_crossed} people crossed")
+
+
 def run(params: Params) -> None:
     layout.SIMULATE_REPORTS.mkdir(parents=True, exist_ok=True)
     for sim in params.simulations:
@@ -37,9 +44,7 @@ def run(params: Params) -> None:
         tmp = layout.SIMULATE_REPORTS / f".{key}.json.tmp"
         tmp.write_text(json_text({"map": sim.map, **report.__dict__}))
         tmp.replace(layout.SIMULATE_REPORTS / f"{key}.json")
-        print(f"simulate: {sim.dataset} {sim.recording_id:02d} on {Path(sim.map).stem}: {len(rec.tracks_meta)} tracks, "
-              f"{report.overlap_frames_vehicles} + {report.overlap_frames_pedestrian} overlap frames, "
-              f"{report.stops} stops ({100 * report.caused_share:.0f} % caused), {report.pedestrians_crossed} people crossed")
+        print(f"simulate: {sim.dataset} {sim.recording_id:02d} on {Path(sim.map).stem}: {summary(simulation, report)}")
         with stage_log(params, "simulate", key, dataset=sim.dataset, recording_id=sim.recording_id,
                        location_id=sim.location_id, map=sim.map) as log:
             tracks = to_canonical(rec, sim.dataset)
