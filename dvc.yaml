@@ -33,6 +33,9 @@ stages:
     outs:
       - data/raw
       - logs/simulate
+    metrics:
+      - reports/simulate:
+          cache: false
   ingest:
     cmd: natproj stage ingest
     deps:

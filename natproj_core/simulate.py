@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import sumo
-from scipy.ndimage import gaussian_filter1d
+from scipy.ndimage import gaussian_filter1d, minimum_filter1d
 from shapely import STRtree, box as shapely_box
 from shapely.affinity import rotate, translate
 from shapely.geometry import Polygon
@@ -35,6 +35,7 @@ DATASETS = ("inD", "rounD")
 SUMO = Path(sumo.SUMO_HOME) / "bin" / "sumo"
 _WEEKDAYS = ("monday", "tuesday", "wednesday", "thursday", "friday", "saturday", "sunday")
 FCD_ATTRIBUTES = "x,y,angle,speed,lane,pos,edge,leaderID,leaderGap"
+HABIT_SMOOTHING = 1.5  # s over which a driver's lateral offset changes
 POLYLINE_SMOOTHING = 0.16  # s; SUMO moves along polylines, turning at each vertex: take the corners off
 TRAILER_GAP = 2.0  # m between a truck's rear and its trailer's front: the coupling
 LANE_MARGIN = 0.2  # m a vehicle keeps from each border of its lane
@@ -403,9 +404,12 @@ def _with_habits(centre: np.ndarray, heading: np.ndarray, g: pd.DataFrame, d: Dr
     kappa = gaussian_filter1d(kappa, sigma=1.0 / dt, mode="nearest")
     width = g["lane"].astype(object).map(net.lane_width).ffill().bfill().fillna(3.2).to_numpy()
     room = np.maximum(0.5 * width - 0.5 * d.width - 0.25, 0.0)
+    # SUMO times a junction's conflicts for vehicles on their lanes' centre lines: no habits there.
+    room[g["lane"].astype(str).str.startswith(":").to_numpy()] = 0.0
+    room = minimum_filter1d(room, size=int(2 * HABIT_SMOOTHING / dt) + 1)  # back on the centre line in time
     # Outside of a left curve (kappa > 0) is to the right: a negative offset.
     lateral = d.offset - d.hug * np.clip(kappa * 15.0, -1.0, 1.0) * room
-    lateral = gaussian_filter1d(np.clip(lateral, -room, room), sigma=1.5 / dt, mode="nearest")
+    lateral = gaussian_filter1d(np.clip(lateral, -room, room), sigma=HABIT_SMOOTHING / dt, mode="nearest")
     normal = np.column_stack([-np.sin(heading), np.cos(heading)])  # points left
     return centre + lateral[:, None] * normal
 
