@@ -74,6 +74,9 @@ class Hdbscan:
     min_cluster_size: int = HULL_DIM + 1
     cluster_selection_epsilon: float = 1.0
     min_samples: int | None = None
+    # One dense group is one cluster: where all vehicles drive together (a start set, a queue),
+    # the natset at that step is one polygon, not nothing.
+    allow_single_cluster: bool = True
     name: str = "hdbscan"
 
     @property
@@ -89,6 +92,7 @@ class Hdbscan:
             min_cluster_size=self.min_cluster_size,
             cluster_selection_epsilon=self.cluster_selection_epsilon,
             min_samples=self.min_samples,
+            allow_single_cluster=self.allow_single_cluster,
         ).fit_predict(points).astype(np.int32)
         if (labels < 0).all():
             raise NotClusterable(f"HDBSCAN labelled all {len(points)} points noise")
