@@ -31,6 +31,7 @@ FOOTPATH_LENGTH = 8.0  # m; the sidewalk stub at each corner where pedestrians a
 CROSSING_WIDTH = 3.0  # m
 ROAD_LANE_TYPES = frozenset({LaneletType.BUS_LANE, LaneletType.BICYCLE_LANE})  # a footpath stub keeps off these too
 CROSSWALK_SETBACK = 5.0  # m from a junction to where a zebra crossing spans its arm
+RING_CROSSWALK_SETBACK = 9.0  # m at a roundabout: a car waits between the crossing and the ring
 MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
 CURVE_WINDOW = 5.0  # m over which a bend's heading change is measured
 SMOOTHING = 2.0  # m; the Gaussian that takes the corners off the map's polylines
@@ -303,7 +304,7 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int]) 
     plain.connections = crossing_lines + [
         f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"' + (f' speed="{speeds[(a, b)]:.2f}"/>' if (a, b) in speeds else "/>")
         for a, b in links
-    ] + _swept_conflicts(first, {e.id: priority[i] for i, pieces in parts.items() for e in pieces})
+    ] + _swept_conflicts(first, {e.id: priority[i] for i, pieces in parts.items() for e in pieces}, set(junction_nodes))
     nod, edg, con = plain.write(folder)
     _netconvert(lmap.name, nod, edg, con, net_file)
     lane_length = {lane.get("id"): float(lane.get("length")) for lane in ET.parse(net_file).getroot().iter("lane")}
@@ -344,13 +345,17 @@ class _Crosswalks:
         by side and parallel, whichever junction node each of them meets (a roundabout's entry
         and exit meet the ring at different nodes but are one arm)."""
         at_junction = set(junction_nodes)
+        on_ring = {e.start for i in self.lmap.ring if i in self.parts for e in self.parts[i]}
+        on_ring |= {e.end for i in self.lmap.ring if i in self.parts for e in self.parts[i]}
         sites: list[_Site] = []
         for i, pieces in self.parts.items():
             if i in self.lmap.ring:
                 continue
             for incoming in (True, False):
-                if (pieces[-1].end if incoming else pieces[0].start) in at_junction:
-                    site = self._site(i, incoming)
+                node = pieces[-1].end if incoming else pieces[0].start
+                if node in at_junction:
+                    setback = RING_CROSSWALK_SETBACK if node in on_ring else CROSSWALK_SETBACK
+                    site = self._site(i, incoming, setback)
                     if site and all(site.lanelet != other.lanelet for other in sites):
                         sites.append(site)
         arms: list[list[_Site]] = []
@@ -362,8 +367,8 @@ class _Crosswalks:
                 arm.append(site)
         return tuple(c for c in (self._cross(arm, k) for k, arm in enumerate(arms)) if c)
 
-    def _site(self, i: int, incoming: bool) -> _Site | None:
-        found = self._setback(i, incoming)
+    def _site(self, i: int, incoming: bool, setback: float) -> _Site | None:
+        found = self._setback(i, incoming, setback)
         if found is None:
             return None
         j, at = found
@@ -404,16 +409,16 @@ class _Crosswalks:
         return Crossing(xid, tuple(sorted(inner)), (feet[0], feet[1]))
 
 
-    def _setback(self, i: int, incoming: bool) -> tuple[int, float] | None:
-        """The lanelet CROSSWALK_SETBACK metres out from the junction along the arm, walking over
+    def _setback(self, i: int, incoming: bool, setback: float) -> tuple[int, float] | None:
+        """The lanelet `setback` metres out from the junction along the arm, walking over
         lanelet joints where the lane neither forks nor merges, and the arc length there."""
         g, covered = self.lmap.graph, 0.0
         while True:
             if len(self.parts[i]) > 1:
                 return None  # already split by another crossing
             length = LineString(self.parts[i][0].shape).length
-            if covered + length >= CROSSWALK_SETBACK + MIN_PART:
-                at = CROSSWALK_SETBACK - covered
+            if covered + length >= setback + MIN_PART:
+                at = setback - covered
                 at = min(max(at, MIN_PART), length - MIN_PART)
                 return i, (length - at if incoming else at)
             covered += length
@@ -434,10 +439,11 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / n if n > 1e-9 else np.array([1.0, 0.0])
 
 
-def _swept_conflicts(net: ET.Element, priority: dict[str, int]) -> list[str]:
-    """Prohibitions for pairs of links whose vehicles' boxes would touch though their centre lines
-    never cross (netconvert lets opposite left turns pass each other): one of them yields, the one
-    from the lower-priority approach, else the one that comes later in the junction's order."""
+def _swept_conflicts(net: ET.Element, priority: dict[str, int], junctions: set[str]) -> list[str]:
+    """Prohibitions for pairs of links of a junction whose vehicles' boxes would touch though
+    their centre lines never cross (netconvert lets opposite left turns pass each other): one of
+    them yields, the one from the lower-priority approach, else the one that comes later in the
+    junction's order. Two straight links pass each other as two lanes of a road do."""
     shapes = {lane.get("id"): LineString([tuple(map(float, p.split(","))) for p in lane.get("shape").split()])
               for lane in net.iter("lane") if lane.get("id", "").startswith(":")}
     links: dict[str, list[tuple[int, str, str, LineString]]] = {}
@@ -445,16 +451,17 @@ def _swept_conflicts(net: ET.Element, priority: dict[str, int]) -> list[str]:
         via, frm = c.get("via"), c.get("from", "")
         if via and not frm.startswith(":") and via in shapes:
             node, index, _ = via[1:].rsplit("_", 2)  # ':<node>_<link index>_<lane>'
-            links.setdefault(node, []).append((int(index), frm, c.get("to"), shapes[via]))
+            if node in junctions:
+                links.setdefault(node, []).append((int(index), frm, c.get("to"), shapes[via], c.get("dir")))
     foes = {j.get("id"): {int(r.get("index")): r.get("foes")[::-1] for r in j.iter("request")}
             for j in net.iter("junction") if j.get("type") != "internal"}
     out = []
     for node, group in sorted(links.items()):
         group.sort()
-        for k, (i, a_from, a_to, a_shape) in enumerate(group):
-            for j, b_from, b_to, b_shape in group[k + 1:]:
+        for k, (i, a_from, a_to, a_shape, a_dir) in enumerate(group):
+            for j, b_from, b_to, b_shape, b_dir in group[k + 1:]:
                 # Links from one lane follow each other in; links into one lane are foes already.
-                if a_from == b_from or a_to == b_to or foes[node][i][j] == "1":
+                if a_from == b_from or a_to == b_to or foes[node][i][j] == "1" or a_dir == b_dir == "s":
                     continue
                 if a_shape.distance(b_shape) < SWEPT_CLEARANCE:
                     first = (a_from, a_to) if priority.get(a_from, 0) >= priority.get(b_from, 0) else (b_from, b_to)

@@ -30,6 +30,12 @@ def _cmd_simulate(a: argparse.Namespace) -> None:
     print(f"wrote recording {a.recording_id:02d} to {a.out}: {summary(simulation)}")
 
 
+def _cmd_twin(a: argparse.Namespace) -> None:
+    from pipelines.simulate import twin_table
+
+    print(twin_table(a.maps or sorted(Path("maps").glob("*.xml")), a.duration, a.seed))
+
+
 def _cmd_ingest(a: argparse.Namespace) -> None:
     from pipelines.ingest import ingest_to
 
@@ -157,6 +163,12 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int)
     s.add_argument("--arrivals-per-minute", type=POSITIVE, help="vehicles per entry lane (default: the simulator's)")
     s.set_defaults(func=_cmd_simulate)
+
+    s = sub.add_parser("twin", help="simulate each map once and print the interaction figures (overlaps, stops, ranges)")
+    s.add_argument("maps", type=Path, nargs="*", help="CommonRoad lanelet XML files (default: maps/*.xml)")
+    s.add_argument("--duration", type=POSITIVE, help="seconds per recording (default: the simulator's, 600)")
+    s.add_argument("--seed", type=int, default=1)
+    s.set_defaults(func=_cmd_twin)
 
     s = sub.add_parser("ingest", help="validate raw inD/rounD recordings into a tracks table")
     s.add_argument("--raw", type=Path, required=True, help="folder of NN_*.csv triplets (or inD/, rounD/ below it)")

@@ -3,6 +3,7 @@ report of its road users' interaction (box overlaps, gaps, headways, stops and t
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 from natproj_core.interaction import STANDING, InteractionReport
@@ -59,3 +60,25 @@ def run(params: Params) -> None:
             standing = standing[standing.index % LOG_EVERY == 0]
             log.log_series("metrics/standing_vehicles", standing.index.to_numpy(), standing.index.to_numpy() / rec.frame_rate,
                            standing.to_numpy(), topic="/metrics")
+
+
+def twin_table(maps: list[Path], duration: float | None, seed: int) -> str:
+    """One recording of `duration` seconds on each map, as a markdown table of the simulation's
+    wall time and the interaction figures (what `natproj twin` prints)."""
+    rows = ["| map | sim [s] | tracks | overlap frames (vehicles, pedestrian) | full stops | caused | "
+            "people crossed | gap p5 [m] | headway p5 [s] | speed max / limit | lon. acc p99 | lat. acc p99 |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for path in maps:
+        dataset = "rounD" if load_map(path).ring else "inD"  # only the class names differ
+        start = time.perf_counter()
+        config = SimConfig() if duration is None else SimConfig(duration=duration)
+        simulation = run_simulation(load_map(path), 0, dataset, 0, config, seed=seed)
+        seconds = time.perf_counter() - start
+        r = simulation.interaction()
+        rows.append(
+            f"| {path.stem} | {seconds:.1f} | {len(simulation.recording.tracks_meta)} | {r.overlap_frames_vehicles}, "
+            f"{r.overlap_frames_pedestrian} | {r.stops} | {100 * r.caused_share:.0f} % | {r.pedestrians_crossed} | "
+            f"{r.gap_m.get('p5', float('nan')):.2f} | {r.headway_s.get('p5', float('nan')):.2f} | "
+            f"{r.speed_max / r.speed_limit:.2f} | {r.lon_accel_p99:.2f} | {r.lat_accel_p99:.2f} |"
+        )
+    return "\n".join(rows)
