@@ -12,7 +12,7 @@ import logging
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from xml.etree.ElementTree import ParseError
@@ -40,6 +40,8 @@ MIN_ROUTE_LENGTH = 20.0  # m; shorter dead-end stubs are map artefacts, not rout
 U_TURN = np.radians(150)  # a route whose heading turns by more than this within U_TURN_REACH turns back
 U_TURN_REACH = 40.0  # m
 U_TURN_WIDTH = 12.0  # m
+GAP_JOIN = 8.0  # m; a dead end this close behind a lane that starts straight ahead leads into it
+GAP_ANGLE = np.radians(20)
 MERGE_OVERLAP = 1.0  # m^2; two lanes that merge or fork and overlap more than this meet in a junction
 
 
@@ -93,6 +95,16 @@ class Route:
     @property
     def length(self) -> float:
         return float(self.s[-1])
+
+    def off_tracking(self, length: float) -> float:
+        """How far the middle of a rigid body `length` metres long, front and rear on the line,
+        sits inside the line at its tightest bend (the chord's sagitta)."""
+        n = int(round(length / max(float(self.s[1] - self.s[0]), 1e-6))) if len(self.s) > 1 else 0
+        if n < 2 or n >= len(self.center):
+            return 0.0
+        chord_middle = 0.5 * (self.center[n:] + self.center[:-n])
+        path_middle = self.center[n // 2: n // 2 + len(chord_middle)]
+        return float(np.linalg.norm(chord_middle - path_middle, axis=1).max())
 
     @property
     def turns_back(self) -> bool:
@@ -258,10 +270,33 @@ def load_map(path: str | Path) -> LaneletMap:
     lanelets = {ll.lanelet_id: _lanelet(path, ll, signs) for ll in network.lanelets}
     if not lanelets:
         raise MapError(f"{path}: no lanelet elements")
-    m = LaneletMap(path.stem, lanelets)
+    m = LaneletMap(path.stem, _join_gaps(lanelets))
     if not m.entries():
         raise MapError(f"{path}: no drivable lanelet without a predecessor, so no route into the map")
     return m
+
+
+def _join_gaps(lanelets: dict[int, Lanelet]) -> dict[int, Lanelet]:
+    """Join a dead end to the lane that starts a few metres straight ahead of it: the map lost
+    their succession (left alone, the one's traffic would vanish beside the other's lead-in)."""
+    drivable = {i: ll for i, ll in lanelets.items() if ll.drivable}
+    ends = [ll for ll in drivable.values() if not any(s in drivable for s in ll.successors)]
+    starts = [ll for ll in drivable.values() if not any(p in drivable for p in ll.predecessors)]
+    out = dict(lanelets)
+    for a in ends:
+        ta = _unit(a.center[-1] - a.center[-2])
+        for b in starts:
+            gap = b.center[0] - a.center[-1]
+            along, across = float(gap @ ta), abs(float(gap[0] * ta[1] - gap[1] * ta[0]))
+            if (0.0 < along < GAP_JOIN and across < 0.5 * min(a.width, b.width)
+                    and float(ta @ _unit(b.center[1] - b.center[0])) > np.cos(GAP_ANGLE)):
+                out[a.id] = replace(out[a.id], successors=out[a.id].successors + (b.id,))
+                out[b.id] = replace(out[b.id], predecessors=out[b.id].predecessors + (a.id,))
+    return out
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / max(float(np.linalg.norm(v)), 1e-9)
 
 
 def _lanelet(path: Path, ll: CrLanelet, signs: dict[int, set[SignId]]) -> Lanelet:

@@ -41,6 +41,8 @@ TRAILER_GAP = 2.0  # m between a truck's rear and its trailer's front: the coupl
 LANE_MARGIN = 0.2  # m a vehicle keeps from each border of its lane
 MIN_WIDTH = 1.5  # m; the narrowest car
 CAUTIOUS_ROOM = 4.0  # m of lane a cautious driver needs to stop on before a junction
+OFF_TRACKING = 0.5  # m a body's middle may cut inside its path on a bend
+JUNCTION_TIME_GAP = 2.0  # s a driver on a minor link leaves before a vehicle with priority arrives
 PARKED_CLEARANCE = 0.3  # m between a parked car and the lane border it stands beside
 
 
@@ -100,7 +102,7 @@ class Demand:
                 f'<vType id="t{vid}" vClass="{d.vclass}" length="{d.length + d.trailer + (TRAILER_GAP if d.trailer else 0):.2f}" '
                 f'width="{d.width:.2f}" minGap="{d.min_gap:.2f}" accel="{d.accel:.2f}" decel="{d.decel:.2f}" '
                 f'emergencyDecel="{max(d.decel + 2.0, 6.0):.2f}" tau="{d.tau:.2f}" speedFactor="{d.speed_factor:.3f}" '
-                f'speedDev="0" sigma="0" carFollowModel="IDM" maxSpeed="{50 if d.vclass != "bicycle" else 7}"/>\n'
+                f'speedDev="0" sigma="0" jmTimegapMinor="{JUNCTION_TIME_GAP:.1f}" carFollowModel="IDM" maxSpeed="{50 if d.vclass != "bicycle" else 7}"/>\n'
                 f'<vehicle id="{vid}" type="t{vid}" depart="{depart:.2f}" departSpeed="max" departLane="best">'
                 f'<route edges="{" ".join(edges)}"/>{stop_xml}</vehicle>'
             )))
@@ -214,9 +216,14 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, config: SimConfig, dataset: str,
     for entry in entries:
         routes = lmap.routes_from(entry)
         for t0 in _arrivals(rng, config.arrivals_per_minute / 60.0, config.duration, min_gap=2.0):
-            route = routes[rng.integers(len(routes))]
-            edges = net.route(route.lanelets)
             driver = _draw_driver(rng, config, dataset)
+            # SUMO keeps bodies on their lanes' centre lines, but a long one cuts the inside of a
+            # bend: trucks and buses take the routes whose bends they clear.
+            fitting = [r for r in routes if r.off_tracking(max(driver.length, driver.trailer)) <= OFF_TRACKING]
+            if not fitting:
+                driver, fitting = _draw_driver(rng, replace(config, heavy_share=0.0), dataset), routes
+            route = fitting[rng.integers(len(fitting))]
+            edges = net.route(route.lanelets)
             # SUMO keeps vehicles apart along lanes, not across them: a body wider than its lane
             # would brush oncoming traffic, so nobody is wider than the narrowest lane they use.
             fit = 2.0 * float(route.half_width.min()) - 2 * LANE_MARGIN

@@ -30,8 +30,8 @@ ARM_REACH = 14.0  # m; the lanes of one arm are this close where the crossing sp
 FOOTPATH_LENGTH = 8.0  # m; the sidewalk stub at each corner where pedestrians appear and leave
 CROSSING_WIDTH = 3.0  # m
 ROAD_LANE_TYPES = frozenset({LaneletType.BUS_LANE, LaneletType.BICYCLE_LANE})  # a footpath stub keeps off these too
-CROSSWALK_SETBACK = 5.0  # m from a junction to where a zebra crossing spans its arm
-RING_CROSSWALK_SETBACK = 9.0  # m at a roundabout: a car waits between the crossing and the ring
+CROSSWALK_SETBACK = 9.0  # m from a junction to where a zebra crossing spans its arm: room for a car between them
+MIN_CROSSWALK_SETBACK = 5.0  # m; where the arm is shorter than CROSSWALK_SETBACK, at least this
 MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
 CURVE_WINDOW = 5.0  # m over which a bend's heading change is measured
 SMOOTHING = 2.0  # m; the Gaussian that takes the corners off the map's polylines
@@ -345,8 +345,6 @@ class _Crosswalks:
         by side and parallel, whichever junction node each of them meets (a roundabout's entry
         and exit meet the ring at different nodes but are one arm)."""
         at_junction = set(junction_nodes)
-        on_ring = {e.start for i in self.lmap.ring if i in self.parts for e in self.parts[i]}
-        on_ring |= {e.end for i in self.lmap.ring if i in self.parts for e in self.parts[i]}
         sites: list[_Site] = []
         for i, pieces in self.parts.items():
             if i in self.lmap.ring:
@@ -354,8 +352,7 @@ class _Crosswalks:
             for incoming in (True, False):
                 node = pieces[-1].end if incoming else pieces[0].start
                 if node in at_junction:
-                    setback = RING_CROSSWALK_SETBACK if node in on_ring else CROSSWALK_SETBACK
-                    site = self._site(i, incoming, setback)
+                    site = self._site(i, incoming, CROSSWALK_SETBACK)
                     if site and all(site.lanelet != other.lanelet for other in sites):
                         sites.append(site)
         arms: list[list[_Site]] = []
@@ -408,11 +405,10 @@ class _Crosswalks:
         self.plain.connections.append(f'  <crossing node="{xid}" edges="{" ".join(sorted(inner))}" priority="true" width="{CROSSING_WIDTH}"/>')
         return Crossing(xid, tuple(sorted(inner)), (feet[0], feet[1]))
 
-
     def _setback(self, i: int, incoming: bool, setback: float) -> tuple[int, float] | None:
         """The lanelet `setback` metres out from the junction along the arm, walking over
-        lanelet joints where the lane neither forks nor merges, and the arc length there."""
-        g, covered = self.lmap.graph, 0.0
+        lanelet joints where the lane neither forks nor merges nor jumps, and the arc length there."""
+        covered = 0.0
         while True:
             if len(self.parts[i]) > 1:
                 return None  # already split by another crossing
@@ -421,11 +417,22 @@ class _Crosswalks:
                 at = setback - covered
                 at = min(max(at, MIN_PART), length - MIN_PART)
                 return i, (length - at if incoming else at)
-            covered += length
+            g = self.lmap.graph
             nxt = list(g.predecessors(i)) if incoming else list(g.successors(i))
-            if len(nxt) != 1 or nxt[0] not in self.parts or (g.out_degree(nxt[0]) if incoming else g.in_degree(nxt[0])) != 1:
-                return None
+            if not self._continues(i, nxt, incoming):  # as far out as this lane goes, if that is far enough
+                if covered + length < MIN_CROSSWALK_SETBACK + MIN_PART:
+                    return None
+                return i, (MIN_PART if incoming else length - MIN_PART)
+            covered += length
             i = nxt[0]
+
+    def _continues(self, i: int, nxt: list[int], incoming: bool) -> bool:
+        """The arm goes on into the one next lanelet: no fork, merge or gap in the map between them."""
+        g = self.lmap.graph
+        if len(nxt) != 1 or nxt[0] not in self.parts or (g.out_degree(nxt[0]) if incoming else g.in_degree(nxt[0])) != 1:
+            return False
+        here, there = self.parts[i][0].shape, self.parts[nxt[0]][0].shape
+        return float(np.linalg.norm(here[0] - there[-1] if incoming else here[-1] - there[0])) <= MIN_PART
 
 
 def _split(shape: np.ndarray, at: float) -> tuple[np.ndarray, np.ndarray]:
@@ -494,7 +501,7 @@ def _netconvert(name: str, nod: Path, edg: Path, con: Path, out: Path) -> None:
         str(NETCONVERT), "--node-files", str(nod), "--edge-files", str(edg), "--connection-files", str(con),
         "--output-file", str(out), "--offset.disable-normalization", "true", "--no-turnarounds", "true",
         "--roundabouts.guess", "false", "--crossings.guess", "false", "--junctions.corner-detail", "5", "--junctions.internal-link-detail", "20",
-        "--junctions.limit-turn-speed", str(A_LAT_CURVE), "--internal-junctions.vehicle-width", "2.6", "--no-warnings", "true", "--aggregate-warnings", "5",
+        "--junctions.limit-turn-speed", str(A_LAT_CURVE), "--internal-junctions.vehicle-width", "3.6", "--no-warnings", "true", "--aggregate-warnings", "5",
     ]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:

@@ -50,9 +50,11 @@ def test_rrd_files_verify_and_hold_the_expected_entities(project):
     rrds = _files(project, "rrd")
     assert "verified without error" in _rerun("rrd", "verify", *map(str, rrds))
     expected = {
-        "simulate-rounD-00.rrd": ["/world/map", "/world/tracks/car", "/world/tracks/car/now", "/world/tracks/trailer"],
+        "simulate-rounD-00.rrd": ["/world/map", "/world/tracks/car", "/world/tracks/car/now", "/world/tracks/pedestrian",
+                                  "/world/boxes/car", "/world/boxes/pedestrian", "/world/stops",
+                                  "/metrics/standing_vehicles", "/metrics/interaction"],
         "slice-roundabout.rrd": ["/world/map", "/world/slices", "/metrics/hull_states"],
-        "ingest-rounD-00.rrd": ["/world/map", "/world/tracks/car", "/world/tracks/pedestrian", "/world/tracks/trailer"],
+        "ingest-rounD-00.rrd": ["/world/map", "/world/tracks/car", "/world/tracks/pedestrian"],
         "select-roundabout.rrd": ["/world/map", "/world/selected", "/world/regions/start_set"],
         "natset-roundabout.rrd": ["/world/natset/kmeans7/hulls", "/world/natset/hdbscan/noise", "/metrics/kmeans7/area"],
         "closed_loop-roundabout.rrd": ["/world/map", "/world/left/reference", "/world/left/projection",
