@@ -386,9 +386,10 @@ class _Crosswalks:
             return None  # a stub would lead pedestrians over another lane
         xid = f"x{k}"
         self.position[xid] = node
+        across = LineString([node - 30.0 * normal, node + 30.0 * normal])
         inner = []
         for i, incoming, edge, at, _ in splits:
-            head, tail = _split(edge.shape, at)
+            head, tail = _split(edge.shape, _where_crossed(edge.shape, across, at))
             if incoming:
                 self.parts[i] = [_Edge(edge.id, i, edge.start, xid, head), _Edge(f"{edge.id}x", i, xid, edge.end, tail)]
                 inner.append(self.parts[i][1].id)
@@ -433,6 +434,17 @@ class _Crosswalks:
             return False
         here, there = self.parts[i][0].shape, self.parts[nxt[0]][0].shape
         return float(np.linalg.norm(here[0] - there[-1] if incoming else here[-1] - there[0])) <= MIN_PART
+
+
+def _where_crossed(shape: np.ndarray, line: LineString, default: float) -> float:
+    """Arc length at which `line` crosses an edge's shape (away from its ends): an arm's edges are
+    split in one line, so the crossing spans each at its stop line."""
+    path = LineString(shape)
+    hit = path.intersection(line)
+    if hit.is_empty or hit.geom_type != "Point":
+        return default
+    at = path.project(hit)
+    return at if MIN_PART <= at <= path.length - MIN_PART else default
 
 
 def _split(shape: np.ndarray, at: float) -> tuple[np.ndarray, np.ndarray]:
