@@ -16,6 +16,7 @@ stages:
       - natproj_core/interaction.py
       - natproj_core/lanelet.py
       - natproj_core/levelx.py
+      - natproj_core/parking.py
       - natproj_core/runlog.py
       - natproj_core/simulate.py
       - natproj_core/sumo_net.py

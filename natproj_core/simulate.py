@@ -5,7 +5,8 @@ SUMO does the interaction: car following (IDM), right of way at junctions and on
 ring, vehicles giving way to pedestrians on the zebra crossings, queues. On top of SUMO's
 longitudinal motion each driver keeps their own lateral offset and hugs the outside of curves;
 a few drivers are far slower than the rest, a small named share is cautious and stops briefly
-before a junction with nobody there; parked cars stand at the roadside, rounD trucks may pull a
+before a junction with nobody there; parked cars stand on the lane edge and passing drivers slow
+down and swerve round them (natproj_core.parking); rounD trucks may pull a
 trailer. A (map, seed, config) triple gives identical files.
 """
 
@@ -21,14 +22,12 @@ import numpy as np
 import pandas as pd
 import sumo
 from scipy.ndimage import gaussian_filter1d, minimum_filter1d
-from shapely import STRtree, box as shapely_box
-from shapely.affinity import rotate, translate
-from shapely.geometry import Polygon
 
 from natproj_core.errors import InputError
 from natproj_core.interaction import InteractionReport, StopCauses, interaction_report, stop_causes
-from natproj_core.lanelet import Lanelet, LaneletMap, smooth_polyline
+from natproj_core.lanelet import LaneletMap, smooth_polyline
 from natproj_core.levelx import Recording
+from natproj_core.parking import SLOWDOWN, ParkedCar, Waypoint, park, swerve
 from natproj_core.sumo_net import LEAD_IN, SumoNetwork, build_network
 
 DATASETS = ("inD", "rounD")
@@ -43,7 +42,7 @@ MIN_WIDTH = 1.5  # m; the narrowest car
 CAUTIOUS_ROOM = 4.0  # m of lane a cautious driver needs to stop on before a junction
 OFF_TRACKING = 0.5  # m a body's middle may cut inside its path on a bend
 JUNCTION_TIME_GAP = 2.0  # s a driver on a minor link leaves before a vehicle with priority arrives
-PARKED_CLEARANCE = 0.3  # m between a parked car and the lane border it stands beside
+SWERVE_SMOOTHING = 0.4  # s; how gently a driver moves out round a parked car
 
 
 @dataclass(frozen=True)
@@ -81,23 +80,48 @@ class Driver:
 
 @dataclass(frozen=True)
 class Stop:
-    """A planned stop of a cautious driver: where, and for how long."""
+    """A cautious driver's planned stop at the end of a lane: where, and for how long."""
 
     lane: str
     duration: float
+    pos: float = np.inf  # the lane's end
+
+    def xml(self) -> str:
+        return f'<stop lane="{self.lane}" endPos="-1.0" duration="{self.duration:.1f}"/>'
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """One vehicle of the demand: when it enters, who drives it, its route, and its stops
+    (a cautious driver's stop, waypoints beside parked cars)."""
+
+    id: str
+    depart: float
+    driver: Driver
+    edges: list[str]
+    stops: tuple[Stop | Waypoint, ...] = ()
+
+    @property
+    def planned_stop(self) -> Stop | None:
+        return next((x for x in self.stops if isinstance(x, Stop)), None)
+
+    def stops_xml(self) -> str:
+        """SUMO wants the stops in route order: by edge, then by position on it."""
+        order = {e: k for k, e in enumerate(self.edges)}
+        return "".join(x.xml() for x in sorted(self.stops, key=lambda x: (order[x.lane.rsplit("_", 1)[0]], x.pos)))
 
 
 @dataclass
 class Demand:
     """Everyone who enters the map: vehicles with their routes, people with their walks."""
 
-    vehicles: list[tuple[str, float, Driver, list[str], Stop | None]] = field(default_factory=list)
+    vehicles: list[Vehicle] = field(default_factory=list)
     people: list[tuple[str, float, float, str, str]] = field(default_factory=list)  # id, depart, speed, from, to
 
     def routes_xml(self) -> str:
         items: list[tuple[float, str]] = []
-        for vid, depart, d, edges, stop in self.vehicles:
-            stop_xml = (f'<stop lane="{stop.lane}" endPos="-1.0" duration="{stop.duration:.1f}"/>' if stop else "")
+        for v in self.vehicles:
+            vid, depart, d, edges, stop_xml = v.id, v.depart, v.driver, v.edges, v.stops_xml()
             items.append((depart, (
                 f'<vType id="t{vid}" vClass="{d.vclass}" length="{d.length + d.trailer + (TRAILER_GAP if d.trailer else 0):.2f}" '
                 f'width="{d.width:.2f}" minGap="{d.min_gap:.2f}" accel="{d.accel:.2f}" decel="{d.decel:.2f}" '
@@ -122,6 +146,7 @@ class Simulation:
     planned_stops: pd.DataFrame  # trackId, lane: the cautious drivers' stops
     pedestrians_crossed: int  # people who walked over a zebra crossing
     network: SumoNetwork
+    parked: tuple[ParkedCar, ...] = ()
 
     def stops(self) -> StopCauses:
         r = self.recording
@@ -159,10 +184,11 @@ def run_simulation(
     with tempfile.TemporaryDirectory(prefix="natproj-sumo-") as tmp:
         folder = Path(tmp)
         net = build_network(lmap, folder, config.speed_limit)
-        demand = _demand(lmap, net, config, dataset, rng)
+        parked = park(lmap, net, rng, config.parked)
+        demand = _demand(lmap, net, parked, config, dataset, rng)
         (folder / "demand.rou.xml").write_text(demand.routes_xml())
         fcd = _run_sumo(net, folder, config, seed)
-    return _recording(lmap, net, demand, fcd, recording_id, dataset, location_id, config, seed, rng)
+    return _recording(net, demand, parked, fcd, recording_id, dataset, location_id, config, seed)
 
 
 # -- demand ----------------------------------------------------------------------------------
@@ -209,7 +235,8 @@ def _bicycle(rng: np.random.Generator) -> Driver:
                   offset=-0.6, hug=0.0)
 
 
-def _demand(lmap: LaneletMap, net: SumoNetwork, config: SimConfig, dataset: str, rng: np.random.Generator) -> Demand:
+def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config: SimConfig, dataset: str,
+            rng: np.random.Generator) -> Demand:
     demand = Demand()
     entries = [e for e in lmap.entries() if lmap.routes_from(e) and e in net.edges_of]
     junction_approach = _junction_approaches(lmap, net)
@@ -228,21 +255,29 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, config: SimConfig, dataset: str,
             # would brush oncoming traffic, so nobody is wider than the narrowest lane they use.
             fit = 2.0 * float(route.half_width.min()) - 2 * LANE_MARGIN
             driver = replace(driver, width=min(driver.width, max(fit, MIN_WIDTH)))
-            stop = None
+            stops: list[Stop | Waypoint] = []
             if rng.random() < config.cautious_share:
                 approach = [e for e in edges if e in junction_approach]
-                stop = Stop(f"{approach[0]}_0", float(rng.uniform(1.0, 3.0))) if approach else None
-            demand.vehicles.append((f"v{len(demand.vehicles)}", t0, driver, edges, stop))
+                stops += [Stop(f"{approach[0]}_0", float(rng.uniform(1.0, 3.0)))] if approach else []
+            stops += _passing(parked, edges, driver, config)
+            demand.vehicles.append(Vehicle(f"v{len(demand.vehicles)}", t0, driver, edges, tuple(stops)))
     all_routes = [r for e in entries for r in lmap.routes_from(e)]
     for t0 in _arrivals(rng, config.bicycles_per_minute / 60.0, config.duration, min_gap=3.0) if all_routes else []:
-        edges = net.route(all_routes[rng.integers(len(all_routes))].lanelets)
-        demand.vehicles.append((f"v{len(demand.vehicles)}", t0, _bicycle(rng), edges, None))
+        edges, rider = net.route(all_routes[rng.integers(len(all_routes))].lanelets), _bicycle(rng)
+        demand.vehicles.append(Vehicle(f"v{len(demand.vehicles)}", t0, rider, edges, tuple(_passing(parked, edges, rider, config))))
     crossings = net.crossings
     for t0 in _arrivals(rng, config.pedestrians_per_minute / 60.0, config.duration, min_gap=1.0) if crossings else []:
         c = crossings[rng.integers(len(crossings))]
         start, end = c.ends if rng.random() < 0.5 else c.ends[::-1]
         demand.people.append((f"p{len(demand.people)}", t0, float(rng.uniform(1.0, 1.6)), start, end))
     return demand
+
+
+def _passing(parked: list[ParkedCar], edges: list[str], d: Driver, config: SimConfig) -> list[Waypoint]:
+    """Slow stretches beside the parked cars on the route."""
+    on_route = set(edges)
+    speed = SLOWDOWN * d.speed_factor * config.speed_limit
+    return [car.waypoint(speed) for car in parked if car.lane.rsplit("_", 1)[0] in on_route]
 
 
 def _junction_approaches(lmap: LaneletMap, net: SumoNetwork) -> set[str]:
@@ -303,14 +338,14 @@ def read_fcd(path: Path) -> pd.DataFrame:
 # -- from SUMO's output to a recording --------------------------------------------------------
 
 
-def _recording(lmap, net, demand, fcd, recording_id, dataset, location_id, config, seed, rng) -> Simulation:
+def _recording(net, demand, parked, fcd, recording_id, dataset, location_id, config, seed) -> Simulation:
     dt = 1.0 / config.frame_rate
     n_frames = int(round(config.duration * config.frame_rate))
     fcd = fcd.assign(frame=np.rint(fcd["time"] * config.frame_rate).astype(np.int64))
-    drivers = {vid: d for vid, _, d, _, _ in demand.vehicles}
+    drivers = {v.id: v.driver for v in demand.vehicles}
     tracks: list[_Track] = []
     sumo_ids: list[str] = []
-    first_frame: dict[str, int] = {}  # when each vehicle's centre enters the map
+    first_frame: dict[str, int] = {}  # when each vehicle is wholly on the map
     for sid, g in fcd.groupby("id", sort=False):
         g = g.sort_values("frame")
         theta = np.radians(g["angle"].to_numpy())  # SUMO: degrees clockwise from north
@@ -319,15 +354,15 @@ def _recording(lmap, net, demand, fcd, recording_id, dataset, location_id, confi
         if sid in drivers:
             d = drivers[sid]
             centre, heading = _body(front, direction, 0.0, d.length)
-            centre = _with_habits(centre, heading, g, d, net, dt)
-            k = _on_map(g, 0.5 * d.length)
+            centre = _with_habits(centre, heading, g, d, net, parked, dt)
+            k = _on_map(g, d.length)
             if k is None:
                 continue
             frame0 = int(g["frame"].iloc[k])
             first_frame[sid] = frame0
             tracks.append(_Track(centre[k:], frame0, d.length, d.width, d.agent_class, heading[k:]))
             sumo_ids.append(sid)
-            k = _on_map(g, d.length + TRAILER_GAP + 0.5 * d.trailer)
+            k = _on_map(g, d.length + TRAILER_GAP + d.trailer)
             if d.trailer and k is not None:  # a trailer is its own track in rounD: on the truck's path, behind it
                 centre, heading = _body(front, direction, d.length + TRAILER_GAP, d.trailer)
                 tracks.append(_Track(centre[k:], int(g["frame"].iloc[k]), d.trailer, d.width, "trailer", heading[k:]))
@@ -335,7 +370,8 @@ def _recording(lmap, net, demand, fcd, recording_id, dataset, location_id, confi
         else:  # a person: SUMO's position is their centre
             tracks.append(_Track(front, int(g["frame"].iloc[0]), 0.5, 0.5, "pedestrian"))
             sumo_ids.append(sid)
-    tracks += _parked(lmap, rng, config.parked, n_frames, tracks)
+    tracks += [_Track(np.repeat(c.centre[None, :], n_frames, axis=0), 0, c.length, c.width, "car", heading=c.heading)
+               for c in parked]
     track_table, meta, order = _to_tables(recording_id, tracks, n_frames, dt)
     n_vru = int(meta["class"].isin(["pedestrian", "bicycle"]).sum())
     rec_meta = pd.DataFrame([{
@@ -354,12 +390,12 @@ def _recording(lmap, net, demand, fcd, recording_id, dataset, location_id, confi
         "leader_gap": veh["leaderGap"],
     }).dropna(subset=["trackId"]).astype({"trackId": np.int64})
     planned = pd.DataFrame(
-        [(track_of[vid], stop.lane) for vid, _, _, _, stop in demand.vehicles if stop and vid in track_of],
+        [(track_of[v.id], v.planned_stop.lane) for v in demand.vehicles if v.planned_stop and v.id in track_of],
         columns=["trackId", "lane"],
     )
     people = fcd[~fcd["id"].isin(drivers)]
     crossed = people.loc[people["edge"].fillna("").str.contains(r"^:.*_c\d+$", regex=True), "id"].nunique()
-    return Simulation(Recording(recording_id, track_table, meta, rec_meta), sim_fcd, planned, int(crossed), net)
+    return Simulation(Recording(recording_id, track_table, meta, rec_meta), sim_fcd, planned, int(crossed), net, tuple(parked))
 
 
 @dataclass(frozen=True)
@@ -384,7 +420,8 @@ def _behind(front: np.ndarray, direction: np.ndarray, lag: float) -> np.ndarray:
 
 
 def _on_map(g: pd.DataFrame, behind: float) -> int | None:
-    """The first row at which a point `behind` metres behind the front has left the lead-in."""
+    """The first row at which a point `behind` metres behind the front has left the lead-in: a
+    road user shows up once its whole body is on the map."""
     on_lead_in = (g["lane"] == g["lane"].iloc[0]) & (g["pos"] - behind < LEAD_IN)
     on_lead_in &= on_lead_in.cummin()  # the lead-in is only ever the first lane of a route
     k = int(on_lead_in.sum())
@@ -399,8 +436,10 @@ def _body(front: np.ndarray, direction: np.ndarray, lag: float, length: float) -
     return 0.5 * (head + rear), np.arctan2(head[:, 1] - rear[:, 1], head[:, 0] - rear[:, 0])
 
 
-def _with_habits(centre: np.ndarray, heading: np.ndarray, g: pd.DataFrame, d: Driver, net: SumoNetwork, dt: float) -> np.ndarray:
-    """The driver's own line on SUMO's lane: a lateral offset, and hugging the outside of curves."""
+def _with_habits(centre: np.ndarray, heading: np.ndarray, g: pd.DataFrame, d: Driver, net: SumoNetwork,
+                 parked: list[ParkedCar], dt: float) -> np.ndarray:
+    """The driver's own line on SUMO's lane: a lateral offset, hugging the outside of curves,
+    swerving round parked cars."""
     if len(centre) < 3:
         return centre
     step = np.linalg.norm(np.diff(centre, axis=0), axis=1)
@@ -417,48 +456,11 @@ def _with_habits(centre: np.ndarray, heading: np.ndarray, g: pd.DataFrame, d: Dr
     # Outside of a left curve (kappa > 0) is to the right: a negative offset.
     lateral = d.offset - d.hug * np.clip(kappa * 15.0, -1.0, 1.0) * room
     lateral = gaussian_filter1d(np.clip(lateral, -room, room), sigma=HABIT_SMOOTHING / dt, mode="nearest")
+    out = swerve(g["lane"].astype(str).to_numpy(), g["pos"].to_numpy(), d.length, d.width, parked, dt)
+    if np.isfinite(out).any():
+        lateral = gaussian_filter1d(np.maximum(lateral, out), sigma=SWERVE_SMOOTHING / dt, mode="nearest")
     normal = np.column_stack([-np.sin(heading), np.cos(heading)])  # points left
     return centre + lateral[:, None] * normal
-
-
-def _parked(lmap: LaneletMap, rng: np.random.Generator, n: int, n_frames: int, moving: list[_Track]) -> list[_Track]:
-    """Cars standing at the roadside for the whole recording, clear of every lane and road user."""
-    lanes = [ll for i, ll in lmap.drivable.items() if i not in lmap.junction and ll.length > 15.0]
-    road = STRtree([_polygon(ll) for ll in lmap.lanelets.values()])
-    out: list[_Track] = []
-    for _ in range(50 * n if lanes else 0):
-        if len(out) == n:
-            break
-        ll = lanes[rng.integers(len(lanes))]
-        k = int(rng.integers(1, len(ll.center)))
-        a, b = ll.center[k - 1], ll.center[k]
-        t = (b - a) / max(np.linalg.norm(b - a), 1e-9)
-        length, width = rng.uniform(4.0, 4.8), 1.8
-        half_lane = 0.5 * float(np.linalg.norm(ll.left[k] - ll.right[k]))
-        p = a + rng.random() * (b - a) - (half_lane + 0.5 * width + PARKED_CLEARANCE) * np.array([-t[1], t[0]])
-        heading = float(np.arctan2(t[1], t[0]))
-        footprint = _box(p, heading, length + 1.0, width + 0.4)
-        if len(road.query(footprint, predicate="intersects")) or _touches_tracks(footprint, moving + out):
-            continue
-        out.append(_Track(np.repeat(p[None, :], n_frames, axis=0), 0, length, width, "car", heading=heading))
-    return out
-
-
-def _polygon(ll: Lanelet) -> Polygon:
-    return Polygon(np.vstack([ll.left, ll.right[::-1]])).buffer(0)
-
-
-def _box(p: np.ndarray, heading: float, length: float, width: float):
-    b = shapely_box(-0.5 * length, -0.5 * width, 0.5 * length, 0.5 * width)
-    return translate(rotate(b, heading, use_radians=True, origin=(0, 0)), float(p[0]), float(p[1]))
-
-
-def _touches_tracks(footprint, tracks: list[_Track]) -> bool:
-    for tr in tracks:
-        d = np.linalg.norm(tr.xy[::5] - np.asarray(footprint.centroid.coords[0]), axis=1)
-        if (d < 0.5 * tr.length + 4.0).any():
-            return True
-    return False
 
 
 def _to_tables(recording_id: int, tracks: list[_Track], n_frames: int, dt: float) -> tuple[pd.DataFrame, pd.DataFrame, list[int]]:

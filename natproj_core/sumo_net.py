@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import subprocess
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import sumo
 from commonroad.scenario.lanelet import LaneletType
 from shapely import STRtree
-from shapely.geometry import LineString, Polygon
+from shapely.geometry import LineString, Point, Polygon
 
 from natproj_core.errors import InputError
 from natproj_core.lanelet import LaneletMap, resample, smooth_polyline
@@ -31,7 +31,6 @@ FOOTPATH_LENGTH = 8.0  # m; the sidewalk stub at each corner where pedestrians a
 CROSSING_WIDTH = 3.0  # m
 ROAD_LANE_TYPES = frozenset({LaneletType.BUS_LANE, LaneletType.BICYCLE_LANE})  # a footpath stub keeps off these too
 CROSSWALK_SETBACK = 9.0  # m from a junction to where a zebra crossing spans its arm: room for a car between them
-MIN_CROSSWALK_SETBACK = 5.0  # m; where the arm is shorter than CROSSWALK_SETBACK, at least this
 MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
 CURVE_WINDOW = 5.0  # m over which a bend's heading change is measured
 SMOOTHING = 2.0  # m; the Gaussian that takes the corners off the map's polylines
@@ -69,6 +68,7 @@ class SumoNetwork:
     stop_sign_lanes: frozenset[str]  # lanes that end at a stop sign
     junctions: frozenset[str]  # the nodes that are junctions of the map (not joints of two lanelets)
     edge_ends: dict[str, tuple[str, str]]  # edge id -> (from node, to node)
+    lane_shape: dict[str, np.ndarray] = field(default_factory=dict)  # SUMO lane id -> (n, 2) centre line, for those edges' lanes
 
     def ends_at_junction(self, edge: str) -> bool:
         return self.edge_ends.get(edge, ("", ""))[1] in self.junctions
@@ -170,6 +170,44 @@ def _link_speeds(net: ET.Element, limit: float) -> dict[tuple[str, str], float]:
     return out
 
 
+def _wait_positions(net: ET.Element, junctions: set[str]) -> dict[tuple[str, str], float]:
+    """Where a link's vehicles wait inside a junction (netconvert's internal junction), moved
+    back where netconvert put it on or beside the path of a link that yields to it: a car
+    waiting there would stand in the way of traffic that does not wait for it."""
+    shapes = {lane.get("id"): LineString([tuple(map(float, p.split(","))) for p in lane.get("shape").split()])
+              for lane in net.iter("lane") if lane.get("id", "").startswith(":")}
+    after = {c.get("from"): c.get("via") for c in net.iter("connection") if c.get("from", "").startswith(":") and c.get("via")}
+    links: dict[str, dict[int, tuple[str, str, str]]] = {}
+    for c in net.iter("connection"):
+        via, frm = c.get("via"), c.get("from", "")
+        if via and not frm.startswith(":") and via in shapes:
+            node, index, _ = via[1:].rsplit("_", 2)
+            if node in junctions:
+                links.setdefault(node, {})[int(index)] = (frm, c.get("to"), via)
+    out = {}
+    for j in net.iter("junction"):
+        node = j.get("id")
+        if node not in links:
+            continue
+        requests = {int(r.get("index")): r for r in j.iter("request")}
+        for i, (frm, to, via) in links[node].items():
+            if requests[i].get("cont") != "1" or via[:via.rindex("_")] not in after:
+                continue
+            wait = shapes[via]
+            path = LineString(list(wait.coords) + list(shapes[after[via[:via.rindex("_")]]].coords)[1:])
+            giving_way = [shapes[v] for k, (f, _, v) in links[node].items()
+                          if f != frm and requests[k].get("response")[::-1][i] == "1"]
+            close = [foe for foe in giving_way if foe.distance(Point(wait.coords[-1])) < SWEPT_CLEARANCE]
+            if not close:
+                continue
+            reach = 0.0  # how far in the link's path stays clear of all of them
+            while reach + 0.25 < wait.length and all(foe.distance(path.interpolate(reach + 0.25)) >= SWEPT_CLEARANCE for foe in close):
+                reach += 0.25
+            if reach >= MIN_PART:
+                out[(frm, to)] = reach
+    return out
+
+
 @dataclass
 class _Plain:
     """The plain-XML network being written: nodes, edges, connections, crossings."""
@@ -259,6 +297,10 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int]) 
 
     parts = {i: [_Edge(f"L{i}", i, node_id[nodes.find(("s", i))], node_id[nodes.find(("e", i))],
                        _smooth_edge(lmap, i, junction))] for i in drv if i not in junction}
+    for i, pieces in parts.items():  # a gap in the map between a lane and the next: the next bridges it
+        before = [p for p in lmap.graph.predecessors(i) if p in parts]
+        if len(before) == 1 and np.linalg.norm(parts[before[0]][-1].shape[-1] - pieces[0].shape[0]) > MIN_PART:
+            pieces[0].shape = np.vstack([parts[before[0]][-1].shape[-1:], pieces[0].shape])
     for i in lmap.entries():  # vehicles enter the map at speed, spaced by SUMO's car following
         if i in parts:
             e = parts[i][0]
@@ -300,19 +342,24 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int]) 
     # Built again with what the first build shows: the conflicts its centre lines missed and
     # the speeds its bends allow.
     first = ET.parse(net_file).getroot()
-    speeds = _link_speeds(first, speed_limit)
+    speeds, waits = _link_speeds(first, speed_limit), _wait_positions(first, set(junction_nodes))
     plain.connections = crossing_lines + [
-        f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"' + (f' speed="{speeds[(a, b)]:.2f}"/>' if (a, b) in speeds else "/>")
+        f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"' + (f' speed="{speeds[(a, b)]:.2f}"' if (a, b) in speeds else "")
+        + (f' contPos="{waits[(a, b)]:.2f}"' if (a, b) in waits else "") + "/>"
         for a, b in links
     ] + _swept_conflicts(first, {e.id: priority[i] for i, pieces in parts.items() for e in pieces}, set(junction_nodes))
     nod, edg, con = plain.write(folder)
     _netconvert(lmap.name, nod, edg, con, net_file)
-    lane_length = {lane.get("id"): float(lane.get("length")) for lane in ET.parse(net_file).getroot().iter("lane")}
+    lanes = list(ET.parse(net_file).getroot().iter("lane"))
+    lane_length = {lane.get("id"): float(lane.get("length")) for lane in lanes}
+    ours = {f"{e.id}_0" for pieces in parts.values() for e in pieces}
+    lane_shape = {lane.get("id"): np.array([p.split(",") for p in lane.get("shape").split()], float)
+                  for lane in lanes if lane.get("id") in ours}
     return SumoNetwork(
         net_file, {i: tuple(e.id for e in pieces) for i, pieces in parts.items()}, crossings,
         {f"{e.id}_0": drv[i].width for i, pieces in parts.items() for e in pieces}, lane_length,
         frozenset(f"{parts[a][-1].id}_0" for (a, _) in paths if parts[a][-1].end in stop_nodes),
-        frozenset(junction_nodes), {e.id: (e.start, e.end) for pieces in parts.values() for e in pieces},
+        frozenset(junction_nodes), {e.id: (e.start, e.end) for pieces in parts.values() for e in pieces}, lane_shape,
     )
 
 
@@ -420,10 +467,8 @@ class _Crosswalks:
                 return i, (length - at if incoming else at)
             g = self.lmap.graph
             nxt = list(g.predecessors(i)) if incoming else list(g.successors(i))
-            if not self._continues(i, nxt, incoming):  # as far out as this lane goes, if that is far enough
-                if covered + length < MIN_CROSSWALK_SETBACK + MIN_PART:
-                    return None
-                return i, (MIN_PART if incoming else length - MIN_PART)
+            if not self._continues(i, nxt, incoming):
+                return None
             covered += length
             i = nxt[0]
 

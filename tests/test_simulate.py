@@ -10,7 +10,8 @@ import pytest
 
 from natproj_core.interaction import StopCause, box_corners, boxes_overlap, overlap_frames
 from natproj_core.lanelet import MapError, load_map
-from natproj_core.levelx import VEHICLE_CLASSES, read_recording, write_recording
+from natproj_core.levelx import read_recording, write_recording
+from natproj_core.parking import LANE_MARGIN, PASSING_GAP
 from natproj_core.simulate import SimConfig, run_simulation, simulate
 from natproj_core.sumo_net import build_network
 from tests.conftest import MAP_FILES, MAPS
@@ -91,11 +92,28 @@ def test_seeded_and_deterministic(frankenburg):
     assert not a.tracks.shape == c.tracks.shape or not np.allclose(a.tracks["xCenter"], c.tracks["xCenter"])
 
 
-def test_parked_cars_stand_off_the_lanes(frankenburg):
-    rec = simulate(frankenburg, 1, "inD", 2, SimConfig(duration=30.0, parked=3), seed=2)
-    meta = rec.tracks_meta[rec.tracks_meta["numFrames"] == 30 * 25]
-    parked = rec.tracks[rec.tracks["trackId"].isin(meta["trackId"])].groupby("trackId")
-    assert (parked["xCenter"].agg(np.ptp) == 0).sum() == 3
+def test_parked_cars_stand_on_the_lane_edge_and_passers_slow_and_swerve(frankenburg):
+    sim = run_simulation(frankenburg, 1, "inD", 2, SimConfig(duration=180.0, parked=3, pedestrians_per_minute=0.0), seed=2)
+    rec, limit = sim.recording, sim.recording.recording_meta["speedLimit"].iloc[0]
+    assert len(sim.parked) == 3
+    standing = rec.tracks.groupby("trackId").filter(lambda g: len(g) == 180 * 25 and np.ptp(g["xCenter"]) == 0)
+    assert standing["trackId"].nunique() == 3
+    t = sim.fcd.merge(rec.tracks[["trackId", "frame", "xCenter", "yCenter", "width", "length"]], on=["trackId", "frame"])
+    passers = 0
+    for car in sim.parked:
+        assert 0.0 < car.intrusion < car.width, "it stands partly in the lane"
+        centre_pos = t["pos"] - 0.5 * t["length"]
+        beside = t[(t["lane"] == car.lane) & centre_pos.between(car.rear, car.front)]
+        if beside.empty:
+            continue
+        normal = np.array([-np.sin(car.heading), np.cos(car.heading)])
+        gap = np.abs((beside[["xCenter", "yCenter"]].to_numpy() - car.centre) @ normal) - 0.5 * (beside["width"] + car.width)
+        # On the lane centre a car would pass at 0.5 lane width - intrusion - half its width: less.
+        room = car.lane_width - car.intrusion - beside["width"] - LANE_MARGIN
+        assert (gap >= np.minimum(PASSING_GAP, room) - 0.05).all(), "passers swerve out to keep their distance"
+        assert (beside["speed"] <= 0.8 * limit).all(), "and slow down"
+        passers += beside["trackId"].nunique()
+    assert passers >= 5
     assert overlap_frames(rec.tracks, rec.tracks_meta) == (0, 0)
 
 
