@@ -24,6 +24,7 @@ from commonroad.common.reader.file_reader_xml import XMLFileReader
 from commonroad.scenario.lanelet import Lanelet as CrLanelet
 from commonroad.scenario.lanelet import LaneletType, RoadUser
 from commonroad.scenario.traffic_sign import TrafficSignIDGermany as SignId
+import shapely
 from shapely.geometry import LineString, Polygon
 
 from natproj_core.errors import InputError
@@ -96,16 +97,6 @@ class Route:
     def length(self) -> float:
         return float(self.s[-1])
 
-    def off_tracking(self, length: float) -> float:
-        """How far the middle of a rigid body `length` metres long, front and rear on the line,
-        sits inside the line at its tightest bend (the chord's sagitta)."""
-        n = int(round(length / max(float(self.s[1] - self.s[0]), 1e-6))) if len(self.s) > 1 else 0
-        if n < 2 or n >= len(self.center):
-            return 0.0
-        chord_middle = 0.5 * (self.center[n:] + self.center[:-n])
-        path_middle = self.center[n // 2: n // 2 + len(chord_middle)]
-        return float(np.linalg.norm(chord_middle - path_middle, axis=1).max())
-
     @property
     def turns_back(self) -> bool:
         """A U-turn on the spot: the heading reverses within U_TURN_REACH metres of arc while the
@@ -126,6 +117,7 @@ class LaneletMap:
     name: str
     lanelets: dict[int, Lanelet]
     _routes: dict[int, list[Route]] = field(default_factory=dict, repr=False)
+    _off_tracking: dict[tuple, float] = field(default_factory=dict, repr=False)
 
     @cached_property
     def drivable(self) -> dict[int, Lanelet]:
@@ -152,7 +144,7 @@ class LaneletMap:
         drv = self.drivable
         typed = {i for i, ll in drv.items() if LaneletType.INTERSECTION in ll.types}
         lines = {i: LineString(ll.center) for i, ll in drv.items()}
-        areas = {i: Polygon(np.vstack([ll.left, ll.right[::-1]])).buffer(0) for i, ll in drv.items()}
+        areas = self._areas
         ids = sorted(drv)
         crossing: set[int] = set()
         overlapping: list[tuple[int, int]] = []
@@ -181,6 +173,41 @@ class LaneletMap:
         """Lanelets on a cycle of the lane graph: a roundabout's circulating lanes."""
         cycles = [c for c in nx.strongly_connected_components(self.graph) if len(c) > 1]
         return frozenset().union(*cycles) if cycles else frozenset()
+
+    @cached_property
+    def _areas(self) -> dict[int, Polygon]:
+        return {i: Polygon(np.vstack([ll.left, ll.right[::-1]])).buffer(0) for i, ll in self.drivable.items()}
+
+    def off_tracking(self, route: Route, length: float, width: float) -> float:
+        """How much further a rigid body `length` by `width`, its front and rear on the route's
+        centre line, reaches out of the route's own lanelets than a short one of its width, at
+        worst: a long body cuts the inside of bends. Sizes are rounded up (to 0.5 m and 0.1 m) and
+        the answers kept: every driver asks for every route."""
+        length, width = np.ceil(2.0 * length) / 2.0, np.ceil(10.0 * width - 1e-9) / 10.0
+        key = (route.lanelets, float(length), float(width))
+        if key not in self._off_tracking:
+            self._off_tracking[key] = self._measure_off_tracking(route, length, width)
+        return self._off_tracking[key]
+
+    def _measure_off_tracking(self, route: Route, length: float, width: float) -> float:
+        n = int(round(length / max(float(route.s[1] - route.s[0]), 1e-6))) if len(route.s) > 1 else 0
+        if n < 1 or n >= len(route.center):
+            return 0.0
+        # The centre line's own narrowest corridor bridges any gap between lanelets of the route.
+        corridor = LineString(route.center).buffer(float(route.half_width.min()))
+        area = shapely.union_all([self._areas[i] for i in route.lanelets] + [corridor])
+        front, rear = route.center[n:], route.center[:-n]
+        middle = route.center[n // 2: n // 2 + len(front)]
+
+        def reach(ahead: np.ndarray, behind: np.ndarray) -> np.ndarray:
+            along = (ahead - behind) / np.maximum(np.linalg.norm(ahead - behind, axis=1, keepdims=True), 1e-9)
+            across = 0.5 * width * np.column_stack([-along[:, 1], along[:, 0]])
+            corners = np.stack([ahead + across, ahead - across, behind + across, behind - across,
+                                0.5 * (ahead + behind) + across, 0.5 * (ahead + behind) - across])
+            return shapely.distance(area, shapely.points(corners)).max(axis=0)
+
+        step = np.roll(route.center, -1, axis=0)[n // 2: n // 2 + len(front)] - middle  # a short body on the line
+        return float(np.max(reach(front, rear) - reach(middle + 0.5 * step, middle - 0.5 * step)))
 
     def entries(self) -> list[int]:
         """Drivable lanelets with no drivable predecessor: where traffic comes into the map."""

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import maximum_filter1d
 from shapely import STRtree
-from shapely.geometry import Polygon
+from shapely.geometry import LineString, Polygon
 
 from natproj_core.interaction import box_corners
 from natproj_core.lanelet import Lanelet, LaneletMap
@@ -29,6 +29,8 @@ SLOWDOWN = 0.7  # share of their speed drivers keep while passing a parked car
 SLOW_BEFORE = 6.0  # m before a parked car's rear where drivers have slowed down
 SWERVE_TIME = 1.0  # s over which a driver moves out before passing and back in after
 LANE_MARGIN = 0.25  # m a body keeps from its lane's left border while swerving
+STRAIGHT_REACH = 6.0  # m before and after a parked car over which its lane is straight
+STRAIGHT_BEND = 0.15  # m; how far that stretch of lane may bow from its chord
 
 
 @dataclass(frozen=True)
@@ -89,6 +91,8 @@ def park(lmap: LaneletMap, net: SumoNetwork, rng: np.random.Generator, n: int) -
             break
         lane = lanes[rng.integers(len(lanes))]
         car = _place(net, lane, rng, LEAD_IN if lane in entries else 0.0)
+        if _bend(net.lane_shape[lane], car.rear - STRAIGHT_REACH, car.front + STRAIGHT_REACH) > STRAIGHT_BEND:
+            continue  # a long vehicle cuts the inside of a bend: cars park on straight stretches
         own = lmap.lanelets[lanelet_of[lane]]
         allowed = {own.id, *own.successors, *own.predecessors}
         foot = Polygon(box_corners(*car.centre[:, None], np.array([car.heading]), np.array([car.length + 1.0]),
@@ -101,14 +105,19 @@ def park(lmap: LaneletMap, net: SumoNetwork, rng: np.random.Generator, n: int) -
     return out
 
 
-def swerve(lane: np.ndarray, pos: np.ndarray, length: float, width: float, cars: list[ParkedCar],
-           dt: float) -> np.ndarray:
+def swerve(lane: np.ndarray, pos: np.ndarray, travelled: np.ndarray, length: float, width: float,
+           cars: list[ParkedCar], dt: float) -> np.ndarray:
     """Per frame, the smallest lateral offset (+ left) the driver takes to pass the parked cars,
-    -inf where none is near; `lane` and `pos` are SUMO's for the driver's front bumper."""
+    -inf where none is near; `lane` and `pos` are SUMO's for the driver's front bumper and
+    `travelled` the distance it has driven. A long body is still beside a car when its front
+    has left the car's lane."""
     need = np.full(len(pos), -np.inf)
-    centre = pos - 0.5 * length
     for car in cars:
-        beside = (lane == car.lane) & (pos > car.rear - 2.0) & (centre < car.front + 2.0)
+        on = np.flatnonzero(lane == car.lane)
+        if not len(on):
+            continue
+        along = travelled - (travelled[on[0]] - pos[on[0]])  # the front's arc length on the car's lane
+        beside = (along > car.rear - 2.0) & (along - length < car.front + 2.0)
         need[beside] = np.maximum(need[beside], car.offset_to_pass(width))
     if not np.isfinite(need).any():
         return need
@@ -131,6 +140,16 @@ def _place(net: SumoNetwork, lane: str, rng: np.random.Generator, lead_in: float
     centre = at.mean(axis=0) + (0.5 * width - intrusion + 0.5 * car_width) * right
     return ParkedCar(lane, rear, rear + length, centre, float(np.arctan2(t[1], t[0])), length, car_width,
                      intrusion, width)
+
+
+def _bend(shape: np.ndarray, start: float, end: float) -> float:
+    """How far the lane's centre line between arc lengths `start` and `end` bows from its chord."""
+    line = LineString(shape)
+    chord = [np.asarray(line.interpolate(x).coords[0]) for x in (max(start, 0.0), min(end, line.length))]
+    a, b = chord
+    t = (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
+    inner = [np.asarray(line.interpolate(x).coords[0]) - a for x in np.linspace(max(start, 0.0), min(end, line.length), 9)]
+    return float(max(abs(p[0] * t[1] - p[1] * t[0]) for p in inner))
 
 
 def _polygon(ll: Lanelet) -> Polygon:

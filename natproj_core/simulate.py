@@ -40,7 +40,8 @@ TRAILER_GAP = 2.0  # m between a truck's rear and its trailer's front: the coupl
 LANE_MARGIN = 0.2  # m a vehicle keeps from each border of its lane
 MIN_WIDTH = 1.5  # m; the narrowest car
 CAUTIOUS_ROOM = 4.0  # m of lane a cautious driver needs to stop on before a junction
-OFF_TRACKING = 0.5  # m a body's middle may cut inside its path on a bend
+OFF_TRACKING = 0.2  # m a long body may reach further out of its lanes on a bend than a car does
+LONG_BODY = 6.0  # m; a body this long or shorter cuts no bend noticeably
 JUNCTION_TIME_GAP = 2.0  # s a driver on a minor link leaves before a vehicle with priority arrives
 SWERVE_SMOOTHING = 0.4  # s; how gently a driver moves out round a parked car
 
@@ -49,6 +50,7 @@ SWERVE_SMOOTHING = 0.4  # s; how gently a driver moves out round a parked car
 class SimConfig:
     duration: float = 600.0  # s of recording
     frame_rate: float = 25.0  # Hz, as in inD/rounD
+    steps_per_sumo_step: int = 2  # frames per SUMO step: SUMO runs at 12.5 Hz, the frames between are interpolated
     arrivals_per_minute: float = 6.0  # vehicles per entry lanelet
     speed_limit: float = 50 / 3.6  # m/s
     outlier_share: float = 0.06  # drivers far slower than the rest
@@ -246,7 +248,8 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
             driver = _draw_driver(rng, config, dataset)
             # SUMO keeps bodies on their lanes' centre lines, but a long one cuts the inside of a
             # bend: trucks and buses take the routes whose bends they clear.
-            fitting = [r for r in routes if r.off_tracking(max(driver.length, driver.trailer)) <= OFF_TRACKING]
+            body = max(driver.length, driver.trailer)
+            fitting = [r for r in routes if body <= LONG_BODY or lmap.off_tracking(r, body, driver.width) <= OFF_TRACKING]
             if not fitting:
                 driver, fitting = _draw_driver(rng, replace(config, heavy_share=0.0), dataset), routes
             route = fitting[rng.integers(len(fitting))]
@@ -290,7 +293,7 @@ def _run_sumo(net: SumoNetwork, folder: Path, config: SimConfig, seed: int) -> p
     out = folder / "fcd.xml"
     cmd = [
         str(SUMO), "--net-file", str(net.net_file), "--route-files", str(folder / "demand.rou.xml"),
-        "--step-length", f"{1.0 / config.frame_rate}", "--begin", "0", "--end", f"{config.duration}",
+        "--step-length", f"{config.steps_per_sumo_step / config.frame_rate}", "--begin", "0", "--end", f"{config.duration}",
         "--fcd-output", str(out), "--fcd-output.attributes", FCD_ATTRIBUTES,
         "--fcd-output.max-leader-distance", "50", "--precision", "3", "--seed", str(seed),
         "--time-to-teleport", "-1", "--collision.check-junctions", "true", "--collision.action", "warn",
@@ -299,7 +302,7 @@ def _run_sumo(net: SumoNetwork, folder: Path, config: SimConfig, seed: int) -> p
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         raise RuntimeError(f"sumo failed: {done.stderr.strip()[-2000:]}")
-    return read_fcd(out)
+    return upsample(read_fcd(out), config.steps_per_sumo_step)
 
 
 _VEHICLE = re.compile(r'<vehicle id="([^"]*)" x="([^"]*)" y="([^"]*)" angle="([^"]*)" speed="([^"]*)" pos="([^"]*)" '
@@ -333,6 +336,36 @@ def read_fcd(path: Path) -> pd.DataFrame:
     for col in ("id", "lane", "edge", "leaderID"):  # few distinct values, grouped and mapped often
         fcd[col] = fcd[col].astype("category")
     return fcd[["time", "id", "x", "y", "angle", "speed", "pos", "lane", "edge", "leaderID", "leaderGap"]]
+
+
+def upsample(fcd: pd.DataFrame, k: int) -> pd.DataFrame:
+    """FCD with k - 1 rows interpolated between each road user's consecutive rows: position,
+    heading, speed and the gap to the same leader linearly; lane, edge and leader held (pos runs
+    on at the speed where the next row is on another lane)."""
+    if k == 1:
+        return fcd
+    fcd = fcd.sort_values(["id", "time"], kind="stable", ignore_index=True)
+    nxt = fcd.groupby("id", observed=True, sort=False).shift(-1)
+    has_next = nxt["time"].notna().to_numpy()
+    base, ahead = fcd[has_next], nxt[has_next]
+    step = (ahead["time"] - base["time"]).to_numpy()
+    same_lane = (ahead["lane"].astype(str) == base["lane"].astype(str)).to_numpy()
+    same_leader = (ahead["leaderID"].astype(str) == base["leaderID"].astype(str)).to_numpy()
+    turn = (ahead["angle"].to_numpy() - base["angle"].to_numpy() + 180.0) % 360.0 - 180.0
+    parts = [fcd]
+    for j in range(1, k):
+        f = j / k
+        mid = base.copy()
+        mid["time"] = base["time"].to_numpy() + f * step
+        for col in ("x", "y", "speed", "leaderGap"):
+            mid[col] = base[col].to_numpy() + f * (ahead[col].to_numpy() - base[col].to_numpy())
+        mid["leaderGap"] = np.where(same_leader, mid["leaderGap"], base["leaderGap"])
+        mid["angle"] = (base["angle"].to_numpy() + f * turn) % 360.0
+        run_on = base["pos"].to_numpy() + f * step * base["speed"].to_numpy()
+        mid["pos"] = np.where(same_lane, base["pos"].to_numpy() + f * (ahead["pos"].to_numpy() - base["pos"].to_numpy()), run_on)
+        parts.append(mid)
+    out = pd.concat(parts, ignore_index=True)
+    return out.sort_values(["time", "id"], kind="stable", ignore_index=True)
 
 
 # -- from SUMO's output to a recording --------------------------------------------------------
@@ -456,9 +489,13 @@ def _with_habits(centre: np.ndarray, heading: np.ndarray, g: pd.DataFrame, d: Dr
     # Outside of a left curve (kappa > 0) is to the right: a negative offset.
     lateral = d.offset - d.hug * np.clip(kappa * 15.0, -1.0, 1.0) * room
     lateral = gaussian_filter1d(np.clip(lateral, -room, room), sigma=HABIT_SMOOTHING / dt, mode="nearest")
-    out = swerve(g["lane"].astype(str).to_numpy(), g["pos"].to_numpy(), d.length, d.width, parked, dt)
-    if np.isfinite(out).any():
-        lateral = gaussian_filter1d(np.maximum(lateral, out), sigma=SWERVE_SMOOTHING / dt, mode="nearest")
+    passing = [c for c in parked if (g["lane"] == c.lane).any()]
+    if passing:
+        xy = g[["x", "y"]].to_numpy()
+        travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+        out = swerve(g["lane"].astype(str).to_numpy(), g["pos"].to_numpy(), travelled, d.length, d.width, passing, dt)
+        if np.isfinite(out).any():
+            lateral = gaussian_filter1d(np.maximum(lateral, out), sigma=SWERVE_SMOOTHING / dt, mode="nearest")
     normal = np.column_stack([-np.sin(heading), np.cos(heading)])  # points left
     return centre + lateral[:, None] * normal
 

@@ -32,6 +32,7 @@ CROSSING_WIDTH = 3.0  # m
 ROAD_LANE_TYPES = frozenset({LaneletType.BUS_LANE, LaneletType.BICYCLE_LANE})  # a footpath stub keeps off these too
 CROSSWALK_SETBACK = 9.0  # m from a junction to where a zebra crossing spans its arm: room for a car between them
 MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
+CAR_ROOM = 6.0  # m of lane at the least between a crossing and its junction's shape
 CURVE_WINDOW = 5.0  # m over which a bend's heading change is measured
 SMOOTHING = 2.0  # m; the Gaussian that takes the corners off the map's polylines
 SWEPT_CLEARANCE = 2.8  # m between two links' centre lines below which two vehicles on them may touch (bodies cut inside curves)
@@ -56,6 +57,7 @@ class Crossing:
     node: str
     edges: tuple[str, ...]
     ends: tuple[str, str]
+    origins: tuple[tuple[str, int], ...] = ()  # each junction-side edge and the lanelet at the junction its setback starts from
 
 
 @dataclass(frozen=True)
@@ -237,13 +239,29 @@ def build_network(lmap: LaneletMap, folder: Path, speed_limit: float) -> SumoNet
     enter or leave that junction, the lane joins the junction and the network is built again."""
     folder.mkdir(parents=True, exist_ok=True)
     extra: set[int] = set()
+    setbacks: dict[int, float] = {}
     for _ in range(MAX_REBUILDS):
-        net = _build(lmap, folder, speed_limit, extra)
+        net = _build(lmap, folder, speed_limit, extra, setbacks)
         strays = _stray_lanelets(ET.parse(net.net_file).getroot(), net, lmap)
-        if not strays:
+        further = _short_of_junction(net, setbacks)
+        if not strays and not further:
             break
         extra |= strays
+        setbacks.update(further)
     return net
+
+
+def _short_of_junction(net: SumoNetwork, setbacks: dict[int, float]) -> dict[int, float]:
+    """Setbacks that must grow: netconvert cuts a lane where its junction's shape begins, so the
+    lane between a crossing and the junction can be far shorter than CROSSWALK_SETBACK; a car
+    stopping there would stand on the crossing. Each such arm moves out by what is missing."""
+    out: dict[int, float] = {}
+    for crossing in net.crossings:
+        for edge, origin in crossing.origins:
+            missing = CAR_ROOM - net.lane_length[f"{edge}_0"]
+            if missing > 0:
+                out[origin] = max(out.get(origin, 0.0), setbacks.get(origin, CROSSWALK_SETBACK) + missing + MIN_PART)
+    return out
 
 
 def _stray_lanelets(root: ET.Element, net: SumoNetwork, lmap: LaneletMap) -> set[int]:
@@ -283,7 +301,7 @@ def _stray_lanelets(root: ET.Element, net: SumoNetwork, lmap: LaneletMap) -> set
     return strays
 
 
-def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int]) -> SumoNetwork:
+def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], setbacks: dict[int, float]) -> SumoNetwork:
     junction, nodes = _junction_lanelets(lmap, extra)
     drv = lmap.drivable
     node_id: dict[tuple[str, int], str] = {}
@@ -315,7 +333,7 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int]) 
 
     plain = _Plain([], [], [])
     links: list[tuple[str, str]] = []
-    crossings = _Crosswalks(lmap, parts, position, plain).place(junction_nodes)
+    crossings = _Crosswalks(lmap, parts, position, plain, setbacks).place(junction_nodes)
     for nid, pos in position.items():
         kind = "priority_stop" if nid in stop_nodes else "priority"
         plain.nodes.append(f'  <node id="{nid}" x="{pos[0]:.3f}" y="{pos[1]:.3f}" type="{kind}"/>')
@@ -373,6 +391,7 @@ class _Site:
     at: float
     point: np.ndarray
     away: np.ndarray
+    origin: int  # the lanelet at the junction the setback was walked from
 
     def beside(self, other: _Site) -> bool:
         return float(np.linalg.norm(self.point - other.point)) < ARM_REACH and float(self.away @ other.away) > np.cos(ARM_GAP)
@@ -382,8 +401,9 @@ class _Crosswalks:
     """Zebra crossings on the arms of junctions, a few metres out: each edge of the arm is split
     there at one shared node, with a footpath stub on either side of the road."""
 
-    def __init__(self, lmap: LaneletMap, parts: dict[int, list[_Edge]], position: dict[str, np.ndarray], plain: _Plain):
-        self.lmap, self.parts, self.position, self.plain = lmap, parts, position, plain
+    def __init__(self, lmap: LaneletMap, parts: dict[int, list[_Edge]], position: dict[str, np.ndarray], plain: _Plain,
+                 setbacks: dict[int, float]):
+        self.lmap, self.parts, self.position, self.plain, self.setbacks = lmap, parts, position, plain, setbacks
         lanes = [ll for ll in lmap.lanelets.values() if ll.drivable or ll.types & ROAD_LANE_TYPES]
         self.road = STRtree([Polygon(np.vstack([ll.left, ll.right[::-1]])).buffer(0) for ll in lanes])
 
@@ -399,7 +419,7 @@ class _Crosswalks:
             for incoming in (True, False):
                 node = pieces[-1].end if incoming else pieces[0].start
                 if node in at_junction:
-                    site = self._site(i, incoming, CROSSWALK_SETBACK)
+                    site = self._site(i, incoming, self.setbacks.get(i, CROSSWALK_SETBACK))
                     if site and all(site.lanelet != other.lanelet for other in sites):
                         sites.append(site)
         arms: list[list[_Site]] = []
@@ -418,7 +438,7 @@ class _Crosswalks:
         j, at = found
         line = LineString(self.parts[j][0].shape)
         ahead = np.asarray(line.interpolate(min(at + 0.5, line.length)).coords[0]) - np.asarray(line.interpolate(max(at - 0.5, 0.0)).coords[0])
-        return _Site(j, incoming, at, np.asarray(line.interpolate(at).coords[0]), _unit(ahead) * (-1.0 if incoming else 1.0))
+        return _Site(j, incoming, at, np.asarray(line.interpolate(at).coords[0]), _unit(ahead) * (-1.0 if incoming else 1.0), i)
 
     def _cross(self, arm: list[_Site], k: int) -> Crossing | None:
         splits = [(site.lanelet, site.incoming, self.parts[site.lanelet][0], site.at, site.point) for site in arm]
@@ -451,7 +471,8 @@ class _Crosswalks:
                                     f'width="2.00" speed="2.00"/>')
             feet.append(fid)
         self.plain.connections.append(f'  <crossing node="{xid}" edges="{" ".join(sorted(inner))}" priority="true" width="{CROSSING_WIDTH}"/>')
-        return Crossing(xid, tuple(sorted(inner)), (feet[0], feet[1]))
+        origins = tuple(sorted(zip(inner, (site.origin for site in arm))))
+        return Crossing(xid, tuple(sorted(inner)), (feet[0], feet[1]), origins)
 
     def _setback(self, i: int, incoming: bool, setback: float) -> tuple[int, float] | None:
         """The lanelet `setback` metres out from the junction along the arm, walking over
