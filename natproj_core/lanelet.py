@@ -142,7 +142,9 @@ class LaneletMap:
         point, say), so the minor lane (not the ring's; else the shorter) joins a junction.
         """
         drv = self.drivable
-        typed = {i for i, ll in drv.items() if LaneletType.INTERSECTION in ll.types}
+        # A ring lanelet typed `intersection` where an entry merges just before an exit leaves
+        # stays on the ring: a vehicle that enters and leaves there follows the ring's traffic.
+        typed = {i for i, ll in drv.items() if LaneletType.INTERSECTION in ll.types and i not in self.ring}
         lines = {i: LineString(ll.center) for i, ll in drv.items()}
         areas = self._areas
         ids = sorted(drv)

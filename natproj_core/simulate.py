@@ -296,7 +296,7 @@ def _run_sumo(net: SumoNetwork, folder: Path, config: SimConfig, seed: int) -> p
         "--step-length", f"{config.steps_per_sumo_step / config.frame_rate}", "--begin", "0", "--end", f"{config.duration}",
         "--fcd-output", str(out), "--fcd-output.attributes", FCD_ATTRIBUTES,
         "--fcd-output.max-leader-distance", "50", "--precision", "3", "--seed", str(seed),
-        "--time-to-teleport", "-1", "--collision.check-junctions", "true", "--collision.action", "warn",
+        "--time-to-teleport", "-1", "--time-to-impatience", "0", "--collision.check-junctions", "true", "--collision.action", "warn",
         "--no-step-log", "true", "--no-warnings", "true", "--ignore-route-errors", "true",
     ]
     done = subprocess.run(cmd, capture_output=True, text=True)
