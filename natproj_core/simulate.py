@@ -25,7 +25,7 @@ from scipy.ndimage import gaussian_filter1d, minimum_filter1d
 
 from natproj_core.errors import InputError
 from natproj_core.interaction import InteractionReport, StopCauses, interaction_report, stop_causes
-from natproj_core.lanelet import LaneletMap, smooth_polyline
+from natproj_core.lanelet import LaneletMap, Route, smooth_polyline
 from natproj_core.levelx import Recording
 from natproj_core.parking import SLOWDOWN, ParkedCar, Waypoint, park, swerve
 from natproj_core.sumo_net import LEAD_IN, SumoNetwork, build_network
@@ -42,6 +42,7 @@ MIN_WIDTH = 1.5  # m; the narrowest car
 CAUTIOUS_ROOM = 4.0  # m of lane a cautious driver needs to stop on before a junction
 OFF_TRACKING = 0.2  # m a long body may reach further out of its lanes on a bend than a car does
 LONG_BODY = 6.0  # m; a body this long or shorter cuts no bend noticeably
+WAIT_MARGIN = 0.3  # m a waiting vehicle's rear keeps from a zebra crossing behind it
 JUNCTION_TIME_GAP = 2.0  # s a driver on a minor link leaves before a vehicle with priority arrives
 SWERVE_SMOOTHING = 0.4  # s; how gently a driver moves out round a parked car
 
@@ -78,6 +79,11 @@ class Driver:
     offset: float = 0.0  # m, + is left of the lane centre
     hug: float = 0.0  # share of the room used to hug the outside of curves
     trailer: float = 0.0  # trailer length, m; 0 for none
+
+    @property
+    def sumo_length(self) -> float:
+        """The length SUMO moves: the vehicle and its trailer, coupled."""
+        return self.length + self.trailer + (TRAILER_GAP if self.trailer else 0.0)
 
 
 @dataclass(frozen=True)
@@ -125,7 +131,7 @@ class Demand:
         for v in self.vehicles:
             vid, depart, d, edges, stop_xml = v.id, v.depart, v.driver, v.edges, v.stops_xml()
             items.append((depart, (
-                f'<vType id="t{vid}" vClass="{d.vclass}" length="{d.length + d.trailer + (TRAILER_GAP if d.trailer else 0):.2f}" '
+                f'<vType id="t{vid}" vClass="{d.vclass}" length="{d.sumo_length:.2f}" '
                 f'width="{d.width:.2f}" minGap="{d.min_gap:.2f}" accel="{d.accel:.2f}" decel="{d.decel:.2f}" '
                 f'emergencyDecel="{max(d.decel + 2.0, 6.0):.2f}" tau="{d.tau:.2f}" speedFactor="{d.speed_factor:.3f}" '
                 f'speedDev="0" sigma="0" jmTimegapMinor="{JUNCTION_TIME_GAP:.1f}" carFollowModel="IDM" maxSpeed="{50 if d.vclass != "bicycle" else 7}"/>\n'
@@ -246,11 +252,8 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
         routes = lmap.routes_from(entry)
         for t0 in _arrivals(rng, config.arrivals_per_minute / 60.0, config.duration, min_gap=2.0):
             driver = _draw_driver(rng, config, dataset)
-            # SUMO keeps bodies on their lanes' centre lines, but a long one cuts the inside of a
-            # bend: trucks and buses take the routes whose bends they clear.
-            body = max(driver.length, driver.trailer)
-            fitting = [r for r in routes if body <= LONG_BODY or lmap.off_tracking(r, body, driver.width) <= OFF_TRACKING]
-            if not fitting:
+            fitting = [r for r in routes if _fits(lmap, net, r, driver)]
+            if not fitting:  # a truck or bus too long for every route: a car instead
                 driver, fitting = _draw_driver(rng, replace(config, heavy_share=0.0), dataset), routes
             route = fitting[rng.integers(len(fitting))]
             edges = net.route(route.lanelets)
@@ -274,6 +277,16 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
         start, end = c.ends if rng.random() < 0.5 else c.ends[::-1]
         demand.people.append((f"p{len(demand.people)}", t0, float(rng.uniform(1.0, 1.6)), start, end))
     return demand
+
+
+def _fits(lmap: LaneletMap, net: SumoNetwork, route: Route, d: Driver) -> bool:
+    """Whether a vehicle this long can take the route: SUMO keeps bodies on their lanes' centre
+    lines, but a long one cuts the inside of a bend; and waiting at a junction it must not stand
+    on the zebra crossing before it (SUMO's pedestrians walk into a vehicle standing there)."""
+    body = max(d.length, d.trailer)
+    if body > LONG_BODY and lmap.off_tracking(route, body, d.width) > OFF_TRACKING:
+        return False
+    return d.sumo_length <= net.waiting_room(net.route(route.lanelets)) - WAIT_MARGIN
 
 
 def _passing(parked: list[ParkedCar], edges: list[str], d: Driver, config: SimConfig) -> list[Waypoint]:

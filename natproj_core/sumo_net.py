@@ -32,7 +32,8 @@ CROSSING_WIDTH = 3.0  # m
 ROAD_LANE_TYPES = frozenset({LaneletType.BUS_LANE, LaneletType.BICYCLE_LANE})  # a footpath stub keeps off these too
 CROSSWALK_SETBACK = 9.0  # m from a junction to where a zebra crossing spans its arm: room for a car between them
 MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
-CAR_ROOM = 6.0  # m of lane at the least between a crossing and its junction's shape
+MIN_WAIT_POS = 0.5  # m into a junction where a vehicle waits at the earliest
+CAR_ROOM = 11.0  # m of lane at the least between a crossing and its junction's shape: two cars queue there
 CURVE_WINDOW = 5.0  # m over which a bend's heading change is measured
 SMOOTHING = 2.0  # m; the Gaussian that takes the corners off the map's polylines
 SWEPT_CLEARANCE = 2.8  # m between two links' centre lines below which two vehicles on them may touch (bodies cut inside curves)
@@ -77,6 +78,12 @@ class SumoNetwork:
 
     def route(self, lanelets: tuple[int, ...]) -> list[str]:
         return [e for i in lanelets for e in self.edges_of.get(i, ())]
+
+    def waiting_room(self, edges: list[str]) -> float:
+        """The shortest lane of `edges` between a zebra crossing and the junction it leads into:
+        a vehicle longer than that waiting at the junction stands on the crossing."""
+        rooms = [self.lane_length[f"{e}_0"] for c in self.crossings for e in c.edges if e in edges and self.ends_at_junction(e)]
+        return min(rooms, default=float("inf"))
 
 
 class _Nodes:
@@ -174,8 +181,9 @@ def _link_speeds(net: ET.Element, limit: float) -> dict[tuple[str, str], float]:
 
 def _wait_positions(net: ET.Element, junctions: set[str]) -> dict[tuple[str, str], float]:
     """Where a link's vehicles wait inside a junction (netconvert's internal junction), moved
-    back where netconvert put it on or beside the path of a link that yields to it: a car
-    waiting there would stand in the way of traffic that does not wait for it."""
+    back where netconvert put it on or beside the path of a conflicting link: netconvert puts it
+    where the centre lines meet, and at a shallow angle the waiting car's front corner stands
+    in the other path."""
     shapes = {lane.get("id"): LineString([tuple(map(float, p.split(","))) for p in lane.get("shape").split()])
               for lane in net.iter("lane") if lane.get("id", "").startswith(":")}
     after = {c.get("from"): c.get("via") for c in net.iter("connection") if c.get("from", "").startswith(":") and c.get("via")}
@@ -197,16 +205,15 @@ def _wait_positions(net: ET.Element, junctions: set[str]) -> dict[tuple[str, str
                 continue
             wait = shapes[via]
             path = LineString(list(wait.coords) + list(shapes[after[via[:via.rindex("_")]]].coords)[1:])
-            giving_way = [shapes[v] for k, (f, _, v) in links[node].items()
-                          if f != frm and requests[k].get("response")[::-1][i] == "1"]
-            close = [foe for foe in giving_way if foe.distance(Point(wait.coords[-1])) < SWEPT_CLEARANCE]
+            foes = [shapes[v] for k, (f, _, v) in links[node].items()
+                    if f != frm and requests[i].get("foes")[::-1][k] == "1"]
+            close = [foe for foe in foes if foe.distance(Point(wait.coords[-1])) < SWEPT_CLEARANCE]
             if not close:
                 continue
             reach = 0.0  # how far in the link's path stays clear of all of them
             while reach + 0.25 < wait.length and all(foe.distance(path.interpolate(reach + 0.25)) >= SWEPT_CLEARANCE for foe in close):
                 reach += 0.25
-            if reach >= MIN_PART:
-                out[(frm, to)] = reach
+            out[(frm, to)] = max(reach, MIN_WAIT_POS)  # no clear point at all: wait as soon as in
     return out
 
 
