@@ -90,6 +90,12 @@ def test_the_check_sees_an_import_inside_a_function():
     assert {"natproj_core/solve.py", "natproj_core/scip_host.py", "schemas/tables.py", "pipelines/project.py"} <= code
 
 
+def test_dvc_lock_is_not_git_ignored():
+    """`dvc repro` refuses to run when git ignores dvc.lock; the lock stays untracked instead."""
+    ignored = [line.strip() for line in (ROOT / ".gitignore").read_text().splitlines()]
+    assert not {"dvc.lock", "/dvc.lock", "*.lock"} & set(ignored)
+
+
 def rewrite(path: Path = ROOT / "dvc.yaml") -> None:
     """Replace each stage's code dependencies in dvc.yaml by the current ones, keeping its data
     dependencies and everything else as written (`python -m tests.test_dvc_deps`)."""
