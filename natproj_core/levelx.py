@@ -15,6 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pa_csv
 
 from natproj_core.errors import InputError
 
@@ -36,6 +39,7 @@ _INT_COLUMNS = frozenset({
     "locationId", "numTracks", "numVehicles", "numVRUs", "startTime",
 })
 _TEXT_COLUMNS = frozenset({"class", "weekday"})
+FLOAT_DECIMALS = 5  # places written for every float column
 INT32_MAX = 2**31 - 1
 
 CLASSES = {
@@ -111,8 +115,22 @@ def write_recording(rec: Recording, folder: str | Path) -> None:
     )
     for path, (df, cols) in zip(triplet_paths(folder, rec.recording_id), frames):
         tmp = path.with_name(f".{path.name}.tmp")
-        df.loc[:, list(cols)].to_csv(tmp, index=False, float_format="%.5f")
+        with open(tmp, "wb") as f:
+            f.write((",".join(cols) + "\n").encode())
+            pa_csv.write_csv(_fixed_point(df.loc[:, list(cols)]), f, pa_csv.WriteOptions(include_header=False, quoting_style="none"))
         os.replace(tmp, path)
+
+
+def _fixed_point(df: pd.DataFrame) -> pa.Table:
+    """The table with its floats as decimals of FLOAT_DECIMALS places: pyarrow writes them as
+    fixed-point numbers (as "%.5f" would, many times faster than pandas' formatter)."""
+    columns = {}
+    for name in df.columns:
+        col = pa.array(df[name].to_numpy() if df[name].dtype != object else df[name].astype(str).to_numpy())
+        if pa.types.is_floating(col.type):
+            col = pc.round(col, FLOAT_DECIMALS).cast(pa.decimal128(18, FLOAT_DECIMALS), safe=False)
+        columns[name] = col
+    return pa.table(columns)
 
 
 def to_canonical(rec: Recording, dataset: str) -> pd.DataFrame:

@@ -180,20 +180,28 @@ class RunLog:
             return
         import rerun as rr
 
-        now = tracks[tracks["frame"] % every == 0]
-        classes = sorted(now["agent_class"].unique())
-        for frame, g in now.groupby("frame", sort=True):
-            seconds = float(g["time"].iloc[0])
-            self._at(int(frame), seconds)
+        now = tracks[tracks["frame"] % every == 0].sort_values("frame", kind="stable")
+        frames, times, agent = now["frame"].to_numpy(), now["time"].to_numpy(), now["agent_class"].to_numpy()
+        corners = box_corners(now["x"].to_numpy(), now["y"].to_numpy(), np.radians(now["heading"].to_numpy()),
+                              now["length"].to_numpy(), now["width"].to_numpy())
+        rings = np.concatenate([corners, corners[:, :1]], axis=1)
+        classes = sorted(set(agent))
+        colors = {cls: PALETTE[CLASS_COLORS.get(cls, 7) % len(PALETTE)] for cls in classes}
+        starts = np.flatnonzero(np.r_[True, np.diff(frames) != 0])
+        ends = np.r_[starts[1:], len(frames)]
+        index = [rr.TimeColumn("frame", sequence=frames[starts]), rr.TimeColumn("time", duration=times[starts])]
+        for cls in classes:  # every class at every frame (none is a frame's empty list), so boxes of road users gone are cleared
+            mine = agent == cls
+            counts = np.add.reduceat(mine.astype(np.int64), starts)
+            n = int(mine.sum())
+            columns = rr.LineStrips2D.columns(strips=list(rings[mine]), colors=[colors[cls]] * n, radii=[0.08] * n)
+            rr.send_columns(f"{path}/{cls}", indexes=index, columns=columns.partition(counts), recording=self.rec)
+        for a, b in zip(starts, ends):
+            seconds = float(times[a])
             entities = []
-            for cls in classes:  # every class at every frame, so boxes of road users gone are cleared
-                c = g[g["agent_class"] == cls]
-                rgb = PALETTE[CLASS_COLORS.get(cls, 7) % len(PALETTE)]
-                corners = box_corners(c["x"].to_numpy(), c["y"].to_numpy(), np.radians(c["heading"].to_numpy()),
-                                      c["length"].to_numpy(), c["width"].to_numpy())
-                rings = list(np.concatenate([corners, corners[:, :1]], axis=1))
-                self.rec.log(f"{path}/{cls}", rr.LineStrips2D(rings, colors=[rgb], radii=0.08))
-                entities += [_entity(f"{cls}-{k}", seconds, lines=[_line(r, rgb, 0.15)]) for k, r in enumerate(rings)]
+            for cls in classes:
+                mine = rings[a:b][agent[a:b] == cls]
+                entities += [_entity(f"{cls}-{k}", seconds, lines=[_line(r, colors[cls], 0.15)]) for k, r in enumerate(mine)]
             self._scene(topic, seconds, entities)
 
     def log_events(self, name: str, frames: np.ndarray, seconds: np.ndarray, points: np.ndarray, labels: list[str]) -> None:
