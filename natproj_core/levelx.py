@@ -174,6 +174,9 @@ def _read_csv(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
         raise RecordingError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     except UnicodeDecodeError as exc:
         raise RecordingError(f"{path}: not a readable CSV file ({exc})") from exc
+    typed = _read_typed(path, columns)
+    if typed is not None:
+        return typed
     try:
         df = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
@@ -211,6 +214,38 @@ def _read_csv(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
             num = num.astype(np.int64)
         out[col] = num
     extra = {c: df[c] for c in df.columns if c not in columns}
+    return pd.DataFrame({**out, **extra})
+
+
+def _read_typed(path: Path, columns: tuple[str, ...]) -> pd.DataFrame | None:
+    """The file parsed by pyarrow with its column types, if every column is what it must be
+    (numbers finite, integers whole and in range, text not empty); else None, and the careful
+    reader finds the first bad value and names its row."""
+    try:
+        df = pd.read_csv(path, engine="pyarrow")
+    except Exception:  # any parse failure: the careful reader says what is wrong
+        return None
+    if any(c not in df.columns for c in columns):
+        return None
+    out = {}
+    for col in columns:
+        v = df[col]
+        if col in _TEXT_COLUMNS:
+            if not pd.api.types.is_string_dtype(v) or v.isna().any():
+                return None
+            v = v.str.strip()
+            if (v == "").any():
+                return None
+        elif v.dtype.kind not in "if" or v.isna().any() or not np.isfinite(v.to_numpy(dtype=float)).all():
+            return None
+        elif col in _INT_COLUMNS:
+            if (v != np.round(v)).any() or (v.abs() > INT32_MAX).any():
+                return None
+            v = v.astype(np.int64)
+        else:
+            v = v.astype(float)
+        out[col] = v
+    extra = {c: df[c].astype(str) for c in df.columns if c not in columns}
     return pd.DataFrame({**out, **extra})
 
 
