@@ -242,8 +242,6 @@ def _read_typed(path: Path, columns: tuple[str, ...]) -> pd.DataFrame | None:
             if (v != np.round(v)).any() or (v.abs() > INT32_MAX).any():
                 return None
             v = v.astype(np.int64)
-        else:
-            v = v.astype(float)
         out[col] = v
     extra = {c: df[c].astype(str) for c in df.columns if c not in columns}
     return pd.DataFrame({**out, **extra})
