@@ -79,10 +79,27 @@ class SumoNetwork:
     def route(self, lanelets: tuple[int, ...]) -> list[str]:
         return [e for i in lanelets for e in self.edges_of.get(i, ())]
 
+    def room(self, crossing: Crossing, edge: str) -> float:
+        """Metres of lane between `crossing` and the junction on the side of its edge `edge`,
+        over lanelet joints (nodes with one lane in and one out)."""
+        forward = self.edge_ends[edge][0] == crossing.node
+        total, e = 0.0, edge
+        for _ in range(len(self.edge_ends)):
+            total += self.lane_length[f"{e}_0"]
+            node = self.edge_ends[e][1 if forward else 0]
+            if node in self.junctions:
+                return total
+            nxt = [o for o, (a, b) in self.edge_ends.items() if (a if forward else b) == node]
+            if len(nxt) != 1:
+                return total
+            e = nxt[0]
+        return total
+
     def waiting_room(self, edges: list[str]) -> float:
-        """The shortest lane of `edges` between a zebra crossing and the junction it leads into:
+        """The least room along `edges` between a zebra crossing and the junction it leads into:
         a vehicle longer than that waiting at the junction stands on the crossing."""
-        rooms = [self.lane_length[f"{e}_0"] for c in self.crossings for e in c.edges if e in edges and self.ends_at_junction(e)]
+        rooms = [self.room(c, e) for c in self.crossings for e in c.edges
+                 if e in edges and self.edge_ends[e][0] == c.node]
         return min(rooms, default=float("inf"))
 
 
@@ -265,7 +282,7 @@ def _short_of_junction(net: SumoNetwork, setbacks: dict[int, float]) -> dict[int
     out: dict[int, float] = {}
     for crossing in net.crossings:
         for edge, origin in crossing.origins:
-            missing = CAR_ROOM - net.lane_length[f"{edge}_0"]
+            missing = CAR_ROOM - net.room(crossing, edge)
             if missing > 0:
                 out[origin] = max(out.get(origin, 0.0), setbacks.get(origin, CROSSWALK_SETBACK) + missing + MIN_PART)
     return out
