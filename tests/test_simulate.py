@@ -157,6 +157,26 @@ def test_every_map_converts_to_a_sumo_network_kackertstrasse_included(tmp_path):
         if map_file.stem == "DEU_Kackertstrasse-1":
             assert len(lmap.ring) == 8 and root.find("roundabout") is not None
             assert len(net.crossings) >= 2
+        assert not lmap.ring & lmap.junction, "the ring stays a ring, where the map types a piece of it intersection too"
+        for crossing in net.crossings:  # a car fits between a crossing and its junction
+            assert all(net.room(crossing, e) > 9.0 for e in crossing.edges), crossing
+
+
+def test_no_vehicle_waits_on_a_crossing_or_cuts_a_bend_into_another_lane(tmp_path):
+    import natproj_core.simulate as sim
+
+    lmap = load_map(MAPS / "DEU_Kackertstrasse-1.xml")
+    net = build_network(lmap, tmp_path, 50 / 3.6)
+    cfg = SimConfig(duration=300.0, heavy_share=0.5, trailer_share=1.0)
+    demand = sim._demand(lmap, net, [], cfg, "rounD", np.random.default_rng(0))
+    heavy = [v for v in demand.vehicles if v.driver.trailer]
+    assert len(heavy) >= 5, "rounD trucks with trailers still find routes"
+    routes = {tuple(net.route(r.lanelets)): r for r in lmap.all_routes()}
+    for v in demand.vehicles:
+        assert v.driver.sumo_length <= net.waiting_room(v.edges)
+        body = max(v.driver.length, v.driver.trailer)
+        if body > sim.LONG_BODY:
+            assert lmap.off_tracking(routes[tuple(v.edges)], body, v.driver.width) <= sim.OFF_TRACKING
 
 
 def test_maps_are_read_by_commonroad_io_with_their_junctions_and_signs():
