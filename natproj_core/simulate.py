@@ -6,8 +6,8 @@ ring, vehicles giving way to pedestrians on the zebra crossings, queues. On top 
 longitudinal motion each driver keeps their own lateral offset and hugs the outside of curves;
 a few drivers are far slower than the rest, a small named share is cautious and stops briefly
 before a junction with nobody there; parked cars stand on the lane edge and passing drivers slow
-down and swerve round them (natproj_core.parking); rounD trucks may pull a
-trailer. A (map, seed, config) triple gives identical files.
+down and swerve round them (natproj_core.parking); rounD trucks may pull a trailer. A (map,
+seed, config) triple gives identical files.
 """
 
 from __future__ import annotations
