@@ -408,8 +408,8 @@ def _recording(net, demand, parked, fcd, recording_id, dataset, location_id, con
             first_frame[sid] = frame0
             tracks.append(_Track(centre[k:], frame0, d.length, d.width, d.agent_class, heading[k:]))
             sumo_ids.append(sid)
-            k = _on_map(g, d.length + TRAILER_GAP + d.trailer)
-            if d.trailer and k is not None:  # a trailer is its own track in rounD: on the truck's path, behind it
+            k = _on_map(g, d.length + TRAILER_GAP + d.trailer) if d.trailer else None
+            if k is not None:  # a trailer is its own track in rounD: on the truck's path, behind it
                 centre, heading = _body(front, direction, d.length + TRAILER_GAP, d.trailer)
                 tracks.append(_Track(centre[k:], int(g["frame"].iloc[k]), d.trailer, d.width, "trailer", heading[k:]))
                 sumo_ids.append(f"{sid}#trailer")
@@ -468,8 +468,9 @@ def _behind(front: np.ndarray, direction: np.ndarray, lag: float) -> np.ndarray:
 def _on_map(g: pd.DataFrame, behind: float) -> int | None:
     """The first row at which a point `behind` metres behind the front has left the lead-in: a
     road user shows up once its whole body is on the map."""
-    on_lead_in = (g["lane"] == g["lane"].iloc[0]) & (g["pos"] - behind < LEAD_IN)
-    on_lead_in &= on_lead_in.cummin()  # the lead-in is only ever the first lane of a route
+    lane, pos = g["lane"].to_numpy(), g["pos"].to_numpy()
+    on_lead_in = (lane == lane[0]) & (pos - behind < LEAD_IN)
+    on_lead_in = np.logical_and.accumulate(on_lead_in)  # the lead-in is only ever the first lane of a route
     k = int(on_lead_in.sum())
     return k if k < len(g) - 1 else None
 
