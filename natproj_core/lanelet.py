@@ -74,6 +74,11 @@ class Lanelet:
     def length(self) -> float:
         return float(np.linalg.norm(np.diff(self.center, axis=0), axis=1).sum())
 
+    @cached_property
+    def polygon(self) -> Polygon:
+        """The area between the borders."""
+        return Polygon(np.vstack([self.left, self.right[::-1]])).buffer(0)
+
     @property
     def drivable(self) -> bool:
         if self.types & NON_DRIVABLE_TYPES:
@@ -146,7 +151,7 @@ class LaneletMap:
         # stays on the ring: a vehicle that enters and leaves there follows the ring's traffic.
         typed = {i for i, ll in drv.items() if LaneletType.INTERSECTION in ll.types and i not in self.ring}
         lines = {i: LineString(ll.center) for i, ll in drv.items()}
-        areas = self._areas
+        areas = {i: ll.polygon for i, ll in drv.items()}
         ids = sorted(drv)
         crossing: set[int] = set()
         overlapping: list[tuple[int, int]] = []
@@ -176,10 +181,6 @@ class LaneletMap:
         cycles = [c for c in nx.strongly_connected_components(self.graph) if len(c) > 1]
         return frozenset().union(*cycles) if cycles else frozenset()
 
-    @cached_property
-    def _areas(self) -> dict[int, Polygon]:
-        return {i: Polygon(np.vstack([ll.left, ll.right[::-1]])).buffer(0) for i, ll in self.drivable.items()}
-
     def off_tracking(self, route: Route, length: float, width: float) -> float:
         """How much further a rigid body `length` by `width`, its front and rear on the route's
         centre line, reaches out of the route's own lanelets than a short one of its width, at
@@ -197,7 +198,7 @@ class LaneletMap:
             return 0.0
         # The centre line's own narrowest corridor bridges any gap between lanelets of the route.
         corridor = LineString(route.center).buffer(float(route.half_width.min()))
-        area = shapely.union_all([self._areas[i] for i in route.lanelets] + [corridor])
+        area = shapely.union_all([self.lanelets[i].polygon for i in route.lanelets] + [corridor])
         front, rear = route.center[n:], route.center[:-n]
         middle = route.center[n // 2: n // 2 + len(front)]
 

@@ -168,15 +168,15 @@ def _line(df: pd.DataFrame, mask: pd.Series) -> int:
 def _read_csv(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
     if not path.exists():
         raise RecordingError(f"{path}: file missing (a recording needs tracks, tracksMeta and recordingMeta)")
+    typed = _read_typed(path, columns)
+    if typed is not None:
+        return typed
     try:
         text = path.read_text()
     except OSError as exc:  # a folder in its place, no permission, ...
         raise RecordingError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     except UnicodeDecodeError as exc:
         raise RecordingError(f"{path}: not a readable CSV file ({exc})") from exc
-    typed = _read_typed(path, columns)
-    if typed is not None:
-        return typed
     try:
         df = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:

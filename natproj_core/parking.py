@@ -16,7 +16,7 @@ from shapely import STRtree
 from shapely.geometry import LineString, Polygon
 
 from natproj_core.interaction import box_corners
-from natproj_core.lanelet import Lanelet, LaneletMap
+from natproj_core.lanelet import LaneletMap
 from natproj_core.sumo_net import LEAD_IN, SumoNetwork
 
 WIDEST = 2.5  # m; the widest vehicle the lane must let past (a truck or bus)
@@ -78,13 +78,13 @@ class ParkedCar:
 def park(lmap: LaneletMap, net: SumoNetwork, rng: np.random.Generator, n: int) -> list[ParkedCar]:
     """Up to `n` parked cars on the curb side of lanes outside junctions."""
     lanelet_of = {f"{e}_0": i for i, edges in net.edges_of.items() for e in edges}
-    entries = {f"{edges[0]}_0" for i, edges in net.edges_of.items() if i in set(lmap.entries())}
+    entry_lanelets = set(lmap.entries())
+    entries = {f"{edges[0]}_0" for i, edges in net.edges_of.items() if i in entry_lanelets}
     lanes = sorted(lane for lane, shape in net.lane_shape.items()
                    if lane in lanelet_of and _intrusion(net.lane_width[lane]) >= MIN_INTRUSION
                    and net.lane_length[lane] - (LEAD_IN if lane in entries else 0.0) >= 2 * END_CLEARANCE + 5.0)
-    polygons = {i: _polygon(ll) for i, ll in lmap.lanelets.items()}
-    ids = list(polygons)
-    tree = STRtree([polygons[i] for i in ids])
+    ids = list(lmap.lanelets)
+    tree = STRtree([lmap.lanelets[i].polygon for i in ids])
     out: list[ParkedCar] = []
     for _ in range(50 * n if lanes else 0):
         if len(out) == n:
@@ -145,12 +145,7 @@ def _place(net: SumoNetwork, lane: str, rng: np.random.Generator, lead_in: float
 def _bend(shape: np.ndarray, start: float, end: float) -> float:
     """How far the lane's centre line between arc lengths `start` and `end` bows from its chord."""
     line = LineString(shape)
-    chord = [np.asarray(line.interpolate(x).coords[0]) for x in (max(start, 0.0), min(end, line.length))]
-    a, b = chord
-    t = (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
-    inner = [np.asarray(line.interpolate(x).coords[0]) - a for x in np.linspace(max(start, 0.0), min(end, line.length), 9)]
-    return float(max(abs(p[0] * t[1] - p[1] * t[0]) for p in inner))
-
-
-def _polygon(ll: Lanelet) -> Polygon:
-    return Polygon(np.vstack([ll.left, ll.right[::-1]])).buffer(0)
+    points = np.array([line.interpolate(x).coords[0] for x in np.linspace(max(start, 0.0), min(end, line.length), 9)])
+    t = (points[-1] - points[0]) / max(float(np.linalg.norm(points[-1] - points[0])), 1e-9)
+    rel = points - points[0]
+    return float(np.abs(rel[:, 0] * t[1] - rel[:, 1] * t[0]).max())

@@ -250,9 +250,10 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
     junction_approach = _junction_approaches(lmap, net)
     for entry in entries:
         routes = lmap.routes_from(entry)
+        rooms = [net.waiting_room(net.route(r.lanelets)) for r in routes]
         for t0 in _arrivals(rng, config.arrivals_per_minute / 60.0, config.duration, min_gap=2.0):
             driver = _draw_driver(rng, config, dataset)
-            fitting = [r for r in routes if _fits(lmap, net, r, driver)]
+            fitting = [r for r, room in zip(routes, rooms) if _fits(lmap, r, room, driver)]
             if not fitting:  # a truck or bus too long for every route: a car instead
                 driver, fitting = _draw_driver(rng, replace(config, heavy_share=0.0), dataset), routes
             route = fitting[rng.integers(len(fitting))]
@@ -279,14 +280,15 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
     return demand
 
 
-def _fits(lmap: LaneletMap, net: SumoNetwork, route: Route, d: Driver) -> bool:
+def _fits(lmap: LaneletMap, route: Route, waiting_room: float, d: Driver) -> bool:
     """Whether a vehicle this long can take the route: SUMO keeps bodies on their lanes' centre
     lines, but a long one cuts the inside of a bend; and waiting at a junction it must not stand
-    on the zebra crossing before it (SUMO's pedestrians walk into a vehicle standing there)."""
+    on the zebra crossing before it (SUMO's pedestrians walk into a vehicle standing there), so
+    it fits in the route's `waiting_room` (SumoNetwork.waiting_room)."""
     body = max(d.length, d.trailer)
     if body > LONG_BODY and lmap.off_tracking(route, body, d.width) > OFF_TRACKING:
         return False
-    return d.sumo_length <= net.waiting_room(net.route(route.lanelets)) - WAIT_MARGIN
+    return d.sumo_length <= waiting_room - WAIT_MARGIN
 
 
 def _passing(parked: list[ParkedCar], edges: list[str], d: Driver, config: SimConfig) -> list[Waypoint]:

@@ -429,7 +429,7 @@ class _Crosswalks:
                  setbacks: dict[int, float]):
         self.lmap, self.parts, self.position, self.plain, self.setbacks = lmap, parts, position, plain, setbacks
         lanes = [ll for ll in lmap.lanelets.values() if ll.drivable or ll.types & ROAD_LANE_TYPES]
-        self.road = STRtree([Polygon(np.vstack([ll.left, ll.right[::-1]])).buffer(0) for ll in lanes])
+        self.road = STRtree([ll.polygon for ll in lanes])
 
     def place(self, junction_nodes: list[str]) -> tuple[Crossing, ...]:
         """One crossing per arm: the lane ends that leave or enter junctions, a setback out, side
