@@ -20,14 +20,12 @@ STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report"
 
 def _cmd_simulate(a: argparse.Namespace) -> None:
     from pipelines.config import SimRecording
-    from pipelines.simulate import simulate_one
-
-    from pipelines.simulate import summary
+    from pipelines.simulate import simulate_one, summary
 
     given = {k: getattr(a, k) for k in ("duration", "seed", "arrivals_per_minute") if getattr(a, k) is not None}
     sim = SimRecording(a.dataset, a.recording_id, a.location_id, str(a.map), **given)
-    simulation = simulate_one(sim, a.out)
-    print(f"wrote recording {a.recording_id:02d} to {a.out}: {summary(simulation)}")
+    simulation, _, report = simulate_one(sim, a.out)
+    print(f"wrote recording {a.recording_id:02d} to {a.out}: {summary(simulation, report)}")
 
 
 def _cmd_twin(a: argparse.Namespace) -> None:

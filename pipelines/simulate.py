@@ -3,10 +3,12 @@ report of its road users' interaction (box overlaps, gaps, headways, stops and t
 
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from natproj_core.interaction import STANDING, InteractionReport
+from natproj_core.interaction import STANDING, InteractionReport, StopCauses
 from natproj_core.lanelet import load_map
 from natproj_core.levelx import to_canonical, write_recording
 from natproj_core.simulate import SimConfig, Simulation, run_simulation
@@ -19,13 +21,15 @@ LOG_EVERY = 25  # frames between logged positions: one per second at 25 Hz
 BOXES_EVERY = 10  # frames between logged boxes: 2.5 Hz, enough to watch queues form and clear
 
 
-def simulate_one(sim: SimRecording, out_dir: Path) -> Simulation:
+def simulate_one(sim: SimRecording, out_dir: Path) -> tuple[Simulation, StopCauses, InteractionReport]:
+    """One recording, simulated and written, with its stops and interaction report (a worker's job)."""
     simulation = run_simulation(
         load_map(sim.map), sim.recording_id, sim.dataset, sim.location_id,
         SimConfig(duration=sim.duration, arrivals_per_minute=sim.arrivals_per_minute), seed=sim.seed,
     )
     write_recording(simulation.recording, out_dir)
-    return simulation
+    stops = simulation.stops()
+    return simulation, stops, simulation.interaction(stops)
 
 
 def summary(simulation: Simulation, report: InteractionReport | None = None) -> str:
@@ -37,29 +41,37 @@ def summary(simulation: Simulation, report: InteractionReport | None = None) -> 
 
 def run(params: Params) -> None:
     layout.SIMULATE_REPORTS.mkdir(parents=True, exist_ok=True)
-    for sim in params.simulations:
-        simulation = simulate_one(sim, layout.RAW / sim.dataset)
-        rec, stops = simulation.recording, simulation.stops()
-        report = simulation.interaction(stops)
-        key = f"{sim.dataset}-{sim.recording_id:02d}"
-        tmp = layout.SIMULATE_REPORTS / f".{key}.json.tmp"
-        tmp.write_text(json_text({"map": sim.map, **report.__dict__}))
-        tmp.replace(layout.SIMULATE_REPORTS / f"{key}.json")
-        print(f"simulate: {sim.dataset} {sim.recording_id:02d} on {Path(sim.map).stem}: {summary(simulation, report)}")
-        with stage_log(params, "simulate", key, dataset=sim.dataset, recording_id=sim.recording_id,
-                       location_id=sim.location_id, map=sim.map) as log:
-            tracks = to_canonical(rec, sim.dataset)
-            log.log_map(lane_lines(sim.map))
-            log.log_tracks(tracks, every=LOG_EVERY)
-            log.log_boxes(tracks, every=BOXES_EVERY)
-            events = stops.stops.merge(rec.tracks[["trackId", "frame", "xCenter", "yCenter"]], on=["trackId", "frame"])
-            log.log_events("stops", events["frame"].to_numpy(), events["frame"].to_numpy() / rec.frame_rate,
-                           events[["xCenter", "yCenter"]].to_numpy(), [f"stop: {c}" for c in events["cause"]])
-            log.log_figures("metrics/interaction", report.__dict__)
-            standing = simulation.fcd.assign(still=simulation.fcd["speed"] < STANDING).groupby("frame")["still"].sum()
-            standing = standing[standing.index % LOG_EVERY == 0]
-            log.log_series("metrics/standing_vehicles", standing.index.to_numpy(), standing.index.to_numpy() / rec.frame_rate,
-                           standing.to_numpy(), topic="/metrics")
+    sims = params.simulations
+    # Each recording is its own SUMO run, so they go side by side; the logs are written here, in order.
+    with ProcessPoolExecutor(max_workers=min(len(sims), os.cpu_count() or 1) or 1) as pool:
+        results = pool.map(simulate_one, sims, [layout.RAW / sim.dataset for sim in sims])
+        for sim, (simulation, stops, report) in zip(sims, results):
+            key = f"{sim.dataset}-{sim.recording_id:02d}"
+            tmp = layout.SIMULATE_REPORTS / f".{key}.json.tmp"
+            tmp.write_text(json_text({"map": sim.map, **report.__dict__}))
+            tmp.replace(layout.SIMULATE_REPORTS / f"{key}.json")
+            print(f"simulate: {sim.dataset} {sim.recording_id:02d} on {Path(sim.map).stem}: {summary(simulation, report)}")
+            log_recording(params, sim, simulation, stops, report)
+
+
+def log_recording(params: Params, sim: SimRecording, simulation: Simulation, stops: StopCauses,
+                  report: InteractionReport) -> None:
+    rec = simulation.recording
+    key = f"{sim.dataset}-{sim.recording_id:02d}"
+    with stage_log(params, "simulate", key, dataset=sim.dataset, recording_id=sim.recording_id,
+                   location_id=sim.location_id, map=sim.map) as log:
+        tracks = to_canonical(rec, sim.dataset)
+        log.log_map(lane_lines(sim.map))
+        log.log_tracks(tracks, every=LOG_EVERY)
+        log.log_boxes(tracks, every=BOXES_EVERY)
+        events = stops.stops.merge(rec.tracks[["trackId", "frame", "xCenter", "yCenter"]], on=["trackId", "frame"])
+        log.log_events("stops", events["frame"].to_numpy(), events["frame"].to_numpy() / rec.frame_rate,
+                       events[["xCenter", "yCenter"]].to_numpy(), [f"stop: {c}" for c in events["cause"]])
+        log.log_figures("metrics/interaction", report.__dict__)
+        standing = simulation.fcd.assign(still=simulation.fcd["speed"] < STANDING).groupby("frame")["still"].sum()
+        standing = standing[standing.index % LOG_EVERY == 0]
+        log.log_series("metrics/standing_vehicles", standing.index.to_numpy(), standing.index.to_numpy() / rec.frame_rate,
+                       standing.to_numpy(), topic="/metrics")
 
 
 def twin_table(maps: list[Path], duration: float | None, seed: int) -> str:

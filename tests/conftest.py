@@ -37,6 +37,13 @@ def recording_dir(tmp_path, small_recording) -> Path:
     return folder
 
 
+def pytest_collection_modifyitems(items):
+    """Every test on the session's pipeline run goes to one worker, which builds `project` once."""
+    for item in items:
+        if "project" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("project"))
+
+
 FAST_GRID = {"frame_skips": [4, 8]}  # the full grid's frame skip 1 belongs to the benchmark
 
 

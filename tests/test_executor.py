@@ -38,6 +38,7 @@ def test_grid_on_a_dask_cluster_gives_the_same_results_table(project, tmp_path, 
     import shutil
 
     import pandas as pd
+    import yaml
 
     import schemas
     from natproj_core.tableio import read_table
@@ -48,7 +49,10 @@ def test_grid_on_a_dask_cluster_gives_the_same_results_table(project, tmp_path, 
     for name in ("natset", "trajectories"):
         shutil.copytree(project / "data" / name, work / "data" / name)
     shutil.copytree(project / "maps", work / "maps")
-    shutil.copy(project / "params.yaml", work)
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    params["project"]["grid"]["roundabout"]["frame_skips"] = [8]  # a part of the grid is enough to compare
+    params["logs"]["enabled"] = False
+    (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     monkeypatch.chdir(work)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
         monkeypatch.setenv("NATPROJ_DASK_SCHEDULER", cluster.scheduler_address)
@@ -56,6 +60,9 @@ def test_grid_on_a_dask_cluster_gives_the_same_results_table(project, tmp_path, 
     cols = ["experiment", "method", "frame_skip", "reference", "status", "objective", "nodes"]
 
     def table(root):
-        return read_table(root / layout.SOLVES, schemas.SOLVES)[cols].sort_values(cols[:4]).reset_index(drop=True)
+        t = read_table(root / layout.SOLVES, schemas.SOLVES)
+        t = t[(t["experiment"] != "roundabout") | (t["frame_skip"] == 8)]
+        return t[cols].sort_values(cols[:4]).reset_index(drop=True)
 
+    assert len(table(work)) == 4 + 12
     pd.testing.assert_frame_equal(table(work), table(project))

@@ -167,13 +167,16 @@ def _natset_consistent(work):
 
 def test_a_stage_killed_mid_write_leaves_consistent_outputs_and_the_next_run_no_leftovers(scratch):
     params = yaml.safe_load((scratch / "params.yaml").read_text())
-    params["natset"]["min_width"] = 0.12  # natset must run again: its hulls change
-    params["project"]["gap"] = 2e-4  # and so must project
+    # natset and project must run again; with one convex hull per step each is over in seconds.
+    params["natset"]["methods"] = {e: {"unimodal": {"strategy": "unimodal"}} for e in params["natset"]["methods"]}
+    params["closed_loop"]["method"] = "unimodal"  # a method the set still has
+    params["project"]["gap"] = 2e-4
     (scratch / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     for stage, point in (("natset", "wrote-halfspaces"), ("project", "wrote-projections")):
         before = _tables(scratch)
         killed = _dvc_env(scratch, "repro", stage, env={"NATPROJ_REFRESH_KILL_AT": point})
         assert killed.returncode != 0, killed.stdout
+        assert "SIGKILL" in killed.stderr or "-9" in killed.stderr, killed.stderr  # killed at its point, no error
         # Nothing was swapped in: every previous output is untouched, hence consistent.
         assert _tables(scratch) == before
         assert _natset_consistent(scratch)

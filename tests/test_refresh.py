@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 import schemas
-from natproj_core.levelx import write_recording
+from natproj_core.levelx import Recording, write_recording
 from natproj_core.refresh import read_manifest, refresh_lock
 from natproj_core.simulate import SimConfig, simulate
 from natproj_core.tableio import read_table
@@ -28,9 +28,14 @@ def _natproj(work, *args, env=None):
     return subprocess.run([str(exe), *args], cwd=work, capture_output=True, text=True, env=full_env, timeout=600)
 
 
+_RECORDINGS: dict[tuple[int, int], Recording] = {}  # seeded, hence made once per test session
+
+
 def _record(folder: Path, frankenburg, rid: int, seed: int) -> None:
-    rec = simulate(frankenburg, rid, "inD", 2, SimConfig(duration=40.0, arrivals_per_minute=12), seed=seed)
-    write_recording(rec, folder / "inD")
+    if (rid, seed) not in _RECORDINGS:
+        config = SimConfig(duration=40.0, arrivals_per_minute=12)
+        _RECORDINGS[rid, seed] = simulate(frankenburg, rid, "inD", 2, config, seed=seed)
+    write_recording(_RECORDINGS[rid, seed], folder / "inD")
 
 
 @pytest.fixture
