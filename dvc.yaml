@@ -10,6 +10,7 @@ stages:
       - natproj_core/closed_loop.py
       - natproj_core/clustering.py
       - natproj_core/errors.py
+      - natproj_core/executor.py
       - natproj_core/faults.py
       - natproj_core/formulation.py
       - natproj_core/hulls.py
@@ -148,6 +149,7 @@ stages:
       - natproj_core/closed_loop.py
       - natproj_core/clustering.py
       - natproj_core/errors.py
+      - natproj_core/executor.py
       - natproj_core/faults.py
       - natproj_core/formulation.py
       - natproj_core/hulls.py

@@ -16,6 +16,13 @@ def scheduler_address() -> str | None:
     return os.environ.get("NATPROJ_DASK_SCHEDULER") or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
 
 
+def local_pool(jobs: int) -> ProcessPoolExecutor:
+    """A process pool for `jobs` independent pieces of a stage's own work (never Dask's): one
+    worker per core, no more than there are jobs. Submit every job before the stage starts its
+    logs, so the workers are forked from a process without the logger's threads."""
+    return ProcessPoolExecutor(max_workers=max(1, min(jobs, os.cpu_count() or 1)))
+
+
 @contextmanager
 def make_executor(max_workers: int | None = None) -> Iterator[Executor]:
     address = scheduler_address()

@@ -199,6 +199,7 @@ class LaneletMap:
         # The centre line's own narrowest corridor bridges any gap between lanelets of the route.
         corridor = LineString(route.center).buffer(float(route.half_width.min()))
         area = shapely.union_all([self.lanelets[i].polygon for i in route.lanelets] + [corridor])
+        shapely.prepare(area)
         front, rear = route.center[n:], route.center[:-n]
         middle = route.center[n // 2: n // 2 + len(front)]
 
@@ -207,7 +208,11 @@ class LaneletMap:
             across = 0.5 * width * np.column_stack([-along[:, 1], along[:, 0]])
             corners = np.stack([ahead + across, ahead - across, behind + across, behind - across,
                                 0.5 * (ahead + behind) + across, 0.5 * (ahead + behind) - across])
-            return shapely.distance(area, shapely.points(corners)).max(axis=0)
+            flat = corners.reshape(-1, 2)
+            out = ~shapely.contains_xy(area, flat[:, 0], flat[:, 1])  # most corners are inside: 0 m out
+            distance = np.zeros(len(flat))
+            distance[out] = shapely.distance(area, shapely.points(flat[out]))
+            return distance.reshape(corners.shape[:2]).max(axis=0)
 
         step = np.roll(route.center, -1, axis=0)[n // 2: n // 2 + len(front)] - middle  # a short body on the line
         return float(np.max(reach(front, rear) - reach(middle + 0.5 * step, middle - 0.5 * step)))

@@ -394,29 +394,28 @@ def _recording(net, demand, parked, fcd, recording_id, dataset, location_id, con
     tracks: list[_Track] = []
     sumo_ids: list[str] = []
     first_frame: dict[str, int] = {}  # when each vehicle is wholly on the map
-    for sid, g in fcd.groupby("id", sort=False):
-        g = g.sort_values("frame")
-        theta = np.radians(g["angle"].to_numpy())  # SUMO: degrees clockwise from north
+    for sid, g in _rows_by_user(fcd, net):
+        theta = np.radians(g.angle)  # SUMO: degrees clockwise from north
         direction = np.column_stack([np.sin(theta), np.cos(theta)])
-        front = smooth_polyline(g[["x", "y"]].to_numpy(), POLYLINE_SMOOTHING / dt)
+        front = smooth_polyline(g.xy, POLYLINE_SMOOTHING / dt)
         if sid in drivers:
             d = drivers[sid]
             centre, heading = _body(front, direction, 0.0, d.length)
-            centre = _with_habits(centre, heading, g, d, net, parked, dt)
+            centre = _with_habits(centre, heading, g, d, parked, dt)
             k = _on_map(g, d.length)
             if k is None:
                 continue
-            frame0 = int(g["frame"].iloc[k])
+            frame0 = int(g.frame[k])
             first_frame[sid] = frame0
             tracks.append(_Track(centre[k:], frame0, d.length, d.width, d.agent_class, heading[k:]))
             sumo_ids.append(sid)
             k = _on_map(g, d.length + TRAILER_GAP + d.trailer) if d.trailer else None
             if k is not None:  # a trailer is its own track in rounD: on the truck's path, behind it
                 centre, heading = _body(front, direction, d.length + TRAILER_GAP, d.trailer)
-                tracks.append(_Track(centre[k:], int(g["frame"].iloc[k]), d.trailer, d.width, "trailer", heading[k:]))
+                tracks.append(_Track(centre[k:], int(g.frame[k]), d.trailer, d.width, "trailer", heading[k:]))
                 sumo_ids.append(f"{sid}#trailer")
         else:  # a person: SUMO's position is their centre
-            tracks.append(_Track(front, int(g["frame"].iloc[0]), 0.5, 0.5, "pedestrian"))
+            tracks.append(_Track(front, int(g.frame[0]), 0.5, 0.5, "pedestrian"))
             sumo_ids.append(sid)
     tracks += [_Track(np.repeat(c.centre[None, :], n_frames, axis=0), 0, c.length, c.width, "car", heading=c.heading)
                for c in parked]
@@ -430,13 +429,13 @@ def _recording(net, demand, parked, fcd, recording_id, dataset, location_id, con
         "yUtmOrigin": 0.0, "orthoPxToMeter": 0.0126999352667008,
     }])
     track_of = {sumo_ids[k]: tid for tid, k in enumerate(order) if k < len(sumo_ids)}
-    veh = fcd[fcd["frame"] >= fcd["id"].astype(object).map(first_frame).astype(float).fillna(np.inf)]
+    veh = fcd[fcd["frame"].to_numpy() >= _per_row(fcd["id"], first_frame, np.inf)]
     sim_fcd = pd.DataFrame({
-        "trackId": veh["id"].astype(object).map(track_of), "frame": veh["frame"], "lane": veh["lane"].fillna(""),
-        "pos": veh["pos"], "speed": veh["speed"],
-        "leader": veh["leaderID"].astype(object).map(track_of).fillna(-1).astype(np.int64),
+        "trackId": _per_row(veh["id"], track_of, -1), "frame": veh["frame"], "lane": veh["lane"].fillna(""),
+        "pos": veh["pos"], "speed": veh["speed"], "leader": _per_row(veh["leaderID"], track_of, -1),
         "leader_gap": veh["leaderGap"],
-    }).dropna(subset=["trackId"]).astype({"trackId": np.int64})
+    })
+    sim_fcd = sim_fcd[sim_fcd["trackId"] >= 0]
     planned = pd.DataFrame(
         [(track_of[v.id], v.planned_stop.lane) for v in demand.vehicles if v.planned_stop and v.id in track_of],
         columns=["trackId", "lane"],
@@ -444,6 +443,57 @@ def _recording(net, demand, parked, fcd, recording_id, dataset, location_id, con
     people = fcd[~fcd["id"].isin(drivers)]
     crossed = people.loc[people["edge"].fillna("").str.contains(r"^:.*_c\d+$", regex=True), "id"].nunique()
     return Simulation(Recording(recording_id, track_table, meta, rec_meta), sim_fcd, planned, int(crossed), net, tuple(parked))
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """One road user's FCD rows in frame order, as arrays (a loop over hundreds of users is too
+    slow on pandas objects)."""
+
+    frame: np.ndarray
+    xy: np.ndarray  # (n, 2) SUMO's position: a vehicle's front bumper, a person's centre
+    angle: np.ndarray  # degrees clockwise from north
+    lane: np.ndarray  # SUMO lane ids ("" for people)
+    pos: np.ndarray  # along the lane
+    lane_width: np.ndarray  # NaN where the lane is not one of the network's
+    internal: np.ndarray  # on a lane inside a junction
+
+
+def _rows_by_user(fcd: pd.DataFrame, net: SumoNetwork):
+    """(SUMO id, its rows) for every road user, in the order they first appear."""
+    ids = fcd["id"].astype("category")
+    codes, names = ids.cat.codes.to_numpy(), ids.cat.categories
+    lanes = fcd["lane"].astype("category")
+    lane_codes, lane_names = lanes.cat.codes.to_numpy(), list(lanes.cat.categories)
+    lane_str = np.array(lane_names + [""], dtype=object)[lane_codes]  # code -1 (no lane) -> ""
+    width = np.array([net.lane_width.get(n, np.nan) for n in lane_names] + [np.nan])[lane_codes]
+    internal = np.array([n.startswith(":") for n in lane_names] + [False])[lane_codes]
+    frame, xy = fcd["frame"].to_numpy(), fcd[["x", "y"]].to_numpy()
+    angle, pos = fcd["angle"].to_numpy(), fcd["pos"].to_numpy()
+    order = np.lexsort((frame, codes))
+    cuts = np.flatnonzero(np.diff(codes[order])) + 1
+    rows_of = {int(codes[r[0]]): r for r in np.split(order, cuts) if len(r)}
+    for code in pd.unique(codes):
+        r = rows_of[int(code)]
+        yield str(names[code]), _Rows(frame[r], xy[r], angle[r], lane_str[r], pos[r], width[r], internal[r])
+
+
+def _per_row(column: pd.Series, value_of: dict, missing) -> np.ndarray:
+    """`value_of` each row's SUMO id (a categorical column), `missing` where it has none."""
+    cat = column.astype("category")
+    values = np.array([value_of.get(n, missing) for n in cat.cat.categories] + [missing])
+    return values[cat.cat.codes.to_numpy()]
+
+
+def _filled(a: np.ndarray, default: float) -> np.ndarray:
+    """NaNs replaced by the last value before them, leading ones by the first value, all by `default`."""
+    ok = ~np.isnan(a)
+    if not ok.any():
+        return np.full_like(a, default)
+    idx = np.where(ok, np.arange(len(a)), 0)
+    np.maximum.accumulate(idx, out=idx)
+    idx[: int(np.argmax(ok))] = int(np.argmax(ok))
+    return a[idx]
 
 
 @dataclass(frozen=True)
@@ -467,14 +517,13 @@ def _behind(front: np.ndarray, direction: np.ndarray, lag: float) -> np.ndarray:
     return on_path
 
 
-def _on_map(g: pd.DataFrame, behind: float) -> int | None:
+def _on_map(g: _Rows, behind: float) -> int | None:
     """The first row at which a point `behind` metres behind the front has left the lead-in: a
     road user shows up once its whole body is on the map."""
-    lane, pos = g["lane"].to_numpy(), g["pos"].to_numpy()
-    on_lead_in = (lane == lane[0]) & (pos - behind < LEAD_IN)
+    on_lead_in = (g.lane == g.lane[0]) & (g.pos - behind < LEAD_IN)
     on_lead_in = np.logical_and.accumulate(on_lead_in)  # the lead-in is only ever the first lane of a route
     k = int(on_lead_in.sum())
-    return k if k < len(g) - 1 else None
+    return k if k < len(g.frame) - 1 else None
 
 
 def _body(front: np.ndarray, direction: np.ndarray, lag: float, length: float) -> tuple[np.ndarray, np.ndarray]:
@@ -485,8 +534,8 @@ def _body(front: np.ndarray, direction: np.ndarray, lag: float, length: float) -
     return 0.5 * (head + rear), np.arctan2(head[:, 1] - rear[:, 1], head[:, 0] - rear[:, 0])
 
 
-def _with_habits(centre: np.ndarray, heading: np.ndarray, g: pd.DataFrame, d: Driver, net: SumoNetwork,
-                 parked: list[ParkedCar], dt: float) -> np.ndarray:
+def _with_habits(centre: np.ndarray, heading: np.ndarray, g: _Rows, d: Driver, parked: list[ParkedCar],
+                 dt: float) -> np.ndarray:
     """The driver's own line on SUMO's lane: a lateral offset, hugging the outside of curves,
     swerving round parked cars."""
     if len(centre) < 3:
@@ -497,19 +546,18 @@ def _with_habits(centre: np.ndarray, heading: np.ndarray, g: pd.DataFrame, d: Dr
     moving = ds > 0.02
     kappa = np.where(moving, np.gradient(heading) / ds, 0.0)
     kappa = gaussian_filter1d(kappa, sigma=1.0 / dt, mode="nearest")
-    width = g["lane"].astype(object).map(net.lane_width).ffill().bfill().fillna(3.2).to_numpy()
-    room = np.maximum(0.5 * width - 0.5 * d.width - 0.25, 0.0)
+    room = np.maximum(0.5 * _filled(g.lane_width, 3.2) - 0.5 * d.width - 0.25, 0.0)
     # SUMO times a junction's conflicts for vehicles on their lanes' centre lines: no habits there.
-    room[g["lane"].astype(str).str.startswith(":").to_numpy()] = 0.0
+    room[g.internal] = 0.0
     room = minimum_filter1d(room, size=int(2 * HABIT_SMOOTHING / dt) + 1)  # back on the centre line in time
     # Outside of a left curve (kappa > 0) is to the right: a negative offset.
     lateral = d.offset - d.hug * np.clip(kappa * 15.0, -1.0, 1.0) * room
     lateral = gaussian_filter1d(np.clip(lateral, -room, room), sigma=HABIT_SMOOTHING / dt, mode="nearest")
-    passing = [c for c in parked if (g["lane"] == c.lane).any()]
+    lanes = set(g.lane)
+    passing = [c for c in parked if c.lane in lanes]
     if passing:
-        xy = g[["x", "y"]].to_numpy()
-        travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
-        out = swerve(g["lane"].astype(str).to_numpy(), g["pos"].to_numpy(), travelled, d.length, d.width, passing, dt)
+        travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(g.xy, axis=0), axis=1))])
+        out = swerve(g.lane, g.pos, travelled, d.length, d.width, passing, dt)
         if np.isfinite(out).any():
             lateral = gaussian_filter1d(np.maximum(lateral, out), sigma=SWERVE_SMOOTHING / dt, mode="nearest")
     normal = np.column_stack([-np.sin(heading), np.cos(heading)])  # points left
@@ -535,18 +583,19 @@ def _to_tables(recording_id: int, tracks: list[_Track], n_frames: int, dt: float
         tan = np.column_stack([np.cos(heading), np.sin(heading)])
         nor = np.column_stack([-tan[:, 1], tan[:, 0]])
         frames = frame0 + np.arange(n)
-        blocks.append(pd.DataFrame({
-            "recordingId": recording_id, "trackId": track_id, "frame": frames,
+        blocks.append({
+            "recordingId": np.full(n, recording_id), "trackId": np.full(n, track_id), "frame": frames,
             "trackLifetime": np.arange(n), "xCenter": xy[:, 0], "yCenter": xy[:, 1],
-            "heading": np.degrees(heading) % 360.0, "width": width, "length": length,
+            "heading": np.degrees(heading) % 360.0, "width": np.full(n, width), "length": np.full(n, length),
             "xVelocity": vel[:, 0], "yVelocity": vel[:, 1], "xAcceleration": acc[:, 0],
             "yAcceleration": acc[:, 1], "lonVelocity": (vel * tan).sum(1), "latVelocity": (vel * nor).sum(1),
             "lonAcceleration": (acc * tan).sum(1), "latAcceleration": (acc * nor).sum(1),
-        }))
+        })
         meta.append({"recordingId": recording_id, "trackId": track_id, "initialFrame": int(frames[0]),
                      "finalFrame": int(frames[-1]), "numFrames": n, "width": width, "length": length,
                      "class": cls})
-    return pd.concat(blocks, ignore_index=True), pd.DataFrame(meta), order
+    table = pd.DataFrame({col: np.concatenate([b[col] for b in blocks]) for col in blocks[0]})
+    return table, pd.DataFrame(meta), order
 
 
 def _hold_heading(raw: np.ndarray, speed: np.ndarray) -> np.ndarray:

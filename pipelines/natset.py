@@ -11,10 +11,11 @@ import pandas as pd
 import schemas
 from natproj_core.clustering import make_strategy
 from natproj_core.errors import InputError
+from natproj_core.executor import local_pool
 from natproj_core.natset import NatSetBuild, build_natset
 from natproj_core.tableio import Output, read_table, write_tables
 from pipelines import layout
-from pipelines.config import Params
+from pipelines.config import Method, Params
 from pipelines.logs import lane_lines, stage_log
 
 KEYS = ["experiment", "method"]
@@ -47,30 +48,39 @@ def _log_natset(log, method: str, built: NatSetBuild, slices: pd.DataFrame, dt: 
         log.log_series(f"metrics/{method}/{col}", s["step"], s["step"] * dt, s[col], topic="/metrics")
 
 
+def _build(slices: pd.DataFrame, spec: Method, seed: int, min_width: float) -> tuple[NatSetBuild, float]:
+    start = time.perf_counter()
+    built = build_natset(slices, make_strategy(spec.strategy, **spec.options), seed, min_width)
+    return built, time.perf_counter() - start
+
+
 def run(params: Params) -> None:
     slices = read_table(layout.SLICES, schemas.SLICES)
     tables: dict[str, list[pd.DataFrame]] = {"halfspaces": [], "vertices": [], "natset_steps": [], "assignments": []}
     summary = {}
-    for exp in params.experiments.values():
-        sl = slices[slices["experiment"] == exp.name]
-        with stage_log(params, "natset", exp.name, experiment=exp.name) as log:
-            log.log_map(lane_lines(exp.map))
-            for method, spec in exp.methods.items():
-                start = time.perf_counter()
-                built = build_natset(sl, make_strategy(spec.strategy, **spec.options), params.natset_seed, params.min_width)
-                seconds = time.perf_counter() - start
-                if built.natset.horizon < MIN_HORIZON:  # no step a projection could be held to
-                    raise InputError(f"natset.methods.{exp.name}.{method}: the set ends at step "
-                                     f"{built.natset.horizon} ({built.natset.horizon_reason}); nothing to project into")
-                key = {"experiment": exp.name, "method": method}
-                tables["halfspaces"].append(built.natset.halfspace_table().assign(**key))
-                tables["vertices"].append(built.natset.vertex_table().assign(**key))
-                tables["natset_steps"].append(built.steps.assign(**key))
-                tables["assignments"].append(built.assignments.assign(**key))
-                summary[f"{exp.name}/{method}"] = _summary(built, seconds)
-                print(f"natset: {exp.name}/{method}: T = {built.natset.horizon} ({built.natset.horizon_reason}), "
-                      f"cumulative area {summary[f'{exp.name}/{method}']['cumulative_area']:.1f} m^2, {seconds:.2f} s")
-                _log_natset(log, method, built, sl, params.project.dt)
+    exps = params.experiments.values()
+    jobs = [(exp, method) for exp in exps for method in exp.methods]
+    with local_pool(len(jobs)) as pool:  # every (experiment, method) is built on its own
+        builds = {(exp.name, method): pool.submit(_build, slices[slices["experiment"] == exp.name], exp.methods[method],
+                                                  params.natset_seed, params.min_width) for exp, method in jobs}
+        for exp in exps:
+            sl = slices[slices["experiment"] == exp.name]
+            with stage_log(params, "natset", exp.name, experiment=exp.name) as log:
+                log.log_map(lane_lines(exp.map))
+                for method in exp.methods:
+                    built, seconds = builds[exp.name, method].result()
+                    if built.natset.horizon < MIN_HORIZON:  # no step a projection could be held to
+                        raise InputError(f"natset.methods.{exp.name}.{method}: the set ends at step "
+                                         f"{built.natset.horizon} ({built.natset.horizon_reason}); nothing to project into")
+                    key = {"experiment": exp.name, "method": method}
+                    tables["halfspaces"].append(built.natset.halfspace_table().assign(**key))
+                    tables["vertices"].append(built.natset.vertex_table().assign(**key))
+                    tables["natset_steps"].append(built.steps.assign(**key))
+                    tables["assignments"].append(built.assignments.assign(**key))
+                    summary[f"{exp.name}/{method}"] = _summary(built, seconds)
+                    print(f"natset: {exp.name}/{method}: T = {built.natset.horizon} ({built.natset.horizon_reason}), "
+                          f"cumulative area {summary[f'{exp.name}/{method}']['cumulative_area']:.1f} m^2, {seconds:.2f} s")
+                    _log_natset(log, method, built, sl, params.project.dt)
     write_tables([Output(pd.concat(parts, ignore_index=True), layout.NATSET / name, schemas.ALL[name], tuple(KEYS))
                   for name, parts in tables.items()],
                  texts={layout.NATSET_SUMMARY: json.dumps(summary, indent=2) + "\n"})

@@ -3,11 +3,10 @@ report of its road users' interaction (box overlaps, gaps, headways, stops and t
 
 from __future__ import annotations
 
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from natproj_core.executor import local_pool
 from natproj_core.interaction import STANDING, InteractionReport, StopCauses
 from natproj_core.lanelet import load_map
 from natproj_core.levelx import to_canonical, write_recording
@@ -43,7 +42,7 @@ def run(params: Params) -> None:
     layout.SIMULATE_REPORTS.mkdir(parents=True, exist_ok=True)
     sims = params.simulations
     # Each recording is its own SUMO run, so they go side by side; the logs are written here, in order.
-    with ProcessPoolExecutor(max_workers=min(len(sims), os.cpu_count() or 1) or 1) as pool:
+    with local_pool(len(sims)) as pool:
         results = pool.map(simulate_one, sims, [layout.RAW / sim.dataset for sim in sims])
         for sim, (simulation, stops, report) in zip(sims, results):
             key = f"{sim.dataset}-{sim.recording_id:02d}"
