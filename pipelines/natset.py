@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from concurrent.futures import Future
 
 import numpy as np
 import pandas as pd
@@ -54,33 +55,42 @@ def _build(slices: pd.DataFrame, spec: Method, seed: int, min_width: float) -> t
     return built, time.perf_counter() - start
 
 
-def run(params: Params) -> None:
-    slices = read_table(layout.SLICES, schemas.SLICES)
+def _collect(params: Params, builds: dict[tuple[str, str], Future], slices: pd.DataFrame) -> tuple[dict, dict]:
+    """Each build's tables, summary and log, in the order of params.yaml, as the builds finish."""
     tables: dict[str, list[pd.DataFrame]] = {"halfspaces": [], "vertices": [], "natset_steps": [], "assignments": []}
     summary = {}
-    exps = params.experiments.values()
-    jobs = [(exp, method) for exp in exps for method in exp.methods]
+    for exp in params.experiments.values():
+        sl = slices[slices["experiment"] == exp.name]
+        with stage_log(params, "natset", exp.name, experiment=exp.name) as log:
+            log.log_map(lane_lines(exp.map))
+            for method in exp.methods:
+                built, seconds = builds[exp.name, method].result()
+                if built.natset.horizon < MIN_HORIZON:  # no step a projection could be held to
+                    raise InputError(f"natset.methods.{exp.name}.{method}: the set ends at step "
+                                     f"{built.natset.horizon} ({built.natset.horizon_reason}); nothing to project into")
+                key = {"experiment": exp.name, "method": method}
+                tables["halfspaces"].append(built.natset.halfspace_table().assign(**key))
+                tables["vertices"].append(built.natset.vertex_table().assign(**key))
+                tables["natset_steps"].append(built.steps.assign(**key))
+                tables["assignments"].append(built.assignments.assign(**key))
+                summary[f"{exp.name}/{method}"] = _summary(built, seconds)
+                print(f"natset: {exp.name}/{method}: T = {built.natset.horizon} ({built.natset.horizon_reason}), "
+                      f"cumulative area {summary[f'{exp.name}/{method}']['cumulative_area']:.1f} m^2, {seconds:.2f} s")
+                _log_natset(log, method, built, sl, params.project.dt)
+    return tables, summary
+
+
+def run(params: Params) -> None:
+    slices = read_table(layout.SLICES, schemas.SLICES)
+    jobs = [(exp, method) for exp in params.experiments.values() for method in exp.methods]
     with local_pool(len(jobs)) as pool:  # every (experiment, method) is built on its own
         builds = {(exp.name, method): pool.submit(_build, slices[slices["experiment"] == exp.name], exp.methods[method],
                                                   params.natset_seed, params.min_width) for exp, method in jobs}
-        for exp in exps:
-            sl = slices[slices["experiment"] == exp.name]
-            with stage_log(params, "natset", exp.name, experiment=exp.name) as log:
-                log.log_map(lane_lines(exp.map))
-                for method in exp.methods:
-                    built, seconds = builds[exp.name, method].result()
-                    if built.natset.horizon < MIN_HORIZON:  # no step a projection could be held to
-                        raise InputError(f"natset.methods.{exp.name}.{method}: the set ends at step "
-                                         f"{built.natset.horizon} ({built.natset.horizon_reason}); nothing to project into")
-                    key = {"experiment": exp.name, "method": method}
-                    tables["halfspaces"].append(built.natset.halfspace_table().assign(**key))
-                    tables["vertices"].append(built.natset.vertex_table().assign(**key))
-                    tables["natset_steps"].append(built.steps.assign(**key))
-                    tables["assignments"].append(built.assignments.assign(**key))
-                    summary[f"{exp.name}/{method}"] = _summary(built, seconds)
-                    print(f"natset: {exp.name}/{method}: T = {built.natset.horizon} ({built.natset.horizon_reason}), "
-                          f"cumulative area {summary[f'{exp.name}/{method}']['cumulative_area']:.1f} m^2, {seconds:.2f} s")
-                    _log_natset(log, method, built, sl, params.project.dt)
+        try:
+            tables, summary = _collect(params, builds, slices)
+        except BaseException:
+            pool.shutdown(cancel_futures=True)  # an error says so now, not after every other build
+            raise
     write_tables([Output(pd.concat(parts, ignore_index=True), layout.NATSET / name, schemas.ALL[name], tuple(KEYS))
                   for name, parts in tables.items()],
                  texts={layout.NATSET_SUMMARY: json.dumps(summary, indent=2) + "\n"})

@@ -113,13 +113,16 @@ def scratch(project, tmp_path):
     return work
 
 
-def test_a_frame_skip_change_reruns_only_the_stages_reading_the_project_section(scratch):
+def test_a_frame_skip_change_touches_only_the_stages_reading_the_project_section(scratch):
     params = yaml.safe_load((scratch / "params.yaml").read_text())
     params["project"]["grid"]["roundabout"]["frame_skips"] = [8]
     (scratch / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    log = _dvc(scratch, "repro")
-    ran = set(re.findall(r"Running stage '([\w@.-]+)'", log))
-    assert ran == {"project", "report", "closed_loop"}, log  # the loop reads the project section too
+    status = _dvc(scratch, "status")
+    changed = set(re.findall(r"^(\w+):\s*$", status, flags=re.M))
+    # The loop reads the project section too; `report` follows once project's outputs change
+    # (a real re-run after a change: the kill-mid-write test below).
+    assert changed == {"project", "closed_loop"}, status
+    assert re.search(r"params.yaml:\s+modified:\s+project\n", status), status
 
 
 @pytest.mark.parametrize("module,stages", [
