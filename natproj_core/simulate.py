@@ -329,32 +329,28 @@ _NUMBERS = ("x", "y", "angle", "speed", "pos", "leaderGap")
 
 def read_fcd(path: Path) -> pd.DataFrame:
     """SUMO's floating car data: one row per road user and time step (time, id, x, y, angle,
-    speed, pos, lane, edge, leaderID, leaderGap). Read from XML with one pattern for vehicles and
-    one for people: SUMO's CSV writer drops the leader columns when a person happens to come first."""
+    speed, pos, lane, edge, leaderID, leaderGap). Read from XML with two patterns per time step:
+    SUMO's CSV writer drops the leader columns when a person happens to come first."""
     text = path.read_text()
-    steps = text.split('<timestep time="')[1:]
-    times = np.array([float(chunk[:chunk.index('"')]) for chunk in steps])
-    vehicles, people = _VEHICLE.findall(text), _PERSON.findall(text)
+    vehicles, people, vtimes, ptimes = [], [], [], []
+    for chunk in text.split('<timestep time="')[1:]:
+        t = float(chunk[:chunk.index('"')])
+        v, p = _VEHICLE.findall(chunk), _PERSON.findall(chunk)
+        vehicles += v
+        people += p
+        vtimes += [t] * len(v)
+        ptimes += [t] * len(p)
     if len(vehicles) != text.count("<vehicle ") or len(people) != text.count("<person "):
         raise RuntimeError(f"{path}: SUMO wrote FCD rows of an unexpected form (attribute order changed?)")
-    vtimes = np.repeat(times, [chunk.count("<vehicle ") for chunk in steps])
-    ptimes = np.repeat(times, [chunk.count("<person ") for chunk in steps])
     cols = ["id", "x", "y", "angle", "speed", "pos"]
-    none_v, none_p = np.full(len(vehicles), "", dtype=object), np.full(len(people), "", dtype=object)
-    veh = _columns(vehicles, cols + ["lane", "leaderID", "leaderGap"]) | {"time": vtimes, "edge": none_v}
-    ped = _columns(people, cols + ["edge"]) | {"time": ptimes, "lane": none_p, "leaderID": none_p,
-                                               "leaderGap": np.full(len(people), -1.0)}
-    fcd = pd.DataFrame({c: np.concatenate([veh[c], ped[c]]) for c in veh})
+    veh = pd.DataFrame(vehicles, columns=cols + ["lane", "leaderID", "leaderGap"]).assign(time=vtimes, edge="")
+    ped = pd.DataFrame(people, columns=cols + ["edge"]).assign(time=ptimes, lane="", leaderID="", leaderGap="-1")
+    fcd = pd.concat([veh, ped], ignore_index=True)
+    for col in _NUMBERS:
+        fcd[col] = fcd[col].astype(float)
     for col in ("id", "lane", "edge", "leaderID"):  # few distinct values, grouped and mapped often
         fcd[col] = fcd[col].astype("category")
     return fcd[["time", "id", "x", "y", "angle", "speed", "pos", "lane", "edge", "leaderID", "leaderGap"]]
-
-
-def _columns(rows: list[tuple[str, ...]], names: list[str]) -> dict[str, np.ndarray]:
-    """Regex matches as named columns: numbers as floats, the rest as strings."""
-    if not rows:
-        return {n: np.array([], dtype=float if n in _NUMBERS else object) for n in names}
-    return {n: np.array(col, dtype=float if n in _NUMBERS else object) for n, col in zip(names, zip(*rows))}
 
 
 def upsample(fcd: pd.DataFrame, k: int) -> pd.DataFrame:
