@@ -15,6 +15,7 @@ from __future__ import annotations
 import re
 import subprocess
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -459,7 +460,7 @@ class _Rows:
     internal: np.ndarray  # on a lane inside a junction
 
 
-def _rows_by_user(fcd: pd.DataFrame, net: SumoNetwork):
+def _rows_by_user(fcd: pd.DataFrame, net: SumoNetwork) -> Iterator[tuple[str, _Rows]]:
     """(SUMO id, its rows) for every road user, in the order they first appear."""
     ids = fcd["id"].astype("category")
     codes, names = ids.cat.codes.to_numpy(), ids.cat.categories
