@@ -83,6 +83,35 @@ def test_halfspaces_read_back_as_the_set(project):
     assert np.allclose([sum(h.area for h in hulls) for hulls in ns.steps], k7["area"], rtol=1e-6)
 
 
+def test_natset_tables_do_not_depend_on_the_number_of_workers(project, tmp_path, monkeypatch):
+    """The natset stage on one worker gives the tables the session's run built on every core."""
+    import os
+
+    import pandas as pd
+
+    from pipelines.cli import main
+
+    work = tmp_path / "one-worker"
+    shutil.copytree(project / layout.SLICES, work / layout.SLICES)
+    shutil.copytree(project / "maps", work / "maps")
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    kept = ("curved_road", "intersection")  # the roundabout's clusterings are the slow ones
+    for section in (params["experiments"], params["natset"]["methods"], params["project"]["grid"]):
+        for name in set(section) - set(kept):
+            del section[name]
+    params["closed_loop"].update(experiment="intersection", method="kmeans3", references=["straight"])
+    params["logs"]["enabled"] = False
+    (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    monkeypatch.chdir(work)
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    assert main(["stage", "natset"]) == 0
+    for name in ("halfspaces", "vertices", "natset_steps", "assignments"):
+        one, every = (read_table(root / layout.NATSET / name, schemas.ALL[name]) for root in (work, project))
+        every = every[every["experiment"].isin(kept)].reset_index(drop=True)
+        assert len(one) > 0
+        pd.testing.assert_frame_equal(one.reset_index(drop=True), every, check_exact=True)
+
+
 def test_projections_and_report(project):
     solves = read_table(project / layout.SOLVES, schemas.SOLVES)
     rb = solves[solves["experiment"] == "roundabout"]
