@@ -467,7 +467,7 @@ def _rows_by_user(fcd: pd.DataFrame, net: SumoNetwork) -> Iterator[tuple[str, _R
     lanes = fcd["lane"].astype("category")
     lane_codes, lane_names = lanes.cat.codes.to_numpy(), list(lanes.cat.categories)
     lane_str = np.array(lane_names + [""], dtype=object)[lane_codes]  # code -1 (no lane) -> ""
-    width = np.array([net.lane_width.get(n, np.nan) for n in lane_names] + [np.nan])[lane_codes]
+    width = _per_row(lanes, net.lane_width, np.nan)
     internal = np.array([n.startswith(":") for n in lane_names] + [False])[lane_codes]
     frame, xy = fcd["frame"].to_numpy(), fcd[["x", "y"]].to_numpy()
     angle, pos = fcd["angle"].to_numpy(), fcd["pos"].to_numpy()
@@ -486,15 +486,16 @@ def _per_row(column: pd.Series, value_of: dict, missing) -> np.ndarray:
     return values[cat.cat.codes.to_numpy()]
 
 
-def _filled(a: np.ndarray, default: float) -> np.ndarray:
-    """NaNs replaced by the last value before them, leading ones by the first value, all by `default`."""
-    ok = ~np.isnan(a)
-    if not ok.any():
-        return np.full_like(a, default)
-    idx = np.where(ok, np.arange(len(a)), 0)
+def _held(values: np.ndarray, valid: np.ndarray, default: float) -> np.ndarray:
+    """Each value where `valid`, elsewhere the last valid one before it (before the first, the
+    first); `default` everywhere if none is valid."""
+    if not valid.any():
+        return np.full_like(values, default)
+    idx = np.where(valid, np.arange(len(values)), 0)
     np.maximum.accumulate(idx, out=idx)
-    idx[: int(np.argmax(ok))] = int(np.argmax(ok))
-    return a[idx]
+    first = int(np.argmax(valid))
+    idx[:first] = first
+    return values[idx]
 
 
 @dataclass(frozen=True)
@@ -547,7 +548,7 @@ def _with_habits(centre: np.ndarray, heading: np.ndarray, g: _Rows, d: Driver, p
     moving = ds > 0.02
     kappa = np.where(moving, np.gradient(heading) / ds, 0.0)
     kappa = gaussian_filter1d(kappa, sigma=1.0 / dt, mode="nearest")
-    room = np.maximum(0.5 * _filled(g.lane_width, 3.2) - 0.5 * d.width - 0.25, 0.0)
+    room = np.maximum(0.5 * _held(g.lane_width, ~np.isnan(g.lane_width), 3.2) - 0.5 * d.width - 0.25, 0.0)
     # SUMO times a junction's conflicts for vehicles on their lanes' centre lines: no habits there.
     room[g.internal] = 0.0
     room = minimum_filter1d(room, size=int(2 * HABIT_SMOOTHING / dt) + 1)  # back on the centre line in time
@@ -601,11 +602,4 @@ def _to_tables(recording_id: int, tracks: list[_Track], n_frames: int, dt: float
 
 def _hold_heading(raw: np.ndarray, speed: np.ndarray) -> np.ndarray:
     """Heading from the velocity while moving; held at the last moving value while standing."""
-    moving = speed > 0.3
-    if not moving.any():
-        return np.zeros_like(raw)
-    idx = np.where(moving, np.arange(len(raw)), 0)
-    np.maximum.accumulate(idx, out=idx)
-    first = int(np.argmax(moving))
-    idx[:first] = first
-    return raw[idx]
+    return _held(raw, speed > 0.3, 0.0)

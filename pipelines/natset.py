@@ -55,12 +55,13 @@ def _build(slices: pd.DataFrame, spec: Method, seed: int, min_width: float) -> t
     return built, time.perf_counter() - start
 
 
-def _collect(params: Params, builds: dict[tuple[str, str], Future], slices: pd.DataFrame) -> tuple[dict, dict]:
+def _collect(params: Params, builds: dict[tuple[str, str], Future],
+             slices: dict[str, pd.DataFrame]) -> tuple[dict, dict]:
     """Each build's tables, summary and log, in the order of params.yaml, as the builds finish."""
     tables: dict[str, list[pd.DataFrame]] = {"halfspaces": [], "vertices": [], "natset_steps": [], "assignments": []}
     summary = {}
     for exp in params.experiments.values():
-        sl = slices[slices["experiment"] == exp.name]
+        sl = slices[exp.name]
         with stage_log(params, "natset", exp.name, experiment=exp.name) as log:
             log.log_map(lane_lines(exp.map))
             for method in exp.methods:
@@ -81,10 +82,11 @@ def _collect(params: Params, builds: dict[tuple[str, str], Future], slices: pd.D
 
 
 def run(params: Params) -> None:
-    slices = read_table(layout.SLICES, schemas.SLICES)
+    table = read_table(layout.SLICES, schemas.SLICES)
+    slices = {name: table[table["experiment"] == name] for name in params.experiments}
     jobs = [(exp, method) for exp in params.experiments.values() for method in exp.methods]
     with local_pool(len(jobs)) as pool:  # every (experiment, method) is built on its own
-        builds = {(exp.name, method): pool.submit(_build, slices[slices["experiment"] == exp.name], exp.methods[method],
+        builds = {(exp.name, method): pool.submit(_build, slices[exp.name], exp.methods[method],
                                                   params.natset_seed, params.min_width) for exp, method in jobs}
         try:
             tables, summary = _collect(params, builds, slices)

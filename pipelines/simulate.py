@@ -50,13 +50,12 @@ def run(params: Params) -> None:
             tmp.write_text(json_text({"map": sim.map, **report.__dict__}))
             tmp.replace(layout.SIMULATE_REPORTS / f"{key}.json")
             print(f"simulate: {sim.dataset} {sim.recording_id:02d} on {Path(sim.map).stem}: {summary(simulation, report)}")
-            log_recording(params, sim, simulation, stops, report)
+            log_recording(params, sim, key, simulation, stops, report)
 
 
-def log_recording(params: Params, sim: SimRecording, simulation: Simulation, stops: StopCauses,
+def log_recording(params: Params, sim: SimRecording, key: str, simulation: Simulation, stops: StopCauses,
                   report: InteractionReport) -> None:
     rec = simulation.recording
-    key = f"{sim.dataset}-{sim.recording_id:02d}"
     with stage_log(params, "simulate", key, dataset=sim.dataset, recording_id=sim.recording_id,
                    location_id=sim.location_id, map=sim.map) as log:
         tracks = to_canonical(rec, sim.dataset)
