@@ -24,7 +24,7 @@ def test_dask_cluster_gives_the_process_pool_results(monkeypatch):
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     with make_executor(max_workers=2) as pool:
         local = _table(pool)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster:
         monkeypatch.setenv("NATPROJ_DASK_SCHEDULER", cluster.scheduler_address)
         with make_executor() as dask_pool:
             assert type(dask_pool).__module__.startswith("distributed")
@@ -54,7 +54,7 @@ def test_grid_on_a_dask_cluster_gives_the_same_results_table(project, tmp_path, 
     params["logs"]["enabled"] = False
     (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     monkeypatch.chdir(work)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster:
         monkeypatch.setenv("NATPROJ_DASK_SCHEDULER", cluster.scheduler_address)
         assert main(["stage", "project"]) == 0
     cols = ["experiment", "method", "frame_skip", "reference", "status", "objective", "nodes"]

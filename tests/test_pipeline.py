@@ -208,7 +208,9 @@ def test_a_stage_killed_mid_write_leaves_consistent_outputs_and_the_next_run_no_
         before = _tables(scratch)
         killed = _dvc_env(scratch, "repro", stage, env={"NATPROJ_REFRESH_KILL_AT": point})
         assert killed.returncode != 0, killed.stdout
-        assert "exited with -9" in killed.stderr, killed.stderr  # SIGKILL at its point, not an error
+        # SIGKILL at its point, not an error. DVC runs the command through $SHELL: bash execs it and DVC
+        # sees -9; sh (dash, or no $SHELL) forks it and reports 128 + 9.
+        assert re.search(r"exited with (-9|137)\b", killed.stderr), killed.stderr
         # Nothing was swapped in: every previous output is untouched, hence consistent.
         assert _tables(scratch) == before
         assert _natset_consistent(scratch)
