@@ -7,20 +7,47 @@ NATPROJ_DASK_SCHEDULER, else Dask's own DASK_SCHEDULER_ADDRESS.
 from __future__ import annotations
 
 import os
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from contextlib import contextmanager
-from typing import Iterator
+from typing import Iterator, TypeVar
+
+T = TypeVar("T")
 
 
 def scheduler_address() -> str | None:
     return os.environ.get("NATPROJ_DASK_SCHEDULER") or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
 
 
-def local_pool(jobs: int) -> ProcessPoolExecutor:
+class LocalPool(ProcessPoolExecutor):
+    """A process pool whose running jobs can be stopped, for a stage that has already failed."""
+
+    def terminate_workers(self) -> None:
+        """Cancel the jobs not started and kill the running ones (Python 3.14 has this method;
+        3.11's shutdown lets the jobs already handed to a worker run to their end)."""
+        running = list((self._processes or {}).values())  # shutdown lets go of them
+        self.shutdown(wait=False, cancel_futures=True)
+        for process in running:
+            process.terminate()
+
+
+def local_pool(jobs: int) -> LocalPool:
     """A process pool for `jobs` independent pieces of a stage's own work (never Dask's): one
     worker per core, no more than there are jobs. Submit every job before the stage starts its
     logs, so the workers are forked from a process without the logger's threads."""
-    return ProcessPoolExecutor(max_workers=max(1, min(jobs, os.cpu_count() or 1)))
+    return LocalPool(max_workers=max(1, min(jobs, os.cpu_count() or 1)))
+
+
+def in_order(futures: list[Future[T]]) -> Iterator[T]:
+    """The futures' results in their given order, while the first failure among all of them is
+    raised as soon as it happens, not when its turn comes."""
+    pending = set(futures)
+    for future in futures:
+        while not future.done():
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for finished in done:
+                if finished.exception() is not None:
+                    raise finished.exception()
+        yield future.result()
 
 
 @contextmanager

@@ -12,7 +12,7 @@ import pandas as pd
 import schemas
 from natproj_core.clustering import make_strategy
 from natproj_core.errors import InputError
-from natproj_core.executor import local_pool
+from natproj_core.executor import in_order, local_pool
 from natproj_core.natset import NatSetBuild, build_natset
 from natproj_core.tableio import Output, read_table, write_tables
 from pipelines import layout
@@ -49,26 +49,28 @@ def _log_natset(log, method: str, built: NatSetBuild, slices: pd.DataFrame, dt: 
         log.log_series(f"metrics/{method}/{col}", s["step"], s["step"] * dt, s[col], topic="/metrics")
 
 
-def _build(slices: pd.DataFrame, spec: Method, seed: int, min_width: float) -> tuple[NatSetBuild, float]:
+def _build(where: str, slices: pd.DataFrame, spec: Method, seed: int, min_width: float) -> tuple[NatSetBuild, float]:
+    """One (experiment, method) set, `where` naming it in params.yaml for an error."""
     start = time.perf_counter()
     built = build_natset(slices, make_strategy(spec.strategy, **spec.options), seed, min_width)
+    if built.natset.horizon < MIN_HORIZON:  # no step a projection could be held to
+        raise InputError(f"{where}: the set ends at step {built.natset.horizon} ({built.natset.horizon_reason}); "
+                         "nothing to project into")
     return built, time.perf_counter() - start
 
 
-def _collect(params: Params, builds: dict[tuple[str, str], Future],
-             slices: dict[str, pd.DataFrame]) -> tuple[dict, dict]:
-    """Each build's tables, summary and log, in the order of params.yaml, as the builds finish."""
+def _collect(params: Params, builds: list[Future], slices: dict[str, pd.DataFrame]) -> tuple[dict, dict]:
+    """Each build's tables, summary and log, as the builds finish; `builds` holds one future per
+    (experiment, method) in the order of params.yaml."""
     tables: dict[str, list[pd.DataFrame]] = {"halfspaces": [], "vertices": [], "natset_steps": [], "assignments": []}
     summary = {}
+    results = in_order(builds)
     for exp in params.experiments.values():
         sl = slices[exp.name]
         with stage_log(params, "natset", exp.name, experiment=exp.name) as log:
             log.log_map(lane_lines(exp.map))
             for method in exp.methods:
-                built, seconds = builds[exp.name, method].result()
-                if built.natset.horizon < MIN_HORIZON:  # no step a projection could be held to
-                    raise InputError(f"natset.methods.{exp.name}.{method}: the set ends at step "
-                                     f"{built.natset.horizon} ({built.natset.horizon_reason}); nothing to project into")
+                built, seconds = next(results)
                 key = {"experiment": exp.name, "method": method}
                 tables["halfspaces"].append(built.natset.halfspace_table().assign(**key))
                 tables["vertices"].append(built.natset.vertex_table().assign(**key))
@@ -86,12 +88,12 @@ def run(params: Params) -> None:
     slices = {name: table[table["experiment"] == name] for name in params.experiments}
     jobs = [(exp, method) for exp in params.experiments.values() for method in exp.methods]
     with local_pool(len(jobs)) as pool:  # every (experiment, method) is built on its own
-        builds = {(exp.name, method): pool.submit(_build, slices[exp.name], exp.methods[method],
-                                                  params.natset_seed, params.min_width) for exp, method in jobs}
+        builds = [pool.submit(_build, f"natset.methods.{exp.name}.{method}", slices[exp.name], exp.methods[method],
+                              params.natset_seed, params.min_width) for exp, method in jobs]
         try:
             tables, summary = _collect(params, builds, slices)
         except BaseException:
-            pool.shutdown(cancel_futures=True)  # an error says so now, not after every other build
+            pool.terminate_workers()  # an error says so now, not after the other builds
             raise
     write_tables([Output(pd.concat(parts, ignore_index=True), layout.NATSET / name, schemas.ALL[name], tuple(KEYS))
                   for name, parts in tables.items()],

@@ -1,10 +1,14 @@
-"""The grid's solves give the same results on a local process pool and on a Dask cluster."""
+"""The grid's solves give the same results on a local process pool and on a Dask cluster; a
+stage's own pool reports a failure at once and stops the rest."""
 
 from __future__ import annotations
 
-import distributed
+import time
 
-from natproj_core.executor import make_executor
+import distributed
+import pytest
+
+from natproj_core.executor import in_order, local_pool, make_executor
 from natproj_core.grid import Cell, solve_cell
 from tests.test_projection import random_problem
 
@@ -66,3 +70,29 @@ def test_grid_on_a_dask_cluster_gives_the_same_results_table(project, tmp_path, 
 
     assert len(table(work)) == 4 + 12
     pd.testing.assert_frame_equal(table(work), table(project))
+
+
+def _slow(seconds: float) -> float:
+    time.sleep(seconds)
+    return seconds
+
+
+def _fail(message: str) -> None:
+    raise ValueError(message)
+
+
+def test_in_order_yields_in_the_given_order():
+    with local_pool(2) as pool:
+        assert list(in_order([pool.submit(_slow, s) for s in (0.3, 0.0, 0.1)])) == [0.3, 0.0, 0.1]
+
+
+def test_a_later_failure_is_raised_before_an_earlier_job_ends_and_the_running_jobs_are_stopped():
+    start = time.monotonic()
+    with local_pool(2) as pool:
+        futures = [pool.submit(_slow, 120.0), pool.submit(_fail, "the second job"), pool.submit(_slow, 120.0)]
+        with pytest.raises(ValueError, match="the second job"):
+            next(in_order(futures))
+        pool.terminate_workers()
+    # Left to run, the first job alone would hold the pool for two minutes.
+    assert time.monotonic() - start < 60.0
+    assert futures[2].cancelled() or futures[2].exception(timeout=30) is not None
