@@ -7,6 +7,7 @@ table of docs/method.md, "Table contracts" (plus a vertices table) and read back
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 import pandas as pd
@@ -78,22 +79,28 @@ class NatSet:
         if missing:
             raise InputError(f"half-space steps must run without gaps: step {missing[0]} is missing"
                              + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
-        by_step: list[tuple[Hull, ...]] = [()] * steps[0]  # step 0 left out: no hulls there
-        verts = vertices.groupby(["step", "cluster"]) if vertices is not None else None
-        for t, g in halfspaces.sort_values(["step", "cluster", "facet"]).groupby("step"):
-            hulls = []
-            for j, c in g.groupby("cluster"):
-                G, h = c[["g_x", "g_y"]].to_numpy(), c["h"].to_numpy()
-                if verts is not None:
-                    v = verts.get_group((t, j)).sort_values("vertex")[["x", "y"]].to_numpy()
-                    hulls.append(Hull(G, h, v))
-                    continue
-                try:
-                    hulls.append(polygon(G, h))
-                except GeometryError as exc:
-                    raise InputError(f"step {t}, cluster {j}: the half-spaces {exc}") from None
-            by_step.append(tuple(hulls))
-        return cls(tuple(by_step))
+        corners = dict(_groups(vertices, "vertex", ["x", "y"])) if vertices is not None else None
+        by_step: list[list[Hull]] = [[] for _ in range(steps[-1] + 1)]  # step 0 may stay empty
+        for (t, j), rows in _groups(halfspaces, "facet", ["g_x", "g_y", "h"]):
+            G, h = np.ascontiguousarray(rows[:, :2]), rows[:, 2].copy()
+            if corners is not None:
+                by_step[t].append(Hull(G, h, corners[t, j]))
+                continue
+            try:
+                by_step[t].append(polygon(G, h))
+            except GeometryError as exc:
+                raise InputError(f"step {t}, cluster {j}: the half-spaces {exc}") from None
+        return cls(tuple(tuple(hulls) for hulls in by_step))
+
+
+def _groups(table: pd.DataFrame, order: str, columns: list[str]) -> Iterator[tuple[tuple[int, int], np.ndarray]]:
+    """((step, cluster), its rows of `columns` sorted by `order`) for each hull of a set's table."""
+    table = table.sort_values(["step", "cluster", order], kind="stable")
+    keys = table[["step", "cluster"]].to_numpy(dtype=np.int64)
+    values = table[columns].to_numpy(dtype=float)
+    cuts = np.concatenate([[0], np.flatnonzero((keys[1:] != keys[:-1]).any(axis=1)) + 1, [len(keys)]])
+    for lo, hi in zip(cuts[:-1], cuts[1:]):
+        yield (int(keys[lo, 0]), int(keys[lo, 1])), values[lo:hi]
 
 
 @dataclass(frozen=True)
