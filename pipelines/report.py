@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
@@ -27,12 +29,29 @@ def _save(fig, name: str) -> None:
     plt.close(fig)
 
 
-def _draw_map(ax, map_path: str) -> None:
-    lmap = load_map(map_path)
-    for ll in lmap.lanelets.values():
-        color = "0.55" if ll.drivable else "0.85"
-        ax.plot(*ll.left.T, color=color, lw=0.5, zorder=1)
-        ax.plot(*ll.right.T, color=color, lw=0.5, zorder=1)
+@dataclass(frozen=True)
+class Backdrop:
+    """What every set picture of an experiment shows under its polygons: the map's lane borders
+    (drivable darker) and the paths of the experiment's humans, each read once."""
+
+    drivable: list[np.ndarray]
+    other: list[np.ndarray]
+    tracks: list[np.ndarray]
+
+    @classmethod
+    def of(cls, map_path: str, data: pd.DataFrame) -> "Backdrop":
+        lmap = load_map(map_path)
+        borders = {True: [], False: []}
+        for ll in lmap.lanelets.values():
+            borders[ll.drivable] += [ll.left, ll.right]
+        tracks = [g[["x", "y"]].to_numpy() for _, g in data.groupby(["recording_id", "track_id"])]
+        return cls(borders[True], borders[False], tracks)
+
+    def draw(self, ax) -> None:
+        # One collection per kind of line: the same picture as a line each, drawn in a fraction of the time.
+        ax.add_collection(LineCollection(self.drivable, colors="0.55", linewidths=0.5, zorder=1))
+        ax.add_collection(LineCollection(self.other, colors="0.85", linewidths=0.5, zorder=1))
+        ax.add_collection(LineCollection(self.tracks, colors="0.3", linewidths=0.3, alpha=0.4, zorder=2))
 
 
 def along_track(traj: pd.DataFrame, params: Params) -> None:
@@ -54,14 +73,13 @@ def natset_pictures(params: Params, vertices: pd.DataFrame, traj: pd.DataFrame, 
         frames = sorted({int(f * horizon) for f in FRAME_FRACTIONS})
         fig, axes = plt.subplots(len(frames), len(methods), figsize=(4.2 * len(methods), 4.2 * len(frames)), squeeze=False)
         data = traj[traj["experiment"] == exp.name]
+        backdrop = Backdrop.of(exp.map, data)
         for row, t in zip(axes, frames):
             # Zoom to where the humans are at this frame, so that small polygons stay visible.
             now_xy = data.loc[data["step"] == t, ["x", "y"]]
             lo, hi = now_xy.min().to_numpy() - 15, now_xy.max().to_numpy() + 15
             for ax, method in zip(row, methods):
-                _draw_map(ax, exp.map)
-                for _, g in data.groupby(["recording_id", "track_id"]):
-                    ax.plot(g["x"], g["y"], color="0.3", lw=0.3, alpha=0.4, zorder=2)
+                backdrop.draw(ax)
                 now = data[data["step"] == t]
                 ax.scatter(now["x"], now["y"], s=4, color="k", zorder=4)
                 v = vertices[(vertices["experiment"] == exp.name) & (vertices["method"] == method) & (vertices["step"] == t)]
