@@ -54,7 +54,7 @@ def _stamp(seconds: float) -> dict:
 
 
 def _line(points: np.ndarray, rgb: np.ndarray, thickness: float, closed: bool = False) -> dict:
-    pts = [{"x": float(x), "y": float(y), "z": 0.0} for x, y in points]
+    pts = [{"x": x, "y": y, "z": 0.0} for x, y in np.asarray(points, dtype=float).reshape(-1, 2).tolist()]
     if closed and pts:
         pts.append(pts[0])
     return {"type": 0, "pose": {"position": {"x": 0, "y": 0, "z": 0}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}},
