@@ -12,6 +12,7 @@ seed, config) triple gives identical files.
 
 from __future__ import annotations
 
+import io
 import re
 import subprocess
 import tempfile
@@ -331,27 +332,33 @@ _NUMBERS = ("x", "y", "angle", "speed", "pos", "leaderGap")
 def read_fcd(path: Path) -> pd.DataFrame:
     """SUMO's floating car data: one row per road user and time step (time, id, x, y, angle,
     speed, pos, lane, edge, leaderID, leaderGap). Read from XML with two patterns per time step:
-    SUMO's CSV writer drops the leader columns when a person happens to come first."""
+    SUMO's CSV writer drops the leader columns when a person happens to come first. The matches
+    go to pandas' C reader as tab-separated rows, which parses the numbers far faster than a
+    conversion per column of strings."""
     text = path.read_text()
-    vehicles, people, vtimes, ptimes = [], [], [], []
+    vehicles, people = [], []
     for chunk in text.split('<timestep time="')[1:]:
-        t = float(chunk[:chunk.index('"')])
-        v, p = _VEHICLE.findall(chunk), _PERSON.findall(chunk)
-        vehicles += v
-        people += p
-        vtimes += [t] * len(v)
-        ptimes += [t] * len(p)
+        t = chunk[:chunk.index('"')] + "\t"
+        vehicles += [t + "\t".join(row) for row in _VEHICLE.findall(chunk)]
+        people += [t + "\t".join(row) for row in _PERSON.findall(chunk)]
     if len(vehicles) != text.count("<vehicle ") or len(people) != text.count("<person "):
         raise RuntimeError(f"{path}: SUMO wrote FCD rows of an unexpected form (attribute order changed?)")
-    cols = ["id", "x", "y", "angle", "speed", "pos"]
-    veh = pd.DataFrame(vehicles, columns=cols + ["lane", "leaderID", "leaderGap"]).assign(time=vtimes, edge="")
-    ped = pd.DataFrame(people, columns=cols + ["edge"]).assign(time=ptimes, lane="", leaderID="", leaderGap="-1")
+    cols = ["time", "id", "x", "y", "angle", "speed", "pos"]
+    veh = _fcd_rows(vehicles, cols + ["lane", "leaderID", "leaderGap"]).assign(edge="")
+    ped = _fcd_rows(people, cols + ["edge"]).assign(lane="", leaderID="", leaderGap=-1.0)
     fcd = pd.concat([veh, ped], ignore_index=True)
-    for col in _NUMBERS:
-        fcd[col] = fcd[col].astype(float)
     for col in ("id", "lane", "edge", "leaderID"):  # few distinct values, grouped and mapped often
         fcd[col] = fcd[col].astype("category")
     return fcd[["time", "id", "x", "y", "angle", "speed", "pos", "lane", "edge", "leaderID", "leaderGap"]]
+
+
+def _fcd_rows(rows: list[str], names: list[str]) -> pd.DataFrame:
+    """Tab-separated FCD rows as a table: time and the _NUMBERS as floats, the rest as strings."""
+    strings = {name: str for name in names if name != "time" and name not in _NUMBERS}
+    if not rows:
+        return pd.DataFrame({name: pd.Series(dtype=object if name in strings else float) for name in names})
+    return pd.read_csv(io.StringIO("\n".join(rows)), sep="\t", header=None, names=names, dtype=strings,
+                       keep_default_na=False)
 
 
 def upsample(fcd: pd.DataFrame, k: int) -> pd.DataFrame:

@@ -12,7 +12,7 @@ from natproj_core.interaction import StopCause, box_corners, boxes_overlap, over
 from natproj_core.lanelet import MapError, load_map
 from natproj_core.levelx import read_recording, write_recording
 from natproj_core.parking import LANE_MARGIN, PASSING_GAP
-from natproj_core.simulate import SimConfig, run_simulation, simulate
+from natproj_core.simulate import SimConfig, read_fcd, run_simulation, simulate
 from natproj_core.sumo_net import build_network
 from tests.conftest import MAP_FILES, MAPS
 
@@ -223,3 +223,37 @@ def test_any_lanelet_map_works(tmp_path):
     cars = rec.tracks_meta[rec.tracks_meta["class"] == "car"]
     assert len(cars) >= 3
     assert overlap_frames(rec.tracks, rec.tracks_meta) == (0, 0)
+
+
+PERSON = '        <person id="p0" x="7.000" y="8.125" angle="180.00" speed="1.20" pos="0.50" edge=":n1_c0"/>\n'
+FCD = """<?xml version="1.0" encoding="UTF-8"?>
+<fcd-export>
+    <timestep time="0.08">
+        <vehicle id="v0" x="1.500" y="-2.250" angle="90.00" speed="3.10" pos="4.00" lane="L1_0" leaderID="" leaderGap="-1.00"/>
+    </timestep>
+    <timestep time="0.16">
+{person}        <vehicle id="v0" x="1.750" y="-2.250" angle="90.00" speed="3.20" pos="4.25" lane="L1_0" leaderID="v1" leaderGap="12.50"/>
+        <vehicle id="v1" x="14.250" y="-2.250" angle="90.00" speed="0.00" pos="16.75" lane="L1_0" leaderID="" leaderGap="-1.00"/>
+    </timestep>
+</fcd-export>
+"""
+
+
+def test_fcd_rows_read_back_with_their_numbers_and_names(tmp_path):
+    path = tmp_path / "fcd.xml"
+    path.write_text(FCD.format(person=PERSON))
+    fcd = read_fcd(path)
+    assert list(fcd["id"]) == ["v0", "v0", "v1", "p0"] and list(fcd["time"]) == [0.08, 0.16, 0.16, 0.16]
+    assert fcd.loc[1, ["x", "y", "pos", "leaderGap"]].tolist() == [1.75, -2.25, 4.25, 12.5]
+    assert list(fcd["leaderID"].astype(str)) == ["", "v1", "", ""] and fcd.loc[3, "edge"] == ":n1_c0"
+    assert fcd.loc[3, "leaderGap"] == -1.0 and fcd.loc[3, "lane"] == ""
+    assert all(fcd[c].dtype == float for c in ("time", "x", "y", "angle", "speed", "pos", "leaderGap"))
+    path.write_text(FCD.format(person=""))  # a recording without people
+    assert list(read_fcd(path)["id"].astype(str)) == ["v0", "v0", "v1"]
+
+
+def test_fcd_rows_of_another_form_are_an_error_not_lost_rows(tmp_path):
+    path = tmp_path / "fcd.xml"
+    path.write_text(FCD.format(person=PERSON).replace(' leaderID="v1"', ""))  # SUMO asked for other attributes
+    with pytest.raises(RuntimeError, match="unexpected form"):
+        read_fcd(path)
