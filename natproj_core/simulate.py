@@ -356,7 +356,7 @@ def _fcd_rows(rows: list[str], names: list[str]) -> pd.DataFrame:
     """Tab-separated FCD rows as a table: time and the _NUMBERS as floats, the rest as strings."""
     strings = {name: str for name in names if name != "time" and name not in _NUMBERS}
     if not rows:
-        return pd.DataFrame({name: pd.Series(dtype=object if name in strings else float) for name in names})
+        return pd.DataFrame({name: pd.Series(dtype=str if name in strings else float) for name in names})
     return pd.read_csv(io.StringIO("\n".join(rows)), sep="\t", header=None, names=names, dtype=strings,
                        keep_default_na=False)
 
