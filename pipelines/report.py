@@ -76,11 +76,10 @@ def natset_pictures(params: Params, vertices: pd.DataFrame, traj: pd.DataFrame, 
         backdrop = Backdrop.of(exp.map, data)
         for row, t in zip(axes, frames):
             # Zoom to where the humans are at this frame, so that small polygons stay visible.
-            now_xy = data.loc[data["step"] == t, ["x", "y"]]
-            lo, hi = now_xy.min().to_numpy() - 15, now_xy.max().to_numpy() + 15
+            now = data[data["step"] == t]
+            lo, hi = now[["x", "y"]].min().to_numpy() - 15, now[["x", "y"]].max().to_numpy() + 15
             for ax, method in zip(row, methods):
                 backdrop.draw(ax)
-                now = data[data["step"] == t]
                 ax.scatter(now["x"], now["y"], s=4, color="k", zorder=4)
                 v = vertices[(vertices["experiment"] == exp.name) & (vertices["method"] == method) & (vertices["step"] == t)]
                 for j, poly in v.groupby("cluster"):

@@ -8,7 +8,7 @@ import time
 import distributed
 import pytest
 
-from natproj_core.executor import LocalPool, in_order, local_pool, make_executor
+from natproj_core.executor import LocalPool, in_order, make_executor
 from natproj_core.grid import Cell, solve_cell
 from tests.test_projection import random_problem
 
@@ -82,13 +82,13 @@ def _fail(message: str) -> None:
 
 
 def test_in_order_yields_in_the_given_order():
-    with local_pool(2) as pool:
+    with LocalPool(max_workers=2) as pool:  # two workers, so that the second job finishes first
         assert list(in_order([pool.submit(_slow, s) for s in (0.3, 0.0, 0.1)])) == [0.3, 0.0, 0.1]
 
 
 def test_a_later_failure_is_raised_before_an_earlier_job_ends_and_the_running_jobs_are_stopped():
     start = time.monotonic()
-    with LocalPool(max_workers=2) as pool:  # two workers whatever the machine: the failure must start
+    with LocalPool(max_workers=2) as pool:  # two workers, so that the failing job starts
         futures = [pool.submit(_slow, 120.0), pool.submit(_fail, "the second job"), pool.submit(_slow, 120.0)]
         with pytest.raises(ValueError, match="the second job"):
             next(in_order(futures))
