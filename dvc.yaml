@@ -6,23 +6,29 @@ stages:
     deps:
       - maps
       - natproj_core/__init__.py
-      - natproj_core/checks.py
-      - natproj_core/closed_loop.py
-      - natproj_core/clustering.py
-      - natproj_core/errors.py
-      - natproj_core/executor.py
-      - natproj_core/faults.py
-      - natproj_core/formulation.py
-      - natproj_core/hulls.py
-      - natproj_core/interaction.py
-      - natproj_core/lanelet.py
-      - natproj_core/levelx.py
-      - natproj_core/parking.py
-      - natproj_core/runlog.py
-      - natproj_core/simulate.py
-      - natproj_core/sumo_net.py
-      - natproj_core/tableio.py
-      - natproj_core/tasks.py
+      - natproj_core/common/__init__.py
+      - natproj_core/common/checks.py
+      - natproj_core/common/errors.py
+      - natproj_core/common/executor.py
+      - natproj_core/common/faults.py
+      - natproj_core/common/geometry.py
+      - natproj_core/common/runlog.py
+      - natproj_core/data/__init__.py
+      - natproj_core/data/lanelet.py
+      - natproj_core/data/levelx.py
+      - natproj_core/data/tableio.py
+      - natproj_core/data/tasks.py
+      - natproj_core/projection/__init__.py
+      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/formulation.py
+      - natproj_core/sets/__init__.py
+      - natproj_core/sets/clustering.py
+      - natproj_core/sets/hulls.py
+      - natproj_core/twin/__init__.py
+      - natproj_core/twin/interaction.py
+      - natproj_core/twin/parking.py
+      - natproj_core/twin/simulate.py
+      - natproj_core/twin/sumo_net.py
       - pipelines/__init__.py
       - pipelines/cli.py
       - pipelines/config.py
@@ -43,20 +49,24 @@ stages:
     deps:
       - ${ingest.raw_dir}
       - natproj_core/__init__.py
-      - natproj_core/checks.py
-      - natproj_core/closed_loop.py
-      - natproj_core/clustering.py
-      - natproj_core/errors.py
-      - natproj_core/faults.py
-      - natproj_core/formulation.py
-      - natproj_core/hulls.py
-      - natproj_core/ingest.py
-      - natproj_core/interaction.py
-      - natproj_core/lanelet.py
-      - natproj_core/levelx.py
-      - natproj_core/runlog.py
-      - natproj_core/tableio.py
-      - natproj_core/tasks.py
+      - natproj_core/common/__init__.py
+      - natproj_core/common/checks.py
+      - natproj_core/common/errors.py
+      - natproj_core/common/faults.py
+      - natproj_core/common/geometry.py
+      - natproj_core/common/runlog.py
+      - natproj_core/data/__init__.py
+      - natproj_core/data/ingest.py
+      - natproj_core/data/lanelet.py
+      - natproj_core/data/levelx.py
+      - natproj_core/data/tableio.py
+      - natproj_core/data/tasks.py
+      - natproj_core/projection/__init__.py
+      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/formulation.py
+      - natproj_core/sets/__init__.py
+      - natproj_core/sets/clustering.py
+      - natproj_core/sets/hulls.py
       - pipelines/__init__.py
       - pipelines/cli.py
       - pipelines/config.py
@@ -77,19 +87,23 @@ stages:
     deps:
       - data/tracks
       - natproj_core/__init__.py
-      - natproj_core/checks.py
-      - natproj_core/closed_loop.py
-      - natproj_core/clustering.py
-      - natproj_core/errors.py
-      - natproj_core/faults.py
-      - natproj_core/formulation.py
-      - natproj_core/hulls.py
-      - natproj_core/interaction.py
-      - natproj_core/lanelet.py
-      - natproj_core/levelx.py
-      - natproj_core/runlog.py
-      - natproj_core/tableio.py
-      - natproj_core/tasks.py
+      - natproj_core/common/__init__.py
+      - natproj_core/common/checks.py
+      - natproj_core/common/errors.py
+      - natproj_core/common/faults.py
+      - natproj_core/common/geometry.py
+      - natproj_core/common/runlog.py
+      - natproj_core/data/__init__.py
+      - natproj_core/data/lanelet.py
+      - natproj_core/data/levelx.py
+      - natproj_core/data/tableio.py
+      - natproj_core/data/tasks.py
+      - natproj_core/projection/__init__.py
+      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/formulation.py
+      - natproj_core/sets/__init__.py
+      - natproj_core/sets/clustering.py
+      - natproj_core/sets/hulls.py
       - pipelines/__init__.py
       - pipelines/cli.py
       - pipelines/config.py
@@ -111,19 +125,23 @@ stages:
     deps:
       - data/trajectories
       - natproj_core/__init__.py
-      - natproj_core/checks.py
-      - natproj_core/closed_loop.py
-      - natproj_core/clustering.py
-      - natproj_core/errors.py
-      - natproj_core/faults.py
-      - natproj_core/formulation.py
-      - natproj_core/hulls.py
-      - natproj_core/interaction.py
-      - natproj_core/lanelet.py
-      - natproj_core/levelx.py
-      - natproj_core/runlog.py
-      - natproj_core/tableio.py
-      - natproj_core/tasks.py
+      - natproj_core/common/__init__.py
+      - natproj_core/common/checks.py
+      - natproj_core/common/errors.py
+      - natproj_core/common/faults.py
+      - natproj_core/common/geometry.py
+      - natproj_core/common/runlog.py
+      - natproj_core/data/__init__.py
+      - natproj_core/data/lanelet.py
+      - natproj_core/data/levelx.py
+      - natproj_core/data/tableio.py
+      - natproj_core/data/tasks.py
+      - natproj_core/projection/__init__.py
+      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/formulation.py
+      - natproj_core/sets/__init__.py
+      - natproj_core/sets/clustering.py
+      - natproj_core/sets/hulls.py
       - pipelines/__init__.py
       - pipelines/cli.py
       - pipelines/config.py
@@ -145,21 +163,25 @@ stages:
     deps:
       - data/slices
       - natproj_core/__init__.py
-      - natproj_core/checks.py
-      - natproj_core/closed_loop.py
-      - natproj_core/clustering.py
-      - natproj_core/errors.py
-      - natproj_core/executor.py
-      - natproj_core/faults.py
-      - natproj_core/formulation.py
-      - natproj_core/hulls.py
-      - natproj_core/interaction.py
-      - natproj_core/lanelet.py
-      - natproj_core/levelx.py
-      - natproj_core/natset.py
-      - natproj_core/runlog.py
-      - natproj_core/tableio.py
-      - natproj_core/tasks.py
+      - natproj_core/common/__init__.py
+      - natproj_core/common/checks.py
+      - natproj_core/common/errors.py
+      - natproj_core/common/executor.py
+      - natproj_core/common/faults.py
+      - natproj_core/common/geometry.py
+      - natproj_core/common/runlog.py
+      - natproj_core/data/__init__.py
+      - natproj_core/data/lanelet.py
+      - natproj_core/data/levelx.py
+      - natproj_core/data/tableio.py
+      - natproj_core/data/tasks.py
+      - natproj_core/projection/__init__.py
+      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/formulation.py
+      - natproj_core/sets/__init__.py
+      - natproj_core/sets/clustering.py
+      - natproj_core/sets/hulls.py
+      - natproj_core/sets/natset.py
       - pipelines/__init__.py
       - pipelines/cli.py
       - pipelines/config.py
@@ -184,30 +206,34 @@ stages:
       - data/natset
       - data/trajectories
       - natproj_core/__init__.py
-      - natproj_core/banded.py
-      - natproj_core/baseline.py
-      - natproj_core/checks.py
-      - natproj_core/closed_loop.py
-      - natproj_core/clustering.py
-      - natproj_core/dynamics.py
-      - natproj_core/engine.py
-      - natproj_core/errors.py
-      - natproj_core/executor.py
-      - natproj_core/faults.py
-      - natproj_core/formulation.py
-      - natproj_core/grid.py
-      - natproj_core/hulls.py
-      - natproj_core/interaction.py
-      - natproj_core/lanelet.py
-      - natproj_core/levelx.py
-      - natproj_core/natset.py
-      - natproj_core/projection.py
-      - natproj_core/references.py
-      - natproj_core/runlog.py
-      - natproj_core/scip_host.py
-      - natproj_core/solve.py
-      - natproj_core/tableio.py
-      - natproj_core/tasks.py
+      - natproj_core/common/__init__.py
+      - natproj_core/common/checks.py
+      - natproj_core/common/errors.py
+      - natproj_core/common/executor.py
+      - natproj_core/common/faults.py
+      - natproj_core/common/geometry.py
+      - natproj_core/common/runlog.py
+      - natproj_core/data/__init__.py
+      - natproj_core/data/lanelet.py
+      - natproj_core/data/levelx.py
+      - natproj_core/data/tableio.py
+      - natproj_core/data/tasks.py
+      - natproj_core/projection/__init__.py
+      - natproj_core/projection/banded.py
+      - natproj_core/projection/baseline.py
+      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/dynamics.py
+      - natproj_core/projection/engine.py
+      - natproj_core/projection/formulation.py
+      - natproj_core/projection/grid.py
+      - natproj_core/projection/problem.py
+      - natproj_core/projection/references.py
+      - natproj_core/projection/scip_host.py
+      - natproj_core/projection/solve.py
+      - natproj_core/sets/__init__.py
+      - natproj_core/sets/clustering.py
+      - natproj_core/sets/hulls.py
+      - natproj_core/sets/natset.py
       - pipelines/__init__.py
       - pipelines/cli.py
       - pipelines/config.py
@@ -238,17 +264,21 @@ stages:
       - data/solves.parquet
       - maps
       - natproj_core/__init__.py
-      - natproj_core/checks.py
-      - natproj_core/closed_loop.py
-      - natproj_core/clustering.py
-      - natproj_core/errors.py
-      - natproj_core/faults.py
-      - natproj_core/formulation.py
-      - natproj_core/hulls.py
-      - natproj_core/lanelet.py
-      - natproj_core/levelx.py
-      - natproj_core/tableio.py
-      - natproj_core/tasks.py
+      - natproj_core/common/__init__.py
+      - natproj_core/common/checks.py
+      - natproj_core/common/errors.py
+      - natproj_core/common/faults.py
+      - natproj_core/data/__init__.py
+      - natproj_core/data/lanelet.py
+      - natproj_core/data/levelx.py
+      - natproj_core/data/tableio.py
+      - natproj_core/data/tasks.py
+      - natproj_core/projection/__init__.py
+      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/formulation.py
+      - natproj_core/sets/__init__.py
+      - natproj_core/sets/clustering.py
+      - natproj_core/sets/hulls.py
       - pipelines/__init__.py
       - pipelines/cli.py
       - pipelines/config.py
@@ -283,31 +313,35 @@ stages:
       - data/natset
       - data/trajectories
       - natproj_core/__init__.py
-      - natproj_core/banded.py
-      - natproj_core/baseline.py
-      - natproj_core/checks.py
-      - natproj_core/closed_loop.py
-      - natproj_core/clustering.py
-      - natproj_core/dynamics.py
-      - natproj_core/engine.py
-      - natproj_core/errors.py
-      - natproj_core/executor.py
-      - natproj_core/faults.py
-      - natproj_core/formulation.py
-      - natproj_core/grid.py
-      - natproj_core/hulls.py
-      - natproj_core/interaction.py
-      - natproj_core/lanelet.py
-      - natproj_core/levelx.py
-      - natproj_core/natset.py
-      - natproj_core/online.py
-      - natproj_core/projection.py
-      - natproj_core/references.py
-      - natproj_core/runlog.py
-      - natproj_core/scip_host.py
-      - natproj_core/solve.py
-      - natproj_core/tableio.py
-      - natproj_core/tasks.py
+      - natproj_core/common/__init__.py
+      - natproj_core/common/checks.py
+      - natproj_core/common/errors.py
+      - natproj_core/common/executor.py
+      - natproj_core/common/faults.py
+      - natproj_core/common/geometry.py
+      - natproj_core/common/runlog.py
+      - natproj_core/data/__init__.py
+      - natproj_core/data/lanelet.py
+      - natproj_core/data/levelx.py
+      - natproj_core/data/tableio.py
+      - natproj_core/data/tasks.py
+      - natproj_core/projection/__init__.py
+      - natproj_core/projection/banded.py
+      - natproj_core/projection/baseline.py
+      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/dynamics.py
+      - natproj_core/projection/engine.py
+      - natproj_core/projection/formulation.py
+      - natproj_core/projection/grid.py
+      - natproj_core/projection/online.py
+      - natproj_core/projection/problem.py
+      - natproj_core/projection/references.py
+      - natproj_core/projection/scip_host.py
+      - natproj_core/projection/solve.py
+      - natproj_core/sets/__init__.py
+      - natproj_core/sets/clustering.py
+      - natproj_core/sets/hulls.py
+      - natproj_core/sets/natset.py
       - pipelines/__init__.py
       - pipelines/cli.py
       - pipelines/closed_loop.py

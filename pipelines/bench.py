@@ -13,14 +13,14 @@ from dataclasses import asdict
 
 
 import schemas
-from natproj_core.benchmark import BenchRow, exponent, run_side_by_side, scip_checks, sequence_qp_floor
-from natproj_core.clustering import KMeans
-from natproj_core.errors import InputError
-from natproj_core.natset import build_natset
-from natproj_core.projection import ProjectionProblem
-from natproj_core.references import feasible_start, offset_reference
-from natproj_core.solve import project
-from natproj_core.tableio import atomic_write_text, json_text, read_table
+from natproj_core.projection.benchmark import BenchRow, exponent, run_side_by_side, scip_checks, sequence_qp_floor
+from natproj_core.sets.clustering import KMeans
+from natproj_core.common.errors import InputError
+from natproj_core.sets.natset import build_natset
+from natproj_core.projection.problem import ProjectionProblem
+from natproj_core.projection.references import feasible_start, offset_reference
+from natproj_core.projection.solve import project
+from natproj_core.data.tableio import atomic_write_text, json_text, read_table
 from pipelines import layout
 from pipelines.config import Params
 from pipelines.project import experiment_cells, make_reference

@@ -10,10 +10,10 @@ import sys
 import traceback
 from pathlib import Path
 
-from natproj_core import checks
-from natproj_core.checks import Range
-from natproj_core.errors import EXIT_INPUT, EXIT_INTERNAL, EXIT_NO_TRAJECTORY, USER_ERRORS, InputError
-from natproj_core.formulation import DEFAULT_FORMULATION, Formulation
+from natproj_core.common import checks
+from natproj_core.common.checks import Range
+from natproj_core.common.errors import EXIT_INPUT, EXIT_INTERNAL, EXIT_NO_TRAJECTORY, USER_ERRORS, InputError
+from natproj_core.projection.formulation import DEFAULT_FORMULATION, Formulation
 
 STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report", "closed_loop")
 
@@ -69,7 +69,7 @@ def _cmd_view(a: argparse.Namespace) -> int:
 
 
 def _cmd_refresh(a: argparse.Namespace) -> int:
-    from natproj_core.refresh import RefreshLocked
+    from natproj_core.data.refresh import RefreshLocked
     from pipelines.config import load_params
     from pipelines.refresh import refresh
 
@@ -95,7 +95,7 @@ def _cmd_bench(a: argparse.Namespace) -> None:
 def _cmd_closed_loop(a: argparse.Namespace) -> None:
     from dataclasses import replace
 
-    from natproj_core.runlog import RunLog
+    from natproj_core.common.runlog import RunLog
     from pipelines.closed_loop import drive_loops
     from pipelines.config import ClosedLoopSpec, load_params
 

@@ -12,17 +12,17 @@ import numpy as np
 import pandas as pd
 
 import schemas
-from natproj_core.closed_loop import LoopConfig, LoopRun, drive, summary
-from natproj_core.dynamics import DoubleIntegrator
-from natproj_core.errors import InputError
-from natproj_core.grid import distance_to_data
-from natproj_core.natset import NatSet
-from natproj_core.online import Projector
-from natproj_core.projection import ProjectionProblem
-from natproj_core.references import Planner, PolylinePlanner, StraightPlanner
-from natproj_core.runlog import RunLog
-from natproj_core.solve import project
-from natproj_core.tableio import atomic_write_text, json_text, read_table
+from natproj_core.projection.closed_loop import LoopConfig, LoopRun, drive, summary
+from natproj_core.projection.dynamics import DoubleIntegrator
+from natproj_core.common.errors import InputError
+from natproj_core.projection.grid import distance_to_data
+from natproj_core.sets.natset import NatSet
+from natproj_core.projection.online import Projector
+from natproj_core.projection.problem import ProjectionProblem
+from natproj_core.projection.references import Planner, PolylinePlanner, StraightPlanner
+from natproj_core.common.runlog import RunLog
+from natproj_core.projection.solve import project
+from natproj_core.data.tableio import atomic_write_text, json_text, read_table
 from pipelines import layout
 from pipelines.config import ClosedLoopSpec, Params, ProjectConfig, ReferenceSpec
 from pipelines.logs import lane_lines, stage_log

@@ -8,13 +8,13 @@ from typing import Any, Mapping
 
 import yaml
 
-from natproj_core import checks
-from natproj_core.closed_loop import LoopConfig
-from natproj_core.clustering import make_strategy
-from natproj_core.errors import InputError
-from natproj_core.hulls import MIN_WIDTH
-from natproj_core.formulation import DEFAULT_FORMULATION, formulation
-from natproj_core.tasks import Region, TaskFilter
+from natproj_core.common import checks
+from natproj_core.projection.closed_loop import LoopConfig
+from natproj_core.sets.clustering import make_strategy
+from natproj_core.common.errors import InputError
+from natproj_core.sets.hulls import MIN_WIDTH
+from natproj_core.projection.formulation import DEFAULT_FORMULATION, formulation
+from natproj_core.data.tasks import Region, TaskFilter
 
 
 class ParamsError(InputError):

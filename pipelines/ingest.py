@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import schemas
-from natproj_core.ingest import ingest
-from natproj_core.faults import checkpoint
-from natproj_core.tableio import check_output, read_table, write_table
+from natproj_core.data.ingest import ingest
+from natproj_core.common.faults import checkpoint
+from natproj_core.data.tableio import check_output, read_table, write_table
 from pipelines import layout
 from pipelines.config import Params
 from pipelines.logs import lane_lines, stage_log

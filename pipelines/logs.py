@@ -6,9 +6,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from natproj_core.lanelet import load_map
-from natproj_core.runlog import RunLog
-from natproj_core.tasks import Region
+from natproj_core.data.lanelet import load_map
+from natproj_core.common.runlog import RunLog
+from natproj_core.data.tasks import Region
 from pipelines import layout
 from pipelines.config import Params
 

@@ -10,11 +10,11 @@ import numpy as np
 import pandas as pd
 
 import schemas
-from natproj_core.clustering import make_strategy
-from natproj_core.errors import InputError
-from natproj_core.executor import in_order, local_pool
-from natproj_core.natset import NatSetBuild, build_natset
-from natproj_core.tableio import Output, read_table, write_tables
+from natproj_core.sets.clustering import make_strategy
+from natproj_core.common.errors import InputError
+from natproj_core.common.executor import in_order, local_pool
+from natproj_core.sets.natset import NatSetBuild, build_natset
+from natproj_core.data.tableio import Output, read_table, write_tables
 from pipelines import layout
 from pipelines.config import Method, Params
 from pipelines.logs import lane_lines, stage_log

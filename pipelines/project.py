@@ -11,14 +11,14 @@ import numpy as np
 import pandas as pd
 
 import schemas
-from natproj_core.dynamics import DoubleIntegrator
-from natproj_core.errors import InputError
-from natproj_core.executor import make_executor
-from natproj_core.grid import Cell, distance_to_data, solve_cell, trajectory_table
-from natproj_core.natset import NatSet
-from natproj_core.projection import ProjectionProblem
-from natproj_core.references import feasible_start, polyline_reference, straight_reference
-from natproj_core.tableio import Output, TableError, check_output, conform, read_table, write_table, write_tables
+from natproj_core.projection.dynamics import DoubleIntegrator
+from natproj_core.common.errors import InputError
+from natproj_core.common.executor import make_executor
+from natproj_core.projection.grid import Cell, distance_to_data, solve_cell, trajectory_table
+from natproj_core.sets.natset import NatSet
+from natproj_core.projection.problem import ProjectionProblem
+from natproj_core.projection.references import feasible_start, polyline_reference, straight_reference
+from natproj_core.data.tableio import Output, TableError, check_output, conform, read_table, write_table, write_tables
 from pipelines import layout
 from pipelines.config import Experiment, Params, ReferenceSpec
 from pipelines.logs import lane_lines, stage_log
@@ -60,7 +60,7 @@ def project_file(halfspaces: Path, reference: Path, out: Path, *, frame_skip: in
                  mass: float, time_limit: float, gap: float, formulation: str, force: bool = False) -> dict:
     """Project one reference file into one set file. Afterwards `out` holds this run's trajectory,
     or does not exist (no trajectory found): never a file of an earlier run."""
-    from natproj_core.solve import project
+    from natproj_core.projection.solve import project
 
     check_output(out, schemas.PROJECTION, inputs=(halfspaces, reference), force=force)
     natset, ref = read_set(halfspaces), read_reference(reference)

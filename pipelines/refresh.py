@@ -10,8 +10,8 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from natproj_core.errors import InputError
-from natproj_core.refresh import (clear_stale_dvc_locks, commit, plan, read_manifest, refresh_lock, roll_forward, stage,
+from natproj_core.common.errors import InputError
+from natproj_core.data.refresh import (clear_stale_dvc_locks, commit, plan, read_manifest, refresh_lock, roll_forward, stage,
                                   validate)
 from pipelines import layout
 from pipelines.config import Params

@@ -14,8 +14,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 import schemas  # noqa: E402
-from natproj_core.lanelet import load_map  # noqa: E402
-from natproj_core.tableio import atomic_path, atomic_write_text, read_table  # noqa: E402
+from natproj_core.data.lanelet import load_map  # noqa: E402
+from natproj_core.data.tableio import atomic_path, atomic_write_text, read_table  # noqa: E402
 from pipelines import layout  # noqa: E402
 from pipelines.config import Params  # noqa: E402
 

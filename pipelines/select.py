@@ -6,9 +6,9 @@ import pandas as pd
 import pyarrow.dataset as ds
 
 import schemas
-from natproj_core.errors import InputError
-from natproj_core.tableio import read_table, write_table
-from natproj_core.tasks import select
+from natproj_core.common.errors import InputError
+from natproj_core.data.tableio import read_table, write_table
+from natproj_core.data.tasks import select
 from pipelines import layout
 from pipelines.config import Params
 from pipelines.logs import lane_lines, region_ring, stage_log

@@ -6,12 +6,12 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from natproj_core.executor import local_pool
-from natproj_core.interaction import STANDING, InteractionReport, StopCauses
-from natproj_core.lanelet import load_map
-from natproj_core.levelx import to_canonical, write_recording
-from natproj_core.simulate import SimConfig, Simulation, run_simulation
-from natproj_core.tableio import json_text
+from natproj_core.common.executor import local_pool
+from natproj_core.twin.interaction import STANDING, InteractionReport, StopCauses
+from natproj_core.data.lanelet import load_map
+from natproj_core.data.levelx import to_canonical, write_recording
+from natproj_core.twin.simulate import SimConfig, Simulation, run_simulation
+from natproj_core.data.tableio import json_text
 from pipelines import layout
 from pipelines.config import Params, SimRecording
 from pipelines.logs import lane_lines, stage_log

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pandas as pd
 
 import schemas
-from natproj_core.tableio import read_table, write_table
-from natproj_core.tasks import slices
+from natproj_core.data.tableio import read_table, write_table
+from natproj_core.data.tasks import slices
 from pipelines import layout
 from pipelines.config import Params
 from pipelines.logs import lane_lines, stage_log

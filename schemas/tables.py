@@ -179,7 +179,7 @@ SOLVES = _schema(
     _f("reference_to_data", pa.float64(), "m", "mean distance of the reference to the nearest human trajectory", nullable=True),
     _f("projection_to_data", pa.float64(), "m", "the same for the projection", nullable=True),
     _f("message", pa.string()),
-    # SCIP's own figures (formulation scip; null for the others): natproj_core.scip_host
+    # SCIP's own figures (formulation scip; null for the others): natproj_core.projection.scip_host
     _f("scip_status", pa.string(), doc="SCIP's getStatus()", nullable=True),
     _f("scip_dual_bound", pa.float64(), "1", "SCIP's dual bound (the certificate also holds what the plugins pruned within the gap)", nullable=True),
     _f("scip_gap", pa.float64(), "1", "SCIP's own gap", nullable=True),

@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from natproj_core.lanelet import load_map
-from natproj_core.levelx import Recording, write_recording
-from natproj_core.simulate import SimConfig, simulate
+from natproj_core.data.lanelet import load_map
+from natproj_core.data.levelx import Recording, write_recording
+from natproj_core.twin.simulate import SimConfig, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 MAPS = ROOT / "maps"

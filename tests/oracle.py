@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import itertools
 
-from natproj_core.projection import ProjectionProblem
+from natproj_core.projection.problem import ProjectionProblem
 
 
 def brute_force(problem: ProjectionProblem) -> tuple[float, dict[int, int]]:

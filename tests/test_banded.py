@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from natproj_core.banded import BandedQP
+from natproj_core.projection.banded import BandedQP
 
 
 def random_qp(seed: int, n_blocks: int = 30, u: int = 4):

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from natproj_core.benchmark import exponent
-from natproj_core.references import offset_reference
+from natproj_core.projection.benchmark import exponent
+from natproj_core.projection.references import offset_reference
 
 
 def test_offset_reference_moves_left_of_the_heading_and_keeps_it_when_stopped():

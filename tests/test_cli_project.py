@@ -103,12 +103,12 @@ def test_a_set_with_a_missing_step_names_it(files, capsys):
 
 def test_an_internal_error_keeps_its_traceback_and_its_own_exit_status(files, capsys, monkeypatch):
     """A bug (here a ValueError deep in the solver) is not bad input: traceback, exit status 70."""
-    import natproj_core.solve
+    import natproj_core.projection.solve
 
     def broken(*args, **kwargs):
         raise ValueError("an injected bug")
 
-    monkeypatch.setattr(natproj_core.solve, "project", broken)
+    monkeypatch.setattr(natproj_core.projection.solve, "project", broken)
     tmp_path, _ = files
     status = _run(tmp_path)
     err = capsys.readouterr().err

@@ -87,7 +87,7 @@ def test_every_stage_depends_on_all_the_code_it_runs():
 def test_the_check_sees_an_import_inside_a_function():
     """The project stage imports the solvers inside its functions; they must still count."""
     code = stage_code("project")
-    assert {"natproj_core/solve.py", "natproj_core/scip_host.py", "schemas/tables.py", "pipelines/project.py"} <= code
+    assert {"natproj_core/projection/solve.py", "natproj_core/projection/scip_host.py", "schemas/tables.py", "pipelines/project.py"} <= code
 
 
 def test_dvc_lock_is_not_git_ignored():

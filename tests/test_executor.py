@@ -8,8 +8,8 @@ import time
 import distributed
 import pytest
 
-from natproj_core.executor import LocalPool, in_order, make_executor
-from natproj_core.grid import Cell, solve_cell
+from natproj_core.common.executor import LocalPool, in_order, make_executor
+from natproj_core.projection.grid import Cell, solve_cell
 from tests.test_projection import random_problem
 
 
@@ -45,7 +45,7 @@ def test_grid_on_a_dask_cluster_gives_the_same_results_table(project, tmp_path, 
     import yaml
 
     import schemas
-    from natproj_core.tableio import read_table
+    from natproj_core.data.tableio import read_table
     from pipelines import layout
     from pipelines.cli import main
 

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from natproj_core.hulls import MIN_WIDTH, convex_hull, from_halfspaces, from_vertices
+from natproj_core.sets.hulls import MIN_WIDTH, convex_hull, from_halfspaces, from_vertices
 
 coord = st.floats(-200, 200, allow_nan=False).map(lambda v: round(v, 3))
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from natproj_core.levelx import RecordingError, find_recordings, read_recording, to_canonical
+from natproj_core.data.levelx import RecordingError, find_recordings, read_recording, to_canonical
 from pipelines.cli import main
 
 

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from natproj_core.clustering import Hdbscan, KMeans, NotClusterable, Unimodal, make_strategy
-from natproj_core.natset import NatSet, build_natset
+from natproj_core.sets.clustering import Hdbscan, KMeans, NotClusterable, Unimodal, make_strategy
+from natproj_core.sets.natset import NatSet, build_natset
 
 
 def _slices(counts, seed=0, spread=None):

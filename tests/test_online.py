@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from natproj_core.closed_loop import LoopConfig, cycle_starts, drive, summary
-from natproj_core.online import FIRST_ENFORCED, Projector
-from natproj_core.references import PolylinePlanner, StraightPlanner
+from natproj_core.projection.closed_loop import LoopConfig, cycle_starts, drive, summary
+from natproj_core.projection.online import FIRST_ENFORCED, Projector
+from natproj_core.projection.references import PolylinePlanner, StraightPlanner
 from tests.conftest import ROOT
 from tests.oracle import brute_force
 from tests.test_projection import random_problem

@@ -11,8 +11,8 @@ import pytest
 import yaml
 
 import schemas
-from natproj_core.levelx import VEHICLE_CLASSES
-from natproj_core.tableio import read_table
+from natproj_core.data.levelx import VEHICLE_CLASSES
+from natproj_core.data.tableio import read_table
 from pipelines import layout
 from tests.conftest import dvc as _dvc
 
@@ -72,7 +72,7 @@ def test_cluster_counts_and_invalid_points(project):
 
 
 def test_halfspaces_read_back_as_the_set(project):
-    from natproj_core.natset import NatSet
+    from natproj_core.sets.natset import NatSet
 
     hs = read_table(project / layout.NATSET / "halfspaces", schemas.HALFSPACES)
     one = hs[(hs["experiment"] == "roundabout") & (hs["method"] == "kmeans7")]
@@ -156,8 +156,8 @@ def test_a_frame_skip_change_touches_only_the_stages_reading_the_project_section
 
 @pytest.mark.parametrize("module,stages", [
     ("pipelines/project.py", {"project", "closed_loop"}),
-    ("natproj_core/solve.py", {"project", "closed_loop"}),
-    ("natproj_core/online.py", {"closed_loop"}),
+    ("natproj_core/projection/solve.py", {"project", "closed_loop"}),
+    ("natproj_core/projection/online.py", {"closed_loop"}),
     ("schemas/tables.py", {"ingest", "select", "slice", "natset", "project", "report", "closed_loop"}),
 ])
 def test_a_code_change_shows_in_status(scratch, module, stages):

@@ -7,11 +7,11 @@ import os
 import numpy as np
 import pytest
 
-from natproj_core.dynamics import DoubleIntegrator
-from natproj_core.hulls import from_vertices
-from natproj_core.natset import NatSet
-from natproj_core.projection import ProjectionProblem
-from natproj_core.solve import project, run_isolated
+from natproj_core.projection.dynamics import DoubleIntegrator
+from natproj_core.sets.hulls import from_vertices
+from natproj_core.sets.natset import NatSet
+from natproj_core.projection.problem import ProjectionProblem
+from natproj_core.projection.solve import project, run_isolated
 from tests.oracle import brute_force
 
 TREES = ("engine", "scip")  # the two drivers of the engine's search: its own loop, SCIP's tree
@@ -153,7 +153,7 @@ def test_transition_bound_never_exceeds_the_best_sequence_through_a_hull(seed, f
     """At the root, bound + chain bound through (step, hull) <= every sequence's optimum through it."""
     import itertools
 
-    from natproj_core.engine import _Chain, _Metric, union_hull
+    from natproj_core.projection.engine import _Chain, _Metric, union_hull
 
     p = random_problem(200 + seed, n_steps=6 * frame_skip, max_hulls=3, min_hulls=2, frame_skip=frame_skip, tail=1)
     metric = _Metric(p)
@@ -190,7 +190,7 @@ def test_a_reference_of_two_or_three_states(formulation, length):
 @pytest.mark.parametrize("formulation", ("engine", "scip", "paper"))
 def test_optimal_near_a_zero_cost_means_within_the_gap(formulation):
     """A reference that already lies in the set costs ~0: the gap is then absolute (floor 1)."""
-    from natproj_core.hulls import from_vertices
+    from natproj_core.sets.hulls import from_vertices
 
     dyn = DoubleIntegrator(dt=0.1)
     t = np.arange(7)

@@ -13,10 +13,10 @@ import pytest
 import yaml
 
 import schemas
-from natproj_core.levelx import Recording, write_recording
-from natproj_core.refresh import read_manifest, refresh_lock
-from natproj_core.simulate import SimConfig, simulate
-from natproj_core.tableio import read_table
+from natproj_core.data.levelx import Recording, write_recording
+from natproj_core.data.refresh import read_manifest, refresh_lock
+from natproj_core.twin.simulate import SimConfig, simulate
+from natproj_core.data.tableio import read_table
 from tests.conftest import ROOT, dvc
 
 STAGES = ("ingest", "select")  # a short pipeline: enough to see what re-runs
@@ -149,8 +149,8 @@ def test_refuses_to_write_into_the_simulated_data(proj):
 def test_a_file_written_while_the_refresh_reads_it_waits_for_the_next(proj, monkeypatch):
     """A writer process appends to tracks.csv while the refresh copies it: nothing of it goes in,
     and the next refresh takes the finished file, with a manifest that describes raw/."""
-    import natproj_core.refresh as refresh_core
-    from natproj_core.refresh import hash_triplet
+    import natproj_core.data.refresh as refresh_core
+    from natproj_core.data.refresh import hash_triplet
     from pipelines.config import load_params
     from pipelines.refresh import refresh
 
@@ -222,7 +222,7 @@ def test_the_same_recording_twice_names_both_copies(proj, frankenburg):
 
 
 def test_the_dataset_comes_from_its_own_folder_names_only(tmp_path):
-    from natproj_core.ingest import dataset_of
+    from natproj_core.data.ingest import dataset_of
 
     for name, expected in (("inD", "inD"), ("rounD", "rounD"), ("inD-dataset-v1.1/data", "inD"),
                            ("rounD-dataset-v1.0/data", "rounD"), ("indigo/incoming", None), ("roundup", None),

@@ -12,7 +12,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 import schemas
-from natproj_core.tableio import read_table
+from natproj_core.data.tableio import read_table
 from pipelines import layout
 
 STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "closed_loop")
@@ -121,7 +121,7 @@ def test_mcap_files_read_back(project):
 
 
 def test_logging_switch(tmp_path):
-    from natproj_core.runlog import RunLog
+    from natproj_core.common.runlog import RunLog
 
     with RunLog(tmp_path, "x", enabled=False) as log:
         log.log_map([np.zeros((2, 2))])

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 import schemas
-from natproj_core.tableio import TableError, read_table, write_table
+from natproj_core.data.tableio import TableError, read_table, write_table
 
 SCHEMA_DIR = Path(schemas.__file__).parent
 

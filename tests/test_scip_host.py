@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from natproj_core import scip_host
-from natproj_core.engine import HullSearch
-from natproj_core.projection import QPSolution
-from natproj_core.solve import project
+from natproj_core.projection import scip_host
+from natproj_core.projection.engine import HullSearch
+from natproj_core.projection.problem import QPSolution
+from natproj_core.projection.solve import project
 from tests.oracle import brute_force
 from tests.test_projection import random_problem
 

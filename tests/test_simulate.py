@@ -8,12 +8,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from natproj_core.interaction import StopCause, box_corners, boxes_overlap, overlap_frames
-from natproj_core.lanelet import MapError, load_map
-from natproj_core.levelx import read_recording, write_recording
-from natproj_core.parking import LANE_MARGIN, PASSING_GAP
-from natproj_core.simulate import SimConfig, read_fcd, run_simulation, simulate
-from natproj_core.sumo_net import build_network
+from natproj_core.common.geometry import box_corners
+from natproj_core.twin.interaction import StopCause, boxes_overlap, overlap_frames
+from natproj_core.data.lanelet import MapError, load_map
+from natproj_core.data.levelx import read_recording, write_recording
+from natproj_core.twin.parking import LANE_MARGIN, PASSING_GAP
+from natproj_core.twin.simulate import SimConfig, read_fcd, run_simulation, simulate
+from natproj_core.twin.sumo_net import build_network
 from tests.conftest import MAP_FILES, MAPS
 
 DT = 1 / 25
@@ -163,7 +164,7 @@ def test_every_map_converts_to_a_sumo_network_kackertstrasse_included(tmp_path):
 
 
 def test_no_vehicle_waits_on_a_crossing_or_cuts_a_bend_into_another_lane(tmp_path):
-    import natproj_core.simulate as sim
+    import natproj_core.twin.simulate as sim
 
     lmap = load_map(MAPS / "DEU_Kackertstrasse-1.xml")
     net = build_network(lmap, tmp_path, 50 / 3.6)

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from natproj_core.tasks import Region, TaskFilter, select, slices
+from natproj_core.data.tasks import Region, TaskFilter, select, slices
 
 
 def _track(tid, cls, x0, vx, n=50, y=0.0):

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from enum import Enum
 
-from natproj_core.errors import InputError
+from natproj_core.common.errors import InputError
 
 
 class Formulation(str, Enum):
-    SCIP = "scip"  # SCIP's branch-and-bound hosting the engine's plugins (natproj_core.scip_host)
-    ENGINE = "engine"  # the engine's own best-first search (natproj_core.engine)
-    PAPER = "paper"  # the paper's CVXPY + SCIP model, big-M 1000 (natproj_core.baseline)
+    SCIP = "scip"  # SCIP's branch-and-bound hosting the engine's plugins (natproj_core.projection.scip_host)
+    ENGINE = "engine"  # the engine's own best-first search (natproj_core.projection.engine)
+    PAPER = "paper"  # the paper's CVXPY + SCIP model, big-M 1000 (natproj_core.projection.baseline)
 
 
 DEFAULT_FORMULATION = Formulation.SCIP

@@ -15,9 +15,9 @@ from scipy.ndimage import maximum_filter1d
 from shapely import STRtree
 from shapely.geometry import LineString, Polygon
 
-from natproj_core.interaction import box_corners
-from natproj_core.lanelet import LaneletMap
-from natproj_core.sumo_net import LEAD_IN, SumoNetwork
+from natproj_core.common.geometry import box_corners
+from natproj_core.data.lanelet import LaneletMap
+from natproj_core.twin.sumo_net import LEAD_IN, SumoNetwork
 
 WIDEST = 2.5  # m; the widest vehicle the lane must let past (a truck or bus)
 INTRUSION = 0.5  # m a parked car stands into its lane, where the lane is wide enough

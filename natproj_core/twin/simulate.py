@@ -6,7 +6,7 @@ ring, vehicles giving way to pedestrians on the zebra crossings, queues. On top 
 longitudinal motion each driver keeps their own lateral offset and hugs the outside of curves;
 a few drivers are far slower than the rest, a small named share is cautious and stops briefly
 before a junction with nobody there; parked cars stand on the lane edge and passing drivers slow
-down and swerve round them (natproj_core.parking); rounD trucks may pull a trailer. A (map,
+down and swerve round them (natproj_core.twin.parking); rounD trucks may pull a trailer. A (map,
 seed, config) triple gives identical files.
 """
 
@@ -25,12 +25,12 @@ import pandas as pd
 import sumo
 from scipy.ndimage import gaussian_filter1d, minimum_filter1d
 
-from natproj_core.errors import InputError
-from natproj_core.interaction import InteractionReport, StopCauses, interaction_report, stop_causes
-from natproj_core.lanelet import LaneletMap, Route, smooth_polyline
-from natproj_core.levelx import Recording
-from natproj_core.parking import SLOWDOWN, ParkedCar, Waypoint, park, swerve
-from natproj_core.sumo_net import LEAD_IN, SumoNetwork, build_network
+from natproj_core.common.errors import InputError
+from natproj_core.twin.interaction import InteractionReport, StopCauses, interaction_report, stop_causes
+from natproj_core.data.lanelet import LaneletMap, Route, smooth_polyline
+from natproj_core.data.levelx import Recording
+from natproj_core.twin.parking import SLOWDOWN, ParkedCar, Waypoint, park, swerve
+from natproj_core.twin.sumo_net import LEAD_IN, SumoNetwork, build_network
 
 DATASETS = ("inD", "rounD")
 SUMO = Path(sumo.SUMO_HOME) / "bin" / "sumo"

@@ -5,7 +5,7 @@
          y_t = C x_t in one hull of step t, for every enforced step t = dphi, 2 dphi, ... <= min(T-1, Ta).
 
 With the hull of every enforced step fixed ("a hull sequence") the problem is a sparse convex QP,
-solved here by the banded interior-point method of `natproj_core.banded` (by Clarabel when a
+solved here by the banded interior-point method of `natproj_core.projection.banded` (by Clarabel when a
 control box couples the steps); both engines use it for incumbents and the final trajectory.
 """
 
@@ -18,11 +18,11 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from natproj_core.banded import BandedQP
-from natproj_core.dynamics import DoubleIntegrator
-from natproj_core.errors import InputError
-from natproj_core.hulls import Hull
-from natproj_core.natset import NatSet
+from natproj_core.projection.banded import BandedQP
+from natproj_core.projection.dynamics import DoubleIntegrator
+from natproj_core.common.errors import InputError
+from natproj_core.sets.hulls import Hull
+from natproj_core.sets.natset import NatSet
 
 STATUSES = ("optimal", "time_limit", "infeasible", "error")
 FEASIBILITY_TOL = 1e-7  # m; a position this close to a hull counts as inside
@@ -43,7 +43,7 @@ class ProjectionProblem:
     gamma: float = 0.1
     dynamics: DoubleIntegrator = DoubleIntegrator()
     u_max: float | None = None  # optional box |u_i| <= u_max on each control component
-    # The first step that may be enforced. Online (natproj_core.online) it is 2: the position at
+    # The first step that may be enforced. Online (natproj_core.projection.online) it is 2: the position at
     # step 1 is fixed by the vehicle's current state, so no plan can change it.
     enforce_from: int = 1
 

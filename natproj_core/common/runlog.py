@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from natproj_core.interaction import box_corners
+from natproj_core.common.geometry import box_corners
 
 PALETTE = np.array([
     [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75],

@@ -18,8 +18,8 @@ import pyarrow as pa
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
-from natproj_core.errors import InputError
-from natproj_core.faults import checkpoint
+from natproj_core.common.errors import InputError
+from natproj_core.common.faults import checkpoint
 
 
 class TableError(InputError):

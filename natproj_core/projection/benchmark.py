@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from natproj_core.projection import ProjectionProblem, ProjectionResult
-from natproj_core.solve import project
+from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
+from natproj_core.projection.solve import project
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from natproj_core.errors import InputError
+from natproj_core.common.errors import InputError
 
 
 @dataclass(frozen=True)

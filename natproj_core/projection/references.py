@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from natproj_core.errors import InputError
+from natproj_core.common.errors import InputError
 
 
 def polyline_reference(x0: np.ndarray, waypoints: np.ndarray, speed: float, n_steps: int, dt: float) -> np.ndarray:

@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
-from natproj_core.faults import checkpoint
-from natproj_core.ingest import discover
-from natproj_core.levelx import RecordingError, read_recording, triplet_paths
+from natproj_core.common.faults import checkpoint
+from natproj_core.data.ingest import discover
+from natproj_core.data.levelx import RecordingError, read_recording, triplet_paths
 
 MANIFEST = "manifest.json"
 STAGING = ".staging"

@@ -11,7 +11,7 @@ import warnings
 
 import numpy as np
 
-from natproj_core.projection import GAP_FLOOR, ProjectionProblem, ProjectionResult, chosen_hulls, relative_gap
+from natproj_core.projection.problem import GAP_FLOOR, ProjectionProblem, ProjectionResult, chosen_hulls, relative_gap
 
 BIG_M = 1000.0  # the paper's single constant S
 

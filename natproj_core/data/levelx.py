@@ -19,7 +19,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.csv as pa_csv
 
-from natproj_core.errors import InputError
+from natproj_core.common.errors import InputError
 
 TRACK_COLUMNS = (
     "recordingId", "trackId", "frame", "trackLifetime", "xCenter", "yCenter", "heading", "width",

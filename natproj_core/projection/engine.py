@@ -2,7 +2,7 @@
 
 Node relaxation: steps whose hull is fixed are constrained to that hull; the others to the
 convex hull of their step's union. Every node QP is solved by the banded interior-point method
-of `natproj_core.banded` (positions-only form, warm-started from the parent node); the dual
+of `natproj_core.projection.banded` (positions-only form, warm-started from the parent node); the dual
 function at its multipliers is a proven lower bound for the node's subtree, and the solve stops
 as soon as that bound reaches the incumbent's cutoff.
 
@@ -67,8 +67,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import ConvexHull
 
-from natproj_core.hulls import Hull, from_vertices
-from natproj_core.projection import (FEASIBILITY_TOL, ProjectionProblem, ProjectionResult, QPSolution, gap_scale,
+from natproj_core.sets.hulls import Hull, from_vertices
+from natproj_core.projection.problem import (FEASIBILITY_TOL, ProjectionProblem, ProjectionResult, QPSolution, gap_scale,
                                      relative_gap)
 
 
@@ -277,7 +277,7 @@ class HullSearch:
     """The problem-specific machinery of the branch-and-bound over hull choices, independent of
     who drives the tree: node bounds, reduced-cost fixing, the branching step and the children's
     bounds, and incumbents (rounding and fixed-sequence QPs). `solve_engine` drives it with its
-    own best-first search; `natproj_core.scip` drives it from SCIP's tree through plugins.
+    own best-first search; `natproj_core.projection.scip_host` drives it from SCIP's tree through plugins.
 
     `gap`: nodes that cannot beat the incumbent by more than this relative gap are pruned (0:
     only those that cannot beat it at all). `admit(solution, sequence)` is asked before an

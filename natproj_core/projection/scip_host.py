@@ -1,7 +1,7 @@
 """Formulation `scip`: the paper's MIQP as a SCIP model, solved by SCIP's branch-and-bound with
-the engine's machinery (`natproj_core.engine.HullSearch`) plugged into SCIP's tree.
+the engine's machinery (`natproj_core.projection.engine.HullSearch`) plugged into SCIP's tree.
 
-The model is exactly the problem of `natproj_core.projection`: states and controls (with the
+The model is exactly the problem of `natproj_core.projection.problem`: states and controls (with the
 control box as bounds, when there is one), the dynamics as equality rows, one binary per (enforced step, hull), exactly one hull per enforced
 step, the hull rows switched off by big-M, and the quadratic cost as an epigraph (SCIP's
 objectives are linear): minimise c subject to c >= sum ||x_t - x^a_t||^2 + gamma sum ||u_t||^2.
@@ -49,8 +49,8 @@ import numpy as np
 from pyscipopt import SCIP_HEURTIMING, SCIP_PARAMSETTING, SCIP_PROPTIMING, SCIP_RESULT, Branchrule, Heur, Model, Prop
 from pyscipopt.scip import Relax
 
-from natproj_core.engine import HullSearch, NodeEval, NodeKind, _Parent
-from natproj_core.projection import GAP_FLOOR, ProjectionProblem, ProjectionResult, QPSolution, chosen_hulls, relative_gap
+from natproj_core.projection.engine import HullSearch, NodeEval, NodeKind, _Parent
+from natproj_core.projection.problem import GAP_FLOOR, ProjectionProblem, ProjectionResult, QPSolution, chosen_hulls, relative_gap
 
 FORMULATION = "scip"
 # SCIP's settings, chosen by measurement (docs/engine.md): the plugins do the work SCIP's LP,

@@ -5,7 +5,7 @@ A vehicle at step t0 of the set hands in its reference x^a_0..x^a_Ta for the ste
 the set (x^a_0 its current state, or `x0`). The projection is the usual one (docs/method.md) on
 the window of the set those steps cover, enforced every `frame_skip` steps of the window from
 step 2 on (step 1's position is fixed by the current state); it is
-solved by the engine's search (`natproj_core.engine`) in this process, best bound first, and
+solved by the engine's search (`natproj_core.projection.engine`) in this process, best bound first, and
 stops at the deadline with the best trajectory found and the gap its bound proves by then.
 
 Warm starts: the previous answer's hull sequence, shifted by the steps elapsed since, is the
@@ -24,11 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from natproj_core.dynamics import DoubleIntegrator
-from natproj_core.engine import solve_engine
-from natproj_core.errors import InputError
-from natproj_core.natset import NatSet
-from natproj_core.projection import ProjectionProblem, ProjectionResult
+from natproj_core.projection.dynamics import DoubleIntegrator
+from natproj_core.projection.engine import solve_engine
+from natproj_core.common.errors import InputError
+from natproj_core.sets.natset import NatSet
+from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 
 NO_DEADLINE = 60.0  # s: what a call without a deadline may take at most
 # The position at step 1 is fixed by the current state: enforcing it would only make a call

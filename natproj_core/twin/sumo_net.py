@@ -20,8 +20,8 @@ from commonroad.scenario.lanelet import LaneletType
 from shapely import STRtree
 from shapely.geometry import LineString, Point, Polygon
 
-from natproj_core.errors import InputError
-from natproj_core.lanelet import LaneletMap, resample, smooth_polyline
+from natproj_core.common.errors import InputError
+from natproj_core.data.lanelet import LaneletMap, resample, smooth_polyline
 
 NETCONVERT = Path(sumo.SUMO_HOME) / "bin" / "netconvert"
 A_LAT_CURVE = 2.5  # m/s^2; edge speed limits keep the lateral acceleration in curves below this

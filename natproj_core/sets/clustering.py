@@ -13,7 +13,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from natproj_core.errors import InputError
+from natproj_core.common.errors import InputError
 
 HULL_DIM = 2  # hull states are planar positions
 

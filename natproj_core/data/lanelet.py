@@ -27,7 +27,7 @@ from commonroad.scenario.traffic_sign import TrafficSignIDGermany as SignId
 import shapely
 from shapely.geometry import LineString, Polygon
 
-from natproj_core.errors import InputError
+from natproj_core.common.errors import InputError
 
 # Lanelet types that a motor vehicle never drives on.
 NON_DRIVABLE_TYPES = frozenset({

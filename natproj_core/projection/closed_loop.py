@@ -18,9 +18,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # params.yaml's reader imports LoopConfig: keep it light
-    from natproj_core.online import Projector
-    from natproj_core.projection import ProjectionResult
-    from natproj_core.references import Planner
+    from natproj_core.projection.online import Projector
+    from natproj_core.projection.problem import ProjectionResult
+    from natproj_core.projection.references import Planner
 
 
 @dataclass(frozen=True)

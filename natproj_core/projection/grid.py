@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from natproj_core.formulation import DEFAULT_FORMULATION
-from natproj_core.projection import ProjectionProblem, ProjectionResult
-from natproj_core.solve import project
+from natproj_core.projection.formulation import DEFAULT_FORMULATION
+from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
+from natproj_core.projection.solve import project
 
 
 @dataclass(frozen=True)

@@ -20,12 +20,12 @@ import time
 from multiprocessing.connection import Connection
 from typing import Callable
 
-from natproj_core.banded import GAP_TOL as BANDED_GAP_TOL
-from natproj_core.baseline import solve_paper
-from natproj_core.engine import solve_engine
-from natproj_core.formulation import DEFAULT_FORMULATION, Formulation, formulation
-from natproj_core.projection import ProjectionProblem, ProjectionResult
-from natproj_core.scip_host import solve_scip
+from natproj_core.projection.banded import GAP_TOL as BANDED_GAP_TOL
+from natproj_core.projection.baseline import solve_paper
+from natproj_core.projection.engine import solve_engine
+from natproj_core.projection.formulation import DEFAULT_FORMULATION, Formulation, formulation
+from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
+from natproj_core.projection.scip_host import solve_scip
 
 SOLVERS: dict[Formulation, Callable[..., ProjectionResult]] = {
     Formulation.SCIP: solve_scip, Formulation.ENGINE: solve_engine, Formulation.PAPER: solve_paper,
@@ -111,7 +111,7 @@ class SolverProcess:
         job_r, job_w = os.pipe()
         result_r, result_w = os.pipe()
         self._proc = subprocess.Popen(
-            [sys.executable, "-c", "import sys; from natproj_core.solve import serve; serve(*map(int, sys.argv[1:]))",
+            [sys.executable, "-c", "import sys; from natproj_core.projection.solve import serve; serve(*map(int, sys.argv[1:]))",
              str(job_r), str(result_w)],
             pass_fds=(job_r, result_w), stdin=subprocess.DEVNULL)
         os.close(job_r)

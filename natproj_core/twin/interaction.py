@@ -9,7 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from natproj_core.levelx import VEHICLE_CLASSES
+from natproj_core.common.geometry import box_corners
+from natproj_core.data.levelx import VEHICLE_CLASSES
 
 MOVING = 1.0  # m/s; a vehicle faster than this is under way
 STANDING = 0.05  # m/s; slower than this is a full stop
@@ -27,16 +28,6 @@ class StopCause(enum.Enum):
     STOP_SIGN = "stop_sign"
     CAUTIOUS = "cautious"
     NONE = "none"
-
-
-def box_corners(x, y, heading, length, width) -> np.ndarray:
-    """(n, 4, 2) corners of oriented boxes (heading in radians), counter-clockwise."""
-    c, s = np.cos(heading), np.sin(heading)
-    hl, hw = 0.5 * length, 0.5 * width
-    local = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]], float)
-    dx = local[None, :, 0] * hl[:, None]
-    dy = local[None, :, 1] * hw[:, None]
-    return np.stack([x[:, None] + c[:, None] * dx - s[:, None] * dy, y[:, None] + s[:, None] * dx + c[:, None] * dy], axis=-1)
 
 
 def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:

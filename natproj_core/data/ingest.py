@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from natproj_core.levelx import CLASSES, RecordingError, find_recordings, read_recording, to_canonical
+from natproj_core.data.levelx import CLASSES, RecordingError, find_recordings, read_recording, to_canonical
 
 
 DATASET_FOLDER = re.compile(r"^(ind|round)(-dataset(-v[\d.]+)?)?$", re.IGNORECASE)

@@ -15,8 +15,8 @@ import pandas as pd
 from shapely import contains_xy
 from shapely.geometry import Point, Polygon
 
-from natproj_core.errors import InputError
-from natproj_core.levelx import VEHICLE_CLASSES
+from natproj_core.common.errors import InputError
+from natproj_core.data.levelx import VEHICLE_CLASSES
 
 
 @dataclass(frozen=True)
