@@ -19,11 +19,8 @@ stages:
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
       - natproj_core/projection/__init__.py
-      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/defaults.py
       - natproj_core/projection/formulation.py
-      - natproj_core/sets/__init__.py
-      - natproj_core/sets/clustering.py
-      - natproj_core/sets/hulls.py
       - natproj_core/twin/__init__.py
       - natproj_core/twin/interaction.py
       - natproj_core/twin/parking.py
@@ -31,9 +28,12 @@ stages:
       - natproj_core/twin/sumo_net.py
       - pipelines/__init__.py
       - pipelines/cli.py
-      - pipelines/config.py
       - pipelines/layout.py
       - pipelines/logs.py
+      - pipelines/params/__init__.py
+      - pipelines/params/base.py
+      - pipelines/params/logs.py
+      - pipelines/params/simulate.py
       - pipelines/simulate.py
     params:
       - simulate
@@ -62,17 +62,18 @@ stages:
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
       - natproj_core/projection/__init__.py
-      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/defaults.py
       - natproj_core/projection/formulation.py
-      - natproj_core/sets/__init__.py
-      - natproj_core/sets/clustering.py
-      - natproj_core/sets/hulls.py
+      - natproj_core/projection/status.py
       - pipelines/__init__.py
       - pipelines/cli.py
-      - pipelines/config.py
       - pipelines/ingest.py
       - pipelines/layout.py
       - pipelines/logs.py
+      - pipelines/params/__init__.py
+      - pipelines/params/base.py
+      - pipelines/params/ingest.py
+      - pipelines/params/logs.py
       - schemas/__init__.py
       - schemas/tables.py
     params:
@@ -99,16 +100,19 @@ stages:
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
       - natproj_core/projection/__init__.py
-      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/defaults.py
       - natproj_core/projection/formulation.py
-      - natproj_core/sets/__init__.py
-      - natproj_core/sets/clustering.py
-      - natproj_core/sets/hulls.py
+      - natproj_core/projection/status.py
       - pipelines/__init__.py
       - pipelines/cli.py
-      - pipelines/config.py
       - pipelines/layout.py
       - pipelines/logs.py
+      - pipelines/params/__init__.py
+      - pipelines/params/base.py
+      - pipelines/params/experiments.py
+      - pipelines/params/ingest.py
+      - pipelines/params/logs.py
+      - pipelines/params/select.py
       - pipelines/select.py
       - schemas/__init__.py
       - schemas/tables.py
@@ -137,16 +141,18 @@ stages:
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
       - natproj_core/projection/__init__.py
-      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/defaults.py
       - natproj_core/projection/formulation.py
-      - natproj_core/sets/__init__.py
-      - natproj_core/sets/clustering.py
-      - natproj_core/sets/hulls.py
+      - natproj_core/projection/status.py
       - pipelines/__init__.py
       - pipelines/cli.py
-      - pipelines/config.py
       - pipelines/layout.py
       - pipelines/logs.py
+      - pipelines/params/__init__.py
+      - pipelines/params/base.py
+      - pipelines/params/experiments.py
+      - pipelines/params/logs.py
+      - pipelines/params/select.py
       - pipelines/slice.py
       - schemas/__init__.py
       - schemas/tables.py
@@ -176,18 +182,24 @@ stages:
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
       - natproj_core/projection/__init__.py
-      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/defaults.py
       - natproj_core/projection/formulation.py
+      - natproj_core/projection/status.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
       - natproj_core/sets/hulls.py
       - natproj_core/sets/natset.py
       - pipelines/__init__.py
       - pipelines/cli.py
-      - pipelines/config.py
       - pipelines/layout.py
       - pipelines/logs.py
       - pipelines/natset.py
+      - pipelines/params/__init__.py
+      - pipelines/params/base.py
+      - pipelines/params/experiments.py
+      - pipelines/params/logs.py
+      - pipelines/params/natset.py
+      - pipelines/params/select.py
       - schemas/__init__.py
       - schemas/tables.py
     params:
@@ -221,7 +233,7 @@ stages:
       - natproj_core/projection/__init__.py
       - natproj_core/projection/banded.py
       - natproj_core/projection/baseline.py
-      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/defaults.py
       - natproj_core/projection/dynamics.py
       - natproj_core/projection/engine.py
       - natproj_core/projection/formulation.py
@@ -230,15 +242,22 @@ stages:
       - natproj_core/projection/references.py
       - natproj_core/projection/scip_host.py
       - natproj_core/projection/solve.py
+      - natproj_core/projection/status.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
       - natproj_core/sets/hulls.py
       - natproj_core/sets/natset.py
       - pipelines/__init__.py
       - pipelines/cli.py
-      - pipelines/config.py
       - pipelines/layout.py
       - pipelines/logs.py
+      - pipelines/params/__init__.py
+      - pipelines/params/base.py
+      - pipelines/params/experiments.py
+      - pipelines/params/logs.py
+      - pipelines/params/natset.py
+      - pipelines/params/project.py
+      - pipelines/params/select.py
       - pipelines/progress.py
       - pipelines/project.py
       - schemas/__init__.py
@@ -274,15 +293,19 @@ stages:
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
       - natproj_core/projection/__init__.py
-      - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/defaults.py
       - natproj_core/projection/formulation.py
+      - natproj_core/projection/status.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
       - natproj_core/sets/hulls.py
       - pipelines/__init__.py
       - pipelines/cli.py
-      - pipelines/config.py
       - pipelines/layout.py
+      - pipelines/params/__init__.py
+      - pipelines/params/base.py
+      - pipelines/params/experiments.py
+      - pipelines/params/natset.py
       - pipelines/report.py
       - schemas/__init__.py
       - schemas/tables.py
@@ -329,6 +352,7 @@ stages:
       - natproj_core/projection/banded.py
       - natproj_core/projection/baseline.py
       - natproj_core/projection/closed_loop.py
+      - natproj_core/projection/defaults.py
       - natproj_core/projection/dynamics.py
       - natproj_core/projection/engine.py
       - natproj_core/projection/formulation.py
@@ -338,6 +362,7 @@ stages:
       - natproj_core/projection/references.py
       - natproj_core/projection/scip_host.py
       - natproj_core/projection/solve.py
+      - natproj_core/projection/status.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
       - natproj_core/sets/hulls.py
@@ -345,9 +370,16 @@ stages:
       - pipelines/__init__.py
       - pipelines/cli.py
       - pipelines/closed_loop.py
-      - pipelines/config.py
       - pipelines/layout.py
       - pipelines/logs.py
+      - pipelines/params/__init__.py
+      - pipelines/params/base.py
+      - pipelines/params/closed_loop.py
+      - pipelines/params/experiments.py
+      - pipelines/params/logs.py
+      - pipelines/params/natset.py
+      - pipelines/params/project.py
+      - pipelines/params/select.py
       - pipelines/progress.py
       - pipelines/project.py
       - schemas/__init__.py

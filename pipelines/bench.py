@@ -20,16 +20,17 @@ from natproj_core.sets.natset import build_natset
 from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.references import feasible_start, offset_reference
 from natproj_core.projection.solve import project
+from natproj_core.projection.status import Status
 from natproj_core.data.tableio import atomic_write_text, json_text, read_table
 from pipelines import layout
-from pipelines.config import Params
+from pipelines.params.base import Params
 from pipelines.project import experiment_cells, make_reference
 
 EXPERIMENT = "roundabout"
 
 
 def _fmt_time(seconds: float, status: str, limit: float) -> str:
-    return f">= {limit:.0f}" if status == "time_limit" else f"{seconds:.3f}"
+    return f">= {limit:.0f}" if status == Status.TIME_LIMIT else f"{seconds:.3f}"
 
 
 def run_bench(params: Params, baseline_limit: float = 60.0, frame_skips: tuple[int, ...] | None = None,
@@ -47,7 +48,7 @@ def run_bench(params: Params, baseline_limit: float = 60.0, frame_skips: tuple[i
         results = run_side_by_side(cell.problem, baseline_limit, cfg.time_limit, cfg.gap, baseline, repeats)
         got = [BenchRow.of(cell.key, f, r) for f, r in results.items()]
         rows += got
-        if results["engine"].status == "optimal":
+        if results["engine"].status is Status.OPTIMAL:
             floors[(cell.method, cell.frame_skip, cell.reference)] = sequence_qp_floor(cell.problem, results["engine"].hulls)
         print(f"bench: {i + 1}/{len(cells)} {cell.method} fs{cell.frame_skip} {cell.reference}: "
               + ", ".join(f"{r.formulation} {r.status} {r.seconds:.2f} s" for r in got), flush=True)
@@ -72,7 +73,7 @@ def _totals(rows: list[BenchRow], gap: float) -> dict:
     fs1 = [r.seconds for r in rows if r.frame_skip == 1]
     return {
         "cells": len(rows), "total_seconds": round(sum(r.seconds for r in rows), 3),
-        "all_within_gap": all(r.status == "optimal" and r.gap <= gap for r in rows),
+        "all_within_gap": all(r.status is Status.OPTIMAL and r.gap <= gap for r in rows),
         "max_gap": max((r.gap for r in rows), default=None),
         "fs1_median_seconds": statistics.median(fs1) if fs1 else None,
         "fs1_max_seconds": max(fs1) if fs1 else None,
@@ -119,13 +120,13 @@ def scaling(params: Params, cells, traj) -> dict:
             out["horizon"].append({"steps": n, "reference": name, "clusters": HORIZON_SET, "frame_skip": 1,
                                    "enforced": len(p.enforced), "seconds": r.solve_seconds, "status": r.status,
                                    "gap": r.gap, "nodes": r.nodes, "objective": r.objective})
-        solved = [r for r in out["horizon"] if r["reference"] == name and r["status"] == "optimal"]
+        solved = [r for r in out["horizon"] if r["reference"] == name and r["status"] == Status.OPTIMAL]
         if len(solved) >= 2:
             out["horizon_exponent"][name] = exponent([r["steps"] for r in solved], [r["seconds"] for r in solved])
     slices = read_table(layout.SLICES, schemas.SLICES)
     slices = slices[slices["experiment"] == EXPERIMENT]
     for k in CLUSTERS:
-        kset = build_natset(slices, KMeans(k=k), params.natset_seed, params.min_width).natset
+        kset = build_natset(slices, KMeans(k=k), params.natset.seed, params.natset.min_width).natset
         p = ProjectionProblem(base.problem.reference, kset, frame_skip=4, gamma=cfg.gamma, dynamics=dyn)
         r = project(p, "engine", cfg.time_limit, cfg.gap)
         out["clusters"].append({"steps": p.n_steps, "reference": "left", "clusters": k, "frame_skip": 4,
@@ -156,7 +157,7 @@ def markdown(result: dict) -> str:
         floor = result["sequence_qp_floor"].get(f"{m}/fs{fs}/{ref}")
         ratio = "-"
         if p is not None:
-            ratio = (">= " if p["status"] == "time_limit" else "") + f"{p['seconds'] / max(e['seconds'], 1e-9):.0f}x"
+            ratio = (">= " if p["status"] == Status.TIME_LIMIT else "") + f"{p['seconds'] / max(e['seconds'], 1e-9):.0f}x"
         hosted = (f"{s['seconds']:.3f} | {s['nodes']} | {s['seconds'] / max(e['seconds'], 1e-9):.2f} | {s['status']} | "
                   f"{s['gap']:.1e} | " if s else "- | - | - | - | - | ")
         lines.append(
@@ -187,7 +188,7 @@ def markdown(result: dict) -> str:
                          f"{r['seconds']:.3f} | {r['status']} | {r['gap']:.1e} | {r['nodes']} | {r['objective']:.1f} |")
         for name, slope in s["horizon_exponent"].items():
             rows = [r for r in s["horizon"] if r["reference"] == name]
-            unsolved = sum(r["status"] != "optimal" for r in rows)
+            unsolved = sum(r["status"] != Status.OPTIMAL for r in rows)
             lines += ["", f"Reference {name}: engine time grows as steps^{slope:.2f} over the solved rows of the "
                       f"horizon table; {unsolved} of its {len(rows)} rows hit the time limit."]
     return "\n".join(lines) + "\n"

@@ -13,15 +13,18 @@ from pathlib import Path
 from natproj_core.common import checks
 from natproj_core.common.checks import Range
 from natproj_core.common.errors import EXIT_INPUT, EXIT_INTERNAL, EXIT_NO_TRAJECTORY, USER_ERRORS, InputError
-from natproj_core.projection.formulation import DEFAULT_FORMULATION, Formulation
+from natproj_core.projection import defaults
+from natproj_core.projection.formulation import Formulation
 
 STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report", "closed_loop")
 
 
 def _cmd_simulate(a: argparse.Namespace) -> None:
-    from pipelines.config import SimRecording
-    from pipelines.simulate import simulate_one, summary
+    from natproj_core.data.tableio import check_output
+    from pipelines.params.simulate import SimRecording
+    from pipelines.simulate import RECORDINGS, simulate_one, summary
 
+    check_output(a.out, RECORDINGS, inputs=(a.map,), force=a.force)
     given = {k: getattr(a, k) for k in ("duration", "seed", "arrivals_per_minute") if getattr(a, k) is not None}
     sim = SimRecording(a.dataset, a.recording_id, a.location_id, str(a.map), **given)
     simulation, _, report = simulate_one(sim, a.out)
@@ -70,7 +73,7 @@ def _cmd_view(a: argparse.Namespace) -> int:
 
 def _cmd_refresh(a: argparse.Namespace) -> int:
     from natproj_core.data.refresh import RefreshLocked
-    from pipelines.config import load_params
+    from pipelines.params.full import load_params
     from pipelines.refresh import refresh
 
     try:
@@ -83,7 +86,7 @@ def _cmd_refresh(a: argparse.Namespace) -> int:
 
 def _cmd_bench(a: argparse.Namespace) -> None:
     from pipelines.bench import markdown, run_bench, write
-    from pipelines.config import load_params
+    from pipelines.params.full import load_params
 
     result = run_bench(load_params(a.params), baseline_limit=a.baseline_time_limit,
                        frame_skips=tuple(a.frame_skips) if a.frame_skips else None,
@@ -96,10 +99,13 @@ def _cmd_closed_loop(a: argparse.Namespace) -> None:
     from dataclasses import replace
 
     from natproj_core.common.runlog import RunLog
-    from pipelines.closed_loop import drive_loops
-    from pipelines.config import ClosedLoopSpec, load_params
+    from natproj_core.data.tableio import check_output
+    from pipelines import layout
+    from pipelines.closed_loop import OUTPUT, drive_loops, load
+    from pipelines.params.closed_loop import ClosedLoopSpec
 
-    params = load_params(a.params)
+    check_output(a.out, OUTPUT, inputs=(a.params, layout.NATSET, layout.TRAJECTORIES), force=a.force)
+    params = load(a.params)
     spec = params.closed_loop or ClosedLoopSpec(loop=replace(ClosedLoopSpec().loop, steps=params.project.steps))
     given = {k: getattr(a, k) for k in ("experiment", "method", "frame_skip", "compare_cold")
              if getattr(a, k) not in (None, False)}
@@ -111,7 +117,7 @@ def _cmd_closed_loop(a: argparse.Namespace) -> None:
     if "experiment" in given and "references" not in given:
         spec = replace(spec, references=())  # the given experiment's own
     log = RunLog(a.out, f"closed_loop-{spec.experiment}-{spec.method}", {"experiment": spec.experiment},
-                 enabled=params.logs)
+                 enabled=params.logs.enabled)
     result = drive_loops(params, spec, a.out / "closed_loop.json", lambda: log)
     for name, r in result["runs"].items():
         d = r["distance_to_humans_m"]
@@ -124,10 +130,8 @@ def _cmd_closed_loop(a: argparse.Namespace) -> None:
 
 
 def _cmd_stage(a: argparse.Namespace) -> None:
-    from pipelines.config import load_params
-
-    params = load_params(a.params)
-    importlib.import_module(f"pipelines.{a.name}").run(params)
+    stage = importlib.import_module(f"pipelines.{a.name}")  # that stage's code and no other's
+    stage.run(stage.load(a.params))
 
 
 class Number:
@@ -154,6 +158,7 @@ def parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="simulate a digital-twin recording on a lanelet map")
     s.add_argument("--map", type=Path, required=True, help="CommonRoad lanelet XML file")
     s.add_argument("--out", type=Path, required=True, help="folder for the NN_*.csv triplet")
+    s.add_argument("--force", action="store_true", help="write into --out even if it holds other files")
     s.add_argument("--recording-id", type=int, required=True)
     s.add_argument("--dataset", choices=("inD", "rounD"), default="inD")
     s.add_argument("--location-id", type=int, default=0)
@@ -181,14 +186,17 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--out", type=Path, required=True, help="projected trajectory (Parquet)")
     s.add_argument("--force", action="store_true", help="replace --out even if it is not a previous projection")
     s.add_argument("--frame-skip", type=COUNT, default=1, help="enforce the set every N steps (default 1)")
-    s.add_argument("--gamma", type=NON_NEGATIVE, default=0.1, help="control effort weight (default 0.1)")
-    s.add_argument("--dt", type=POSITIVE, default=0.08, help="time step, s (default 0.08)")
-    s.add_argument("--mass", type=POSITIVE, default=1.0, help="vehicle mass (default 1)")
-    s.add_argument("--time-limit", type=POSITIVE, default=60.0, help="seconds (default 60)")
-    s.add_argument("--gap", type=GAP, default=1e-4, help="relative optimality gap, in [0, 1) (default 1e-4)")
-    s.add_argument("--formulation", choices=[f.value for f in Formulation], default=DEFAULT_FORMULATION.value,
+    s.add_argument("--gamma", type=NON_NEGATIVE, default=defaults.GAMMA,
+                   help=f"control effort weight (default {defaults.GAMMA:g})")
+    s.add_argument("--dt", type=POSITIVE, default=defaults.DT, help=f"time step, s (default {defaults.DT:g})")
+    s.add_argument("--mass", type=POSITIVE, default=defaults.MASS, help=f"vehicle mass (default {defaults.MASS:g})")
+    s.add_argument("--time-limit", type=POSITIVE, default=defaults.TIME_LIMIT,
+                   help=f"seconds (default {defaults.TIME_LIMIT:g})")
+    s.add_argument("--gap", type=GAP, default=defaults.GAP,
+                   help=f"relative optimality gap, in [0, 1) (default {defaults.GAP:g})")
+    s.add_argument("--formulation", choices=[f.value for f in Formulation], default=defaults.FORMULATION.value,
                    help=f"scip: SCIP's tree hosting the engine; engine: the engine's own search; paper: CVXPY + SCIP, "
-                        f"big-M 1000 (default {DEFAULT_FORMULATION.value})")
+                        f"big-M 1000 (default {defaults.FORMULATION.value})")
     s.set_defaults(func=_cmd_project)
 
     s = sub.add_parser("view", help="open the run logs in the Rerun viewer")
@@ -226,6 +234,7 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int)
     s.add_argument("--compare-cold", action="store_true", help="also drive each loop with warm starts off")
     s.add_argument("--out", type=Path, default=Path("reports/closed_loop"), help="folder for closed_loop.json and the run log")
+    s.add_argument("--force", action="store_true", help="write into --out even if it holds other files")
     s.add_argument("--params", type=Path, default=Path("params.yaml"))
     s.set_defaults(func=_cmd_closed_loop)
 

@@ -3,6 +3,7 @@ beside the offline projection of the same reference. Reads the pipeline's output
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
@@ -22,14 +23,19 @@ from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.references import Planner, PolylinePlanner, StraightPlanner
 from natproj_core.common.runlog import RunLog
 from natproj_core.projection.solve import project
-from natproj_core.data.tableio import atomic_write_text, json_text, read_table
+from natproj_core.data.tableio import FolderOutput, atomic_write_text, json_text, read_table
 from pipelines import layout
-from pipelines.config import ClosedLoopSpec, Params, ProjectConfig, ReferenceSpec
+from pipelines.params import closed_loop as closed_loop_section, experiments, logs, natset, project as project_section, select
+from pipelines.params.base import Document, Params
+from pipelines.params.closed_loop import ClosedLoopSpec
+from pipelines.params.project import ProjectConfig, ReferenceKind, ReferenceSpec
 from pipelines.logs import lane_lines, stage_log
 from pipelines.progress import Progress
 from pipelines.project import CYAN, RED, experiment_cells, reference_speed
 
 OUT = layout.REPORTS / "closed_loop"
+OUTPUT = FolderOutput("closed-loop report folder", ("closed_loop.json", "closed_loop-*.rrd", "closed_loop-*.mcap",
+                                                    ".closed_loop*"))
 GREEN = (40, 200, 60)  # the driven trajectory
 
 
@@ -66,9 +72,18 @@ def setup(params: Params, experiment: str, method: str) -> LoopSetup:
 
 def planner_for(spec: ReferenceSpec, x0: np.ndarray, dt: float) -> Planner:
     """The grid's reference, planned again at every call from the current state."""
-    if spec.kind == "straight":
+    if spec.kind is ReferenceKind.STRAIGHT:
         return StraightPlanner(dt)
     return PolylinePlanner.along(x0[[0, 2]], np.array(spec.waypoints, dtype=float), reference_speed(spec, x0), dt)
+
+
+def load(path: Path) -> Params:
+    doc = Document.read(path)
+    selected = select.read(doc)
+    natset_config, exps = natset.read(doc, experiments.read(doc))
+    config, exps = project_section.read(doc, exps, selected)
+    return Params(doc.path, select=selected, experiments=exps, natset=natset_config, project=config,
+                  logs=logs.read(doc), closed_loop=closed_loop_section.read(doc, exps, config))
 
 
 def run(params: Params) -> None:
@@ -90,7 +105,14 @@ def drive_loops(params: Params, spec: ClosedLoopSpec, out: Path, open_log: Calla
         raise InputError(f"experiment {spec.experiment!r} has no reference {unknown[0]!r} (params.yaml "
                          f"project.grid has: {', '.join(s.references)})")
     dyn = DoubleIntegrator(cfg.dt, cfg.mass)
-    loop = replace(loop, steps=min(loop.steps, s.natset.horizon - 1))
+    last = s.natset.horizon - 1  # the set's last step
+    if loop.horizon > last:
+        raise InputError(f"a horizon of {loop.horizon} steps (closed_loop.horizon, --horizon) is beyond the set "
+                         f"{spec.experiment}/{spec.method}, whose last step is {last}")
+    if loop.steps > last:
+        print(f"closed-loop: driving {last} steps, the last of the set {spec.experiment}/{spec.method} "
+              f"(asked for {loop.steps})", file=sys.stderr)
+        loop = replace(loop, steps=last)
     result = {"experiment": spec.experiment, "method": spec.method, "frame_skip": spec.frame_skip,
               "rate_hz": loop.rate, "horizon_steps": loop.horizon, "steps": loop.steps,
               "disturbance": loop.disturbance, "seed": loop.seed, "gap_target": cfg.gap, "runs": {}}

@@ -9,7 +9,8 @@ from natproj_core.data.ingest import ingest
 from natproj_core.common.faults import checkpoint
 from natproj_core.data.tableio import check_output, read_table, write_table
 from pipelines import layout
-from pipelines.config import Params
+from pipelines.params import ingest as ingest_section, logs
+from pipelines.params.base import Document, Params
 from pipelines.logs import lane_lines, stage_log
 
 
@@ -21,6 +22,11 @@ def ingest_to(raw: Path, out: Path, dataset: str | None = None, force: bool = Fa
     return len(tracks)
 
 
+def load(path: Path) -> Params:
+    doc = Document.read(path)
+    return Params(doc.path, raw_dir=ingest_section.read(doc), logs=logs.read(doc))
+
+
 def run(params: Params) -> None:
     n = ingest_to(params.raw_dir, layout.TRACKS)
     print(f"ingest: {n} rows from {params.raw_dir} -> {layout.TRACKS}")
@@ -28,6 +34,6 @@ def run(params: Params) -> None:
     for (dataset, rid), rec in tracks.groupby(["dataset", "recording_id"]):
         loc = int(rec["location_id"].iloc[0])
         with stage_log(params, "ingest", f"{dataset}-{rid:02d}", dataset=dataset, recording_id=rid, location_id=loc) as log:
-            if (dataset, loc) in params.location_maps:
-                log.log_map(lane_lines(params.location_maps[(dataset, loc)]))
+            if (dataset, loc) in params.logs.maps:
+                log.log_map(lane_lines(params.logs.maps[(dataset, loc)]))
             log.log_tracks(rec)

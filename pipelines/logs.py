@@ -10,13 +10,13 @@ from natproj_core.data.lanelet import load_map
 from natproj_core.common.runlog import RunLog
 from natproj_core.data.tasks import Region
 from pipelines import layout
-from pipelines.config import Params
+from pipelines.params.base import Params
 
 
 def stage_log(params: Params, stage: str, key: str, **metadata) -> RunLog:
     folder = layout.LOGS / stage
     folder.mkdir(parents=True, exist_ok=True)  # the stage's DVC output, even with logging off
-    return RunLog(folder, f"{stage}-{key}", {"stage": stage, "key": key, **metadata}, enabled=params.logs)
+    return RunLog(folder, f"{stage}-{key}", {"stage": stage, "key": key, **metadata}, enabled=params.logs.enabled)
 
 
 @lru_cache(maxsize=8)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import json
 import time
 from concurrent.futures import Future
@@ -16,7 +18,9 @@ from natproj_core.common.executor import in_order, local_pool
 from natproj_core.sets.natset import NatSetBuild, build_natset
 from natproj_core.data.tableio import Output, read_table, write_tables
 from pipelines import layout
-from pipelines.config import Method, Params
+from pipelines.params import experiments, logs, natset as natset_section, select
+from pipelines.params.base import Document, Params
+from pipelines.params.natset import Method
 from pipelines.logs import lane_lines, stage_log
 
 KEYS = ["experiment", "method"]
@@ -79,8 +83,14 @@ def _collect(params: Params, builds: list[Future], slices: dict[str, pd.DataFram
                 summary[f"{exp.name}/{method}"] = _summary(built, seconds)
                 print(f"natset: {exp.name}/{method}: T = {built.natset.horizon} ({built.natset.horizon_reason}), "
                       f"cumulative area {summary[f'{exp.name}/{method}']['cumulative_area']:.1f} m^2, {seconds:.2f} s")
-                _log_natset(log, method, built, sl, params.project.dt)
+                _log_natset(log, method, built, sl, params.select.dt)
     return tables, summary
+
+
+def load(path: Path) -> Params:
+    doc = Document.read(path)
+    config, exps = natset_section.read(doc, experiments.read(doc))
+    return Params(doc.path, select=select.read(doc), experiments=exps, natset=config, logs=logs.read(doc))
 
 
 def run(params: Params) -> None:
@@ -89,7 +99,7 @@ def run(params: Params) -> None:
     jobs = [(exp, method) for exp in params.experiments.values() for method in exp.methods]
     with local_pool(len(jobs)) as pool:  # every (experiment, method) is built on its own
         builds = [pool.submit(_build, f"natset.methods.{exp.name}.{method}", slices[exp.name], exp.methods[method],
-                              params.natset_seed, params.min_width) for exp, method in jobs]
+                              params.natset.seed, params.natset.min_width) for exp, method in jobs]
         try:
             tables, summary = _collect(params, builds, slices)
         except BaseException:

@@ -20,7 +20,10 @@ from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.references import feasible_start, polyline_reference, straight_reference
 from natproj_core.data.tableio import Output, TableError, check_output, conform, read_table, write_table, write_tables
 from pipelines import layout
-from pipelines.config import Experiment, Params, ReferenceSpec
+from pipelines.params import experiments, logs, natset, project as project_section, select
+from pipelines.params.base import Document, Params
+from pipelines.params.experiments import Experiment
+from pipelines.params.project import ReferenceKind, ReferenceSpec
 from pipelines.logs import lane_lines, stage_log
 from pipelines.progress import Progress
 
@@ -85,9 +88,9 @@ def reference_speed(spec: ReferenceSpec, x0: np.ndarray) -> float:
 
 
 def make_reference(spec: ReferenceSpec, x0: np.ndarray, steps: int, dt: float) -> np.ndarray:
-    if spec.kind == "straight":
+    if spec.kind is ReferenceKind.STRAIGHT:
         return straight_reference(x0, steps, dt)
-    if spec.kind == "polyline":
+    if spec.kind is ReferenceKind.POLYLINE:
         return polyline_reference(x0, np.array(spec.waypoints), reference_speed(spec, x0), steps, dt)
     raise InputError(f"unknown reference kind {spec.kind!r} (straight or polyline)")
 
@@ -107,6 +110,15 @@ def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, 
                 problem = ProjectionProblem(ref, natset, frame_skip=fs, gamma=cfg.gamma, dynamics=dyn)
                 cells.append(Cell(exp.name, method, fs, name, problem, cfg.formulation, cfg.time_limit, cfg.gap))
     return cells
+
+
+def load(path: Path) -> Params:
+    doc = Document.read(path)
+    selected = select.read(doc)
+    natset_config, exps = natset.read(doc, experiments.read(doc))
+    config, exps = project_section.read(doc, exps, selected)
+    return Params(doc.path, select=selected, experiments=exps, natset=natset_config, project=config,
+                  logs=logs.read(doc))
 
 
 def run(params: Params) -> None:

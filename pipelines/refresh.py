@@ -14,7 +14,7 @@ from natproj_core.common.errors import InputError
 from natproj_core.data.refresh import (clear_stale_dvc_locks, commit, plan, read_manifest, refresh_lock, roll_forward, stage,
                                   validate)
 from pipelines import layout
-from pipelines.config import Params
+from pipelines.params.base import Params
 
 EXIT_REFUSED = 2  # something was quarantined; the rest went in
 

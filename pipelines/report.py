@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import json
 from dataclasses import dataclass
 
@@ -16,8 +18,10 @@ import pandas as pd  # noqa: E402
 import schemas  # noqa: E402
 from natproj_core.data.lanelet import load_map  # noqa: E402
 from natproj_core.data.tableio import atomic_path, atomic_write_text, read_table  # noqa: E402
+from natproj_core.projection.status import Status  # noqa: E402
 from pipelines import layout  # noqa: E402
-from pipelines.config import Params  # noqa: E402
+from pipelines.params import experiments, natset  # noqa: E402
+from pipelines.params.base import Document, Params  # noqa: E402
 
 FRAME_FRACTIONS = (0.25, 0.5, 0.75)  # frames of the set pictures, as fractions of the horizon
 
@@ -164,6 +168,12 @@ def runtime_table(solves: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def load(path: Path) -> Params:
+    doc = Document.read(path)
+    config, exps = natset.read(doc, experiments.read(doc))
+    return Params(doc.path, experiments=exps, natset=config)
+
+
 def run(params: Params) -> None:
     layout.FIGURES.mkdir(parents=True, exist_ok=True)
     traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
@@ -195,7 +205,7 @@ def run(params: Params) -> None:
         m["mean_distance_to_reference"] = round(float(dist[(dist["experiment"] == exp) & (dist["method"] == method)]["distance"].mean()), 3)
         m["mean_solve_seconds"] = round(float(g["solve_seconds"].mean()), 4)
         m["max_gap"] = float(g["gap"].max()) if g["gap"].notna().any() else None
-        m["optimal_cells"] = int((g["status"] == "optimal").sum())
+        m["optimal_cells"] = int((g["status"] == Status.OPTIMAL).sum())
         m["projection_to_data"] = round(float(g["projection_to_data"].mean()), 3)
         m["reference_to_data"] = round(float(g["reference_to_data"].mean()), 3)
     atomic_write_text(layout.REPORTS / "metrics.json", json.dumps(metrics, indent=2) + "\n")

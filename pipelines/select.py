@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pandas as pd
 import pyarrow.dataset as ds
 
@@ -10,8 +12,15 @@ from natproj_core.common.errors import InputError
 from natproj_core.data.tableio import read_table, write_table
 from natproj_core.data.tasks import select
 from pipelines import layout
-from pipelines.config import Params
+from pipelines.params import experiments, ingest, logs, select as select_section
+from pipelines.params.base import Document, Params
 from pipelines.logs import lane_lines, region_ring, stage_log
+
+
+def load(path: Path) -> Params:
+    doc = Document.read(path)
+    return Params(doc.path, raw_dir=ingest.read(doc), select=select_section.read(doc),
+                  experiments=experiments.read(doc), logs=logs.read(doc))
 
 
 def run(params: Params) -> None:
@@ -22,11 +31,11 @@ def run(params: Params) -> None:
         if tracks.empty:
             raise InputError(f"experiments.{exp.name}: no {exp.dataset} recording {list(exp.recordings)} in the tracks "
                              f"(ingest.raw_dir {params.raw_dir})")
-        traj = select(tracks, exp.task(params.rate, params.min_travel)).assign(experiment=exp.name)
+        traj = select(tracks, exp.task(params.select.rate, params.select.min_travel)).assign(experiment=exp.name)
         if traj.empty:
             raise InputError(f"experiments.{exp.name}: no vehicle of {exp.dataset} recordings {list(exp.recordings)} "
                              "starts in the start set" + (" and ends in the end set" if exp.end_set else "")
-                             + f" (and moves at least select.min_travel = {params.min_travel:g} m)")
+                             + f" (and moves at least select.min_travel = {params.select.min_travel:g} m)")
         kept[exp.name] = traj
     for exp in params.experiments.values():
         traj = kept[exp.name]

@@ -11,11 +11,14 @@ from natproj_core.twin.interaction import STANDING, InteractionReport, StopCause
 from natproj_core.data.lanelet import load_map
 from natproj_core.data.levelx import to_canonical, write_recording
 from natproj_core.twin.simulate import SimConfig, Simulation, run_simulation
-from natproj_core.data.tableio import json_text
+from natproj_core.data.tableio import FolderOutput, json_text
 from pipelines import layout
-from pipelines.config import Params, SimRecording
+from pipelines.params import logs, simulate as simulate_section
+from pipelines.params.base import Document, Params
 from pipelines.logs import lane_lines, stage_log
 
+RECORDINGS = FolderOutput("folder of recordings", ("[0-9][0-9]_tracks.csv", "[0-9][0-9]_tracksMeta.csv",
+                                                  "[0-9][0-9]_recordingMeta.csv"))
 LOG_EVERY = 25  # frames between logged positions: one per second at 25 Hz
 BOXES_EVERY = 10  # frames between logged boxes: 2.5 Hz, enough to watch queues form and clear
 
@@ -36,6 +39,11 @@ def summary(simulation: Simulation, report: InteractionReport | None = None) -> 
     return (f"{len(simulation.recording.tracks_meta)} tracks, {report.overlap_frames_vehicles} + "
             f"{report.overlap_frames_pedestrian} frames of overlapping boxes, {report.stops} full stops "
             f"({100 * report.caused_share:.0f} % caused), {report.pedestrians_crossed} people crossed")
+
+
+def load(path: Path) -> Params:
+    doc = Document.read(path)
+    return Params(doc.path, simulations=simulate_section.read(doc), logs=logs.read(doc))
 
 
 def run(params: Params) -> None:

@@ -2,16 +2,24 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pandas as pd
 
 import schemas
 from natproj_core.data.tableio import read_table, write_table
 from natproj_core.data.tasks import slices
 from pipelines import layout
-from pipelines.config import Params
+from pipelines.params import experiments, logs, select
+from pipelines.params.base import Document, Params
 from pipelines.logs import lane_lines, stage_log
 
 HULL_STATES = (40, 120, 220)  # colour of the hull states in the viewer
+
+
+def load(path: Path) -> Params:
+    doc = Document.read(path)
+    return Params(doc.path, select=select.read(doc), experiments=experiments.read(doc), logs=logs.read(doc))
 
 
 def run(params: Params) -> None:
@@ -20,7 +28,7 @@ def run(params: Params) -> None:
     table = pd.concat(out, ignore_index=True)
     write_table(table, layout.SLICES, schemas.SLICES, ["experiment"])
     print(f"slice: {len(table)} hull states over {table['experiment'].nunique()} experiments")
-    dt = params.project.dt
+    dt = params.select.dt
     for exp in params.experiments.values():
         sl = table[table["experiment"] == exp.name].sort_values("step")
         with stage_log(params, "slice", exp.name, experiment=exp.name, hull_states=len(sl)) as log:

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import pyarrow as pa
 
+from natproj_core.projection.status import Status
+
 VERSION = "1"
 
 
@@ -168,7 +170,7 @@ SOLVES = _schema(
     "Solver figures of every cell of the grid.",
     *_CELL,
     _f("formulation", pa.string()),
-    _f("status", pa.string(), doc="optimal, time_limit, infeasible or error"),
+    _f("status", pa.string(), doc=", ".join(s.value for s in Status)),
     _f("objective", pa.float64(), "1", "the projection cost, recomputed from the trajectory", nullable=True),
     _f("lower_bound", pa.float64(), "1", "proven lower bound on the cost", nullable=True),
     _f("gap", pa.float64(), "1", "relative: (objective - lower_bound) / objective", nullable=True),

@@ -48,7 +48,10 @@ FAST_GRID = {"frame_skips": [4, 8]}  # the full grid's frame skip 1 belongs to t
 
 
 def dvc(work, *args):
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    """`dvc` in the scratch copy `work`, its stages running the copy's code (PYTHONPATH comes
+    before the checkout's editable install)."""
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+           "PYTHONPATH": str(work)}
     out = subprocess.run(["dvc", *args], cwd=work, env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stdout + out.stderr
     return out.stdout + out.stderr

@@ -7,7 +7,8 @@ import copy
 import pytest
 import yaml
 
-from pipelines.config import ParamsError, load_params
+from pipelines.params.base import ParamsError
+from pipelines.params.full import load_params
 from tests.conftest import ROOT
 
 BASE = yaml.safe_load((ROOT / "params.yaml").read_text())
@@ -25,7 +26,7 @@ def _load(tmp_path, monkeypatch, change):
 def test_the_shipped_params_load(tmp_path, monkeypatch):
     p = _load(tmp_path, monkeypatch, lambda p: None)
     assert set(p.experiments) == {"curved_road", "intersection", "roundabout"}
-    assert p.project.formulation == "scip" and p.rate == 2
+    assert p.project.formulation == "scip" and p.select.rate == 2
     assert p.closed_loop.method == "kmeans7" and p.closed_loop.loop.steps == p.project.steps
 
 
@@ -75,7 +76,7 @@ def _drop(path: str):
     (_set("project.gap", 2), "project.gap: 2 is not a finite number in [0, 1)"),
     (_set("project.time_limit", "fast"), "project.time_limit: 'fast' is not a finite number > 0"),
     (_set("project.steps", 0), "project.steps: 0 is not an integer >= 1"),
-    (_set("project.formulation", "gurobi"), "unknown formulation 'gurobi'"),
+    (_set("project.formulation", "gurobi"), "project.formulation: 'gurobi' is not one of scip, engine, paper"),
     (_set("project.dt", 0.1), "project.dt is 0.1 s, but select.rate 2 at 25 Hz makes steps of 0.08 s"),
     (_set("project.grid.roundabot", {"frame_skips": [1]}), "project.grid: unknown key(s) roundabot"),
     (_set("project.grid.roundabout.frame_skips", []), "project.grid.roundabout.frame_skips: a non-empty list"),

@@ -57,7 +57,7 @@ def _imports(path: Path, top_level_only: bool = False) -> set[Path]:
 
 def stage_code(stage: str) -> set[str]:
     """Every project file `natproj stage <stage>` imports, transitively (as repository paths)."""
-    todo = {ROOT / "pipelines" / f"{stage}.py", ROOT / "pipelines" / "config.py"} | _imports(ROOT / ENTRY, top_level_only=True)
+    todo = {ROOT / "pipelines" / f"{stage}.py"} | _imports(ROOT / ENTRY, top_level_only=True)
     seen: set[Path] = set()
     while todo:
         f = todo.pop()
@@ -72,22 +72,39 @@ def _covered(path: str, deps: list[str]) -> bool:
     return any(path == d or path.startswith(d.rstrip("/") + "/") for d in deps)
 
 
-def test_every_stage_depends_on_all_the_code_it_runs():
+def test_every_stage_depends_on_exactly_the_code_it_runs():
+    """No code a stage runs is missing from its deps, and no code it does not run is there."""
     stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
-    missing = {}
+    missing, extra = {}, {}
     for name, stage in stages.items():
         assert stage["cmd"] == f"natproj stage {name}", name
         deps = [d for d in stage.get("deps", []) if isinstance(d, str)]
-        lacking = sorted(p for p in stage_code(name) if not _covered(p, deps))
+        code = stage_code(name)
+        lacking = sorted(p for p in code if not _covered(p, deps))
+        listed = sorted(d for d in deps if d.split("/")[0] in PACKAGES and d not in code)
         if lacking:
             missing[name] = lacking
+        if listed:
+            extra[name] = listed
     assert not missing, f"dvc.yaml misses code dependencies: {missing}"
+    assert not extra, f"dvc.yaml lists code the stage does not run: {extra}"
+
+
+def test_the_early_stages_do_not_run_the_sets_or_the_solvers():
+    """Clustering and solver code are natset's and project's: simulate, ingest, select and slice
+    never import them (so an edit there leaves the twin and the data alone)."""
+    for stage in ("simulate", "ingest", "select", "slice"):
+        code = stage_code(stage)
+        assert not {p for p in code if p.startswith(("natproj_core/sets/", "natproj_core/projection/engine",
+                                                     "natproj_core/projection/scip_host"))}, stage
+    assert not {p for p in stage_code("natset") if p.startswith("natproj_core/twin/")}
 
 
 def test_the_check_sees_an_import_inside_a_function():
     """The project stage imports the solvers inside its functions; they must still count."""
     code = stage_code("project")
-    assert {"natproj_core/projection/solve.py", "natproj_core/projection/scip_host.py", "schemas/tables.py", "pipelines/project.py"} <= code
+    assert {"natproj_core/projection/solve.py", "natproj_core/projection/scip_host.py", "schemas/tables.py",
+            "pipelines/project.py"} <= code
 
 
 def test_dvc_lock_is_not_git_ignored():

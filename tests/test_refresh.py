@@ -151,7 +151,7 @@ def test_a_file_written_while_the_refresh_reads_it_waits_for_the_next(proj, monk
     and the next refresh takes the finished file, with a manifest that describes raw/."""
     import natproj_core.data.refresh as refresh_core
     from natproj_core.data.refresh import hash_triplet
-    from pipelines.config import load_params
+    from pipelines.params.full import load_params
     from pipelines.refresh import refresh
 
     work, source = proj

@@ -9,6 +9,7 @@ import tempfile
 import uuid
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
+from fnmatch import fnmatch
 from pathlib import Path
 from typing import Iterator
 
@@ -100,26 +101,53 @@ def write_tables(outputs: list[Output], texts: dict[Path, str] | None = None) ->
             stack.enter_context(atomic_path(path)).write_text(text)
 
 
-def check_output(out: str | Path, schema: pa.Schema, inputs: tuple[str | Path, ...] = (), force: bool = False) -> None:
-    """Refuse an output path that would destroy something: an input (or a folder holding one, or
-    one inside it), or an existing file or folder that is not a previous table of this schema
-    (a user's folder, the working directory). `force` allows the latter, never the former."""
+@dataclass(frozen=True)
+class TableOutput:
+    """What a command writes as a Parquet table (file or folder) of one schema."""
+
+    schema: pa.Schema
+
+    @property
+    def what(self) -> str:
+        return f"{self.schema.metadata[b'name'].decode()} table"
+
+    def owns(self, path: Path) -> bool:
+        try:
+            if path.is_dir():
+                names = set(ds.dataset(path, format="parquet", partitioning="hive").schema.names)
+            else:
+                names = set(pq.read_schema(path).names)
+        except (pa.ArrowInvalid, OSError, ValueError):
+            return False
+        return {f.name for f in self.schema} <= names
+
+
+@dataclass(frozen=True)
+class FolderOutput:
+    """What a command writes as a folder of its own files, named by `patterns` (fnmatch)."""
+
+    what: str
+    patterns: tuple[str, ...]
+
+    def owns(self, path: Path) -> bool:
+        return path.is_dir() and all(any(fnmatch(e.name, p) for p in self.patterns) for e in path.iterdir())
+
+
+def check_output(out: str | Path, output: TableOutput | FolderOutput | pa.Schema, inputs: tuple[str | Path, ...] = (),
+                 force: bool = False) -> None:
+    """The one output policy of every command: refuse an output path that would destroy
+    something, an input (or a folder holding one, or one inside it), or an existing file or folder
+    that is not a previous output of this kind (a user's folder, the working directory). `force`
+    allows the latter, never the former."""
+    if isinstance(output, pa.Schema):
+        output = TableOutput(output)
     out = Path(out).resolve()
     for given in inputs:
         inp = Path(given).resolve()
         if out == inp or out in inp.parents or inp in out.parents:
             raise TableError(f"{given}: the output {out} would overwrite this input")
-    if not out.exists() or force:
-        return
-    try:
-        if out.is_dir():
-            names = set(ds.dataset(out, format="parquet", partitioning="hive").schema.names)
-        else:
-            names = set(pq.read_schema(out).names)
-    except (pa.ArrowInvalid, OSError, ValueError):
-        names = set()
-    if not {f.name for f in schema} <= names:
-        raise TableError(f"{out}: exists and is not a previous {schema.metadata[b'name'].decode()} table; "
+    if out.exists() and not force and not output.owns(out):
+        raise TableError(f"{out}: exists and is not a previous {output.what}; "
                          "choose another output path, or pass --force to replace it")
 
 

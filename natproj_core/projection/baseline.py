@@ -11,18 +11,22 @@ import warnings
 
 import numpy as np
 
+from natproj_core.projection import defaults
 from natproj_core.projection.problem import GAP_FLOOR, ProjectionProblem, ProjectionResult, chosen_hulls, relative_gap
+from natproj_core.projection.status import Status
 
 BIG_M = 1000.0  # the paper's single constant S
+STATUS = {"optimal": Status.OPTIMAL, "gaplimit": Status.OPTIMAL, "timelimit": Status.TIME_LIMIT}
 
 
-def solve_paper(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4, big_m: float = BIG_M) -> ProjectionResult:
+def solve_paper(problem: ProjectionProblem, time_limit: float = defaults.TIME_LIMIT, gap: float = defaults.GAP,
+                big_m: float = BIG_M) -> ProjectionResult:
     import cvxpy as cp
 
     start = time.perf_counter()
     reason = problem.structural_infeasibility()
     if reason:
-        return _result("infeasible", None, None, np.inf, 0, start, problem, reason)
+        return _result(Status.INFEASIBLE, None, None, np.inf, 0, start, problem, reason)
     N, dyn, ref = problem.n_steps, problem.dynamics, problem.reference
     x = cp.Variable((N + 1, 4))
     u = cp.Variable((N, 2))
@@ -45,18 +49,20 @@ def solve_paper(problem: ProjectionProblem, time_limit: float = 60.0, gap: float
             warnings.simplefilter("ignore", UserWarning)
             prob.solve(solver=cp.SCIP, scip_params=params)
     except cp.error.SolverError as exc:
-        return _result("error", None, None, -np.inf, 0, start, problem, str(exc))
+        return _result(Status.ERROR, None, None, -np.inf, 0, start, problem, str(exc))
     stats = prob.solver_stats.extra_stats or {}
     model = stats.get("model") if isinstance(stats, dict) else None
     scip_status = stats.get("scip_status", prob.status) if isinstance(stats, dict) else prob.status
     bound = float(model.getDualbound()) if model is not None else -np.inf
     nodes = int(model.getNNodes()) if model is not None else 0
     if prob.status in ("infeasible", "infeasible_inaccurate"):
-        return _result("infeasible", None, None, np.inf, nodes, start, problem, "SCIP proved the MIQP infeasible")
+        return _result(Status.INFEASIBLE, None, None, np.inf, nodes, start, problem, "SCIP proved the MIQP infeasible")
     if x.value is None:
-        status = "time_limit" if scip_status in ("timelimit", "gaplimit") else "error"
+        status = Status.TIME_LIMIT if scip_status in ("timelimit", "gaplimit") else Status.ERROR
         return _result(status, None, None, bound, nodes, start, problem, f"SCIP status {scip_status}, no solution")
-    status = "optimal" if scip_status in ("optimal", "gaplimit") else "time_limit" if scip_status == "timelimit" else "error"
+    status = STATUS.get(scip_status, Status.ERROR)
+    if not status.has_trajectory:  # a solution SCIP does not vouch for is no result
+        return _result(status, None, None, bound, nodes, start, problem, f"SCIP status {scip_status}")
     return _result(status, x.value, u.value, bound, nodes, start, problem, f"SCIP status {scip_status}")
 
 

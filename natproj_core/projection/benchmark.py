@@ -10,6 +10,7 @@ import numpy as np
 
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.solve import project
+from natproj_core.projection.status import Status
 
 
 @dataclass(frozen=True)
@@ -18,7 +19,7 @@ class BenchRow:
     frame_skip: int
     reference: str
     formulation: str
-    status: str
+    status: Status
     seconds: float
     objective: float
     lower_bound: float
@@ -61,7 +62,7 @@ SCIP_OBJECTIVE_TOL = 1e-4  # relative
 def scip_checks(engine: "BenchRow", scip: "BenchRow", gap: float) -> dict[str, bool]:
     """The per-cell targets for `scip` beside `engine` on the same instance."""
     return {
-        "optimal": scip.status == "optimal" and scip.gap <= gap,
+        "optimal": scip.status is Status.OPTIMAL and scip.gap <= gap,
         "time": scip.seconds <= max(SCIP_TIME_RATIO * engine.seconds, engine.seconds + SCIP_TIME_SLACK),
         "nodes": scip.nodes <= SCIP_NODE_RATIO * max(engine.nodes, 1),
         "objective": abs(scip.objective - engine.objective) <= SCIP_OBJECTIVE_TOL * abs(engine.objective),

@@ -95,7 +95,10 @@ def drive(projector: Projector, planner: Planner, x0: np.ndarray, config: LoopCo
 
 def percentiles(values, qs=(50, 95, 99)) -> dict[str, float]:
     v = np.asarray(values, dtype=float)
-    return {**{f"p{q}": float(np.percentile(v, q)) for q in qs}, "max": float(v.max())}
+    # Interpolating between an infinite gap (a call without a trajectory) and another gives nan:
+    # then each percentile is one of the values.
+    method = "linear" if np.isfinite(v).all() else "inverted_cdf"
+    return {**{f"p{q}": float(np.percentile(v, q, method=method)) for q in qs}, "max": float(v.max())}
 
 
 def summary(run: LoopRun) -> dict:
@@ -104,7 +107,7 @@ def summary(run: LoopRun) -> dict:
     gaps = [c.result.gap for c in run.cycles]
     statuses: dict[str, int] = {}
     for c in run.cycles:
-        statuses[c.result.status] = statuses.get(c.result.status, 0) + 1
+        statuses[c.result.status.value] = statuses.get(c.result.status.value, 0) + 1
     deadline_ms = run.config.deadline * 1e3
     return {
         "calls": len(run.cycles),

@@ -6,11 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from natproj_core.projection import defaults
+
 
 @dataclass(frozen=True)
 class DoubleIntegrator:
-    dt: float = 0.08  # s (25 Hz downsampled by 2)
-    mass: float = 1.0  # kg; with M = 1 the control is an acceleration
+    dt: float = defaults.DT
+    mass: float = defaults.MASS
 
     @property
     def A(self) -> np.ndarray:

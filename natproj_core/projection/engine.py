@@ -67,9 +67,11 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import ConvexHull
 
-from natproj_core.sets.hulls import Hull, from_vertices
+from natproj_core.projection import defaults
 from natproj_core.projection.problem import (FEASIBILITY_TOL, ProjectionProblem, ProjectionResult, QPSolution, gap_scale,
-                                     relative_gap)
+                                             relative_gap)
+from natproj_core.projection.status import Status
+from natproj_core.sets.hulls import Hull, from_vertices
 
 
 def union_hull(hulls: tuple[Hull, ...]) -> Hull:
@@ -419,7 +421,7 @@ class HullSearch:
         return NodeEval(NodeKind.BRANCH, total, dropped, _Parent(sol, mask, cons), tight, child, k, tuple(children))
 
 
-def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4,
+def solve_engine(problem: ProjectionProblem, time_limit: float = defaults.TIME_LIMIT, gap: float = defaults.GAP,
                  warm: Sequence[dict[int, int]] = (), started: float | None = None,
                  regions: dict | None = None) -> ProjectionResult:
     """The stand-alone engine: `HullSearch` driven best bound first, plunging depth first into
@@ -435,10 +437,10 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
     start = time.perf_counter() if started is None else started
     reason = problem.structural_infeasibility()
     if reason:
-        return _finish(problem, "infeasible", None, float("inf"), 0, start, reason)
+        return _finish(problem, Status.INFEASIBLE, None, float("inf"), 0, start, reason)
     if not problem.enforced:
         sol = problem.qp.solve({})
-        return _finish(problem, "optimal", (sol, {}), sol.objective, 1, start)
+        return _finish(problem, Status.OPTIMAL, (sol, {}), sol.objective, 1, start)
     search = HullSearch(problem, gap, regions=regions)
     for sequence in warm:
         search.try_incumbent(search.flat(sequence))
@@ -446,7 +448,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
     counter = itertools.count()
     # Open nodes: (bound, tie-break, allowed hulls, the parent to warm-start from).
     heap: list[tuple[float, int, np.ndarray, _Parent | None]] = [(-np.inf, next(counter), search.root_mask(), None)]
-    status, lower = "optimal", -np.inf
+    status, lower = Status.OPTIMAL, -np.inf
     # The least bound of everything pruned within the gap: the certificate is min(open, pruned).
     pruned = np.inf
     plunge: tuple[float, np.ndarray, _Parent] | None = None
@@ -462,7 +464,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
             break
         now = time.perf_counter()
         if now - start + slowest > time_limit:
-            status = "time_limit"
+            status = Status.TIME_LIMIT
             heapq.heappush(heap, (estimate, next(counter), mask, parent))
             break
         if estimate >= search.cutoff():
@@ -473,7 +475,7 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         if not root:  # the root's roundings make it slower than any node after it
             slowest = max(slowest, time.perf_counter() - now)
         if node.kind is NodeKind.INFEASIBLE and search.nodes == 1:
-            return _finish(problem, "infeasible", None, np.inf, search.nodes, start,
+            return _finish(problem, Status.INFEASIBLE, None, np.inf, search.nodes, start,
                            "no trajectory reaches the union of the hulls at every enforced step")
         pruned = min(pruned, node.dropped)
         for i, child in enumerate(node.children):
@@ -485,10 +487,10 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = 60.0, gap: floa
         lower = pruned  # every node closed
     nodes = search.nodes
     if search.best is None:
-        if status == "time_limit":
-            return _finish(problem, "time_limit", None, lower, nodes, start, "no feasible hull sequence found in time",
+        if status is Status.TIME_LIMIT:
+            return _finish(problem, Status.TIME_LIMIT, None, lower, nodes, start, "no feasible hull sequence found in time",
                            stats)
-        return _finish(problem, "infeasible", None, lower, nodes, start,
+        return _finish(problem, Status.INFEASIBLE, None, lower, nodes, start,
                        "no hull sequence admits a dynamically feasible trajectory", stats)
     return _finish(problem, status, search.best, min(lower, search.best_obj), nodes, start, stats=stats)
 

@@ -13,8 +13,6 @@ class Formulation(str, Enum):
     PAPER = "paper"  # the paper's CVXPY + SCIP model, big-M 1000 (natproj_core.projection.baseline)
 
 
-DEFAULT_FORMULATION = Formulation.SCIP
-
 
 def formulation(name: str | Formulation) -> Formulation:
     """The formulation of that name; a ValueError naming the known ones otherwise."""

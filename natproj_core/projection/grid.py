@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from natproj_core.projection.formulation import DEFAULT_FORMULATION
+from natproj_core.projection import defaults
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.solve import project
 
@@ -19,9 +19,9 @@ class Cell:
     frame_skip: int
     reference: str
     problem: ProjectionProblem
-    formulation: str = DEFAULT_FORMULATION.value
-    time_limit: float = 30.0
-    gap: float = 1e-4
+    formulation: str = defaults.FORMULATION.value
+    time_limit: float = defaults.TIME_LIMIT
+    gap: float = defaults.GAP
 
     @property
     def key(self) -> dict:

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from natproj_core.projection import defaults
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.engine import solve_engine
 from natproj_core.common.errors import InputError
@@ -51,7 +52,7 @@ class Projector:
     regions of earlier calls (to measure what warm starts buy)."""
 
     def __init__(self, natset: NatSet, dynamics: DoubleIntegrator = DoubleIntegrator(), *, frame_skip: int = 1,
-                 gamma: float = 0.1, gap: float = 1e-4, warm: bool = True):
+                 gamma: float = defaults.GAMMA, gap: float = defaults.GAP, warm: bool = True):
         if frame_skip < 1:
             raise InputError(f"frame skip must be >= 1, got {frame_skip}")
         if natset.horizon < 2:

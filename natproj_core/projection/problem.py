@@ -23,8 +23,9 @@ from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.common.errors import InputError
 from natproj_core.sets.hulls import Hull
 from natproj_core.sets.natset import NatSet
+from natproj_core.projection import defaults
+from natproj_core.projection.status import Status
 
-STATUSES = ("optimal", "time_limit", "infeasible", "error")
 FEASIBILITY_TOL = 1e-7  # m; a position this close to a hull counts as inside
 GAP_FLOOR = 1.0  # cost units (m^2); below this objective the gap is measured absolutely
 WARM_FLOOR = 0.1  # least slack, and least slack x multiplier, of a warm start (measured: fewer iterations than 1e-2 or 1)
@@ -40,7 +41,7 @@ class ProjectionProblem:
     reference: np.ndarray  # (Ta + 1, 4) states x^a_0..x^a_Ta, columns [px, vx, py, vy]
     natset: NatSet
     frame_skip: int = 1
-    gamma: float = 0.1
+    gamma: float = defaults.GAMMA
     dynamics: DoubleIntegrator = DoubleIntegrator()
     u_max: float | None = None  # optional box |u_i| <= u_max on each control component
     # The first step that may be enforced. Online (natproj_core.projection.online) it is 2: the position at
@@ -95,7 +96,7 @@ class ProjectionProblem:
 
 @dataclass
 class ProjectionResult:
-    status: str  # one of STATUSES
+    status: Status
     objective: float  # recomputed from states and controls; nan without a trajectory
     lower_bound: float
     gap: float  # (objective - lower_bound) / max(|objective|, GAP_FLOOR)
@@ -108,13 +109,18 @@ class ProjectionResult:
     message: str = ""
     stats: dict = field(default_factory=dict)  # solver figures beyond the common ones (SCIP's, per plugin)
 
+    def __post_init__(self):
+        self.status = Status(self.status)
+        if self.states is not None and not self.status.has_trajectory:
+            raise ValueError(f"a result of status {self.status} carries a trajectory")
+
     def summary(self) -> dict:
         """Plain figures, JSON-ready: a non-finite number (no trajectory, no bound) is None."""
         def num(v: float) -> float | None:
             return float(v) if np.isfinite(v) else None
 
         return {
-            "status": self.status, "objective": num(self.objective), "lower_bound": num(self.lower_bound),
+            "status": self.status.value, "objective": num(self.objective), "lower_bound": num(self.lower_bound),
             "gap": num(self.gap), "solve_seconds": round(self.solve_seconds, 4), "nodes": self.nodes,
             "formulation": self.formulation, "message": self.message,
         }

@@ -49,8 +49,10 @@ import numpy as np
 from pyscipopt import SCIP_HEURTIMING, SCIP_PARAMSETTING, SCIP_PROPTIMING, SCIP_RESULT, Branchrule, Heur, Model, Prop
 from pyscipopt.scip import Relax
 
+from natproj_core.projection import defaults
 from natproj_core.projection.engine import HullSearch, NodeEval, NodeKind, _Parent
 from natproj_core.projection.problem import GAP_FLOOR, ProjectionProblem, ProjectionResult, QPSolution, chosen_hulls, relative_gap
+from natproj_core.projection.status import Status
 
 FORMULATION = "scip"
 # SCIP's settings, chosen by measurement (docs/engine.md): the plugins do the work SCIP's LP,
@@ -411,11 +413,11 @@ class SequenceHeuristic(Heur):
         return accepted
 
 
-def solve_scip(problem: ProjectionProblem, time_limit: float = 60.0, gap: float = 1e-4) -> ProjectionResult:
+def solve_scip(problem: ProjectionProblem, time_limit: float = defaults.TIME_LIMIT, gap: float = defaults.GAP) -> ProjectionResult:
     start = time.perf_counter()
     reason = problem.structural_infeasibility()
     if reason:
-        return _result(problem, "infeasible", None, np.inf, 0, start, reason)
+        return _result(problem, Status.INFEASIBLE, None, np.inf, 0, start, reason)
     search = HullSearch(problem, gap) if problem.enforced else None
     scip = ScipModel(problem, search)
     host = Host(problem, search, scip)
@@ -449,7 +451,7 @@ def solve_scip(problem: ProjectionProblem, time_limit: float = 60.0, gap: float 
     return result
 
 
-STATUS = {"optimal": "optimal", "gaplimit": "optimal", "timelimit": "time_limit", "infeasible": "infeasible"}
+STATUS = {"optimal": Status.OPTIMAL, "gaplimit": Status.OPTIMAL, "timelimit": Status.TIME_LIMIT, "infeasible": Status.INFEASIBLE}
 
 
 def _collect(problem: ProjectionProblem, host: Host, start: float) -> ProjectionResult:
@@ -465,18 +467,18 @@ def _collect(problem: ProjectionProblem, host: Host, start: float) -> Projection
                  solutions_accepted=host.accepted, solutions_refused=host.offered - host.accepted,
                  skipped=host.skipped, qp_nodes=host.search.nodes if host.search else 1)
     if host.error is not None:
-        return _result(problem, "error", None, -np.inf, nodes, start, host.error, stats)
-    status = STATUS.get(scip_status, "error")
+        return _result(problem, Status.ERROR, None, -np.inf, nodes, start, host.error, stats)
+    status = STATUS.get(scip_status, Status.ERROR)
     best = model.getBestSol() if model.getNSols() else None
     if best is None:
         message = f"SCIP status {scip_status}, no solution"
-        if status == "optimal":
-            status = "infeasible"
+        if status is Status.OPTIMAL:
+            status = Status.INFEASIBLE
         return _result(problem, status, None, lower, nodes, start, message, stats)
     checked = bool(model.checkSol(best, printreason=False, completely=True, original=True))
     stats["solution_checked"] = checked
     if not checked:
-        return _result(problem, "error", None, lower, nodes, start,
+        return _result(problem, Status.ERROR, None, lower, nodes, start,
                        "SCIP's check of the final solution on the original problem failed", stats)
     x, u = host.scip.trajectory(best)
     return _result(problem, status, (x, u), lower, nodes, start, f"SCIP status {scip_status}", stats)

@@ -23,9 +23,11 @@ from typing import Callable
 from natproj_core.projection.banded import GAP_TOL as BANDED_GAP_TOL
 from natproj_core.projection.baseline import solve_paper
 from natproj_core.projection.engine import solve_engine
-from natproj_core.projection.formulation import DEFAULT_FORMULATION, Formulation, formulation
+from natproj_core.projection import defaults
+from natproj_core.projection.formulation import Formulation, formulation
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.scip_host import solve_scip
+from natproj_core.projection.status import Status
 
 SOLVERS: dict[Formulation, Callable[..., ProjectionResult]] = {
     Formulation.SCIP: solve_scip, Formulation.ENGINE: solve_engine, Formulation.PAPER: solve_paper,
@@ -37,9 +39,9 @@ HANG_MARGIN = 60.0  # s past its own time limit after which a silent solver proc
 
 def project(
     problem: ProjectionProblem,
-    formulation_name: str | Formulation = DEFAULT_FORMULATION,
-    time_limit: float = 60.0,
-    gap: float = 1e-4,
+    formulation_name: str | Formulation = defaults.FORMULATION,
+    time_limit: float = defaults.TIME_LIMIT,
+    gap: float = defaults.GAP,
     isolate: bool | None = None,
 ) -> ProjectionResult:
     """Solve the projection; `isolate` (default: for the formulations that run SCIP) solves it in
@@ -58,11 +60,14 @@ def project(
 def _certified(result: ProjectionResult, gap: float) -> ProjectionResult:
     """`optimal` means the certified gap is within the one asked for (or within CERTIFIABLE_GAP,
     the finest the node QPs' tolerance certifies, when less was asked): a solver that says
-    optimal while the bound it hands back certifies less is reported as an error, not a result."""
-    if result.status == "optimal" and not result.gap <= max(gap, CERTIFIABLE_GAP) * (1 + 1e-6):
+    optimal while the bound it hands back certifies less is reported as an error, not a result:
+    its trajectory is dropped, so no caller can take it for a certified one."""
+    if result.status is Status.OPTIMAL and not result.gap <= max(gap, CERTIFIABLE_GAP) * (1 + 1e-6):
         result.message = (f"the solver reported optimal, but its bound certifies a gap of {result.gap:.3g} "
                           f"(asked for {gap:g}); {result.message}").rstrip("; ")
-        result.status = "error"
+        result.status = Status.ERROR
+        result.states = result.controls = None
+        result.hulls, result.objective, result.gap = {}, float("nan"), float("inf")
     return result
 
 
@@ -91,7 +96,7 @@ class SolverProcess:
         if isinstance(result, ProjectionResult):
             return result
         message = f"the solver raised {result}" if isinstance(result, BaseException) else self._bury()
-        return ProjectionResult("error", float("nan"), float("-inf"), float("inf"), time.perf_counter() - start, 0,
+        return ProjectionResult(Status.ERROR, float("nan"), float("-inf"), float("inf"), time.perf_counter() - start, 0,
                                 None, None, formulation=formulation, message=message)
 
     def forget(self) -> None:

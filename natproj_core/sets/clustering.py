@@ -13,9 +13,18 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from natproj_core.common import checks
 from natproj_core.common.errors import InputError
 
 HULL_DIM = 2  # hull states are planar positions
+MIN_CLUSTER = checks.Range(integer=True, low=2)  # HDBSCAN's least cluster size
+
+
+def _option(value, name: str, rule: checks.Range):
+    """A strategy's option checked by value (a string is no number here: it comes from params.yaml)."""
+    if isinstance(value, str):
+        raise InputError(f"{name}: {value!r} is not {rule}")
+    return rule.check(value, name)
 
 
 class NotClusterable(Exception):
@@ -51,6 +60,10 @@ class KMeans:
     n_init: int = 4
     name: str = "kmeans"
 
+    def __post_init__(self):
+        for option in ("k", "size_min", "n_init"):
+            _option(getattr(self, option), option, checks.COUNT)
+
     @property
     def min_points(self) -> int:
         return self.k * self.size_min
@@ -79,6 +92,14 @@ class Hdbscan:
     allow_single_cluster: bool = True
     name: str = "hdbscan"
 
+    def __post_init__(self):
+        _option(self.min_cluster_size, "min_cluster_size", MIN_CLUSTER)
+        _option(self.cluster_selection_epsilon, "cluster_selection_epsilon", checks.NON_NEGATIVE)
+        if self.min_samples is not None:
+            _option(self.min_samples, "min_samples", checks.COUNT)
+        if not isinstance(self.allow_single_cluster, bool):
+            raise InputError(f"allow_single_cluster: {self.allow_single_cluster!r} is not true or false")
+
     @property
     def min_points(self) -> int:
         return self.min_cluster_size
@@ -103,7 +124,7 @@ STRATEGIES: dict[str, Callable[..., Strategy]] = {"unimodal": Unimodal, "kmeans"
 
 
 def make_strategy(name: str, **options) -> Strategy:
-    if name not in STRATEGIES:
+    if not isinstance(name, str) or name not in STRATEGIES:
         raise InputError(f"unknown clustering strategy {name!r} (known: {', '.join(STRATEGIES)})")
     try:
         return STRATEGIES[name](**options)
