@@ -117,6 +117,7 @@ stages:
       - schemas/__init__.py
       - schemas/tables.py
     params:
+      - ingest
       - select
       - experiments
       - logs
@@ -157,8 +158,8 @@ stages:
       - schemas/__init__.py
       - schemas/tables.py
     params:
+      - select
       - experiments
-      - project.dt
       - logs
     outs:
       - data/slices:
@@ -203,6 +204,8 @@ stages:
       - schemas/__init__.py
       - schemas/tables.py
     params:
+      - select
+      - experiments
       - natset
       - logs
     outs:
@@ -254,6 +257,7 @@ stages:
       - pipelines/params/__init__.py
       - pipelines/params/base.py
       - pipelines/params/experiments.py
+      - pipelines/params/grid.py
       - pipelines/params/logs.py
       - pipelines/params/natset.py
       - pipelines/params/project.py
@@ -263,6 +267,9 @@ stages:
       - schemas/__init__.py
       - schemas/tables.py
     params:
+      - select
+      - experiments
+      - natset
       - project
       - logs
     outs:
@@ -311,6 +318,7 @@ stages:
       - schemas/tables.py
     params:
       - experiments
+      - natset
     outs:
       - reports/figures
       - reports/runtime.md
@@ -376,6 +384,7 @@ stages:
       - pipelines/params/base.py
       - pipelines/params/closed_loop.py
       - pipelines/params/experiments.py
+      - pipelines/params/grid.py
       - pipelines/params/logs.py
       - pipelines/params/natset.py
       - pipelines/params/project.py
@@ -385,8 +394,11 @@ stages:
       - schemas/__init__.py
       - schemas/tables.py
     params:
-      - closed_loop
+      - select
+      - experiments
+      - natset
       - project
+      - closed_loop
       - logs
     outs:
       - logs/closed_loop

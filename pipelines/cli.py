@@ -47,12 +47,15 @@ def _cmd_ingest(a: argparse.Namespace) -> None:
 def _cmd_project(a: argparse.Namespace) -> int:
     import json
 
+    from natproj_core.projection.status import Status
     from pipelines.project import project_file
 
     summary = project_file(a.halfspaces, a.reference, a.out, frame_skip=a.frame_skip, gamma=a.gamma, dt=a.dt,
                            mass=a.mass, time_limit=a.time_limit, gap=a.gap, formulation=a.formulation, force=a.force)
     print(json.dumps(summary))
-    return EXIT_NO_TRAJECTORY if summary["objective"] is None else 0
+    # The status decides, wherever it was decided: error and infeasible carry no trajectory.
+    found = Status(summary["status"]).has_trajectory and summary["objective"] is not None
+    return 0 if found else EXIT_NO_TRAJECTORY
 
 
 def _cmd_view(a: argparse.Namespace) -> int:
@@ -154,7 +157,13 @@ POSITIVE, NON_NEGATIVE, COUNT, GAP = (Number(r) for r in (checks.POSITIVE, check
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="natproj", description="Naturalistic projection of planned trajectories.")
     sub = p.add_subparsers(dest="command", required=True)
+    _data_commands(sub)
+    _run_commands(sub)
+    return p
 
+
+def _data_commands(sub) -> None:
+    """The commands that make or read data: simulate, twin, ingest, project."""
     s = sub.add_parser("simulate", help="simulate a digital-twin recording on a lanelet map")
     s.add_argument("--map", type=Path, required=True, help="CommonRoad lanelet XML file")
     s.add_argument("--out", type=Path, required=True, help="folder for the NN_*.csv triplet")
@@ -199,6 +208,10 @@ def parser() -> argparse.ArgumentParser:
                         f"big-M 1000 (default {defaults.FORMULATION.value})")
     s.set_defaults(func=_cmd_project)
 
+
+
+def _run_commands(sub) -> None:
+    """The commands that run or inspect the pipeline: view, refresh, bench, closed-loop, stage."""
     s = sub.add_parser("view", help="open the run logs in the Rerun viewer")
     s.add_argument("paths", nargs="*", type=Path, help=".rrd files (default: logs/*/*.rrd)")
     s.set_defaults(func=_cmd_view)
@@ -242,7 +255,6 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("name", choices=STAGES)
     s.add_argument("--params", type=Path, default=Path("params.yaml"))
     s.set_defaults(func=_cmd_stage)
-    return p
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,7 +25,7 @@ from natproj_core.common.runlog import RunLog
 from natproj_core.projection.solve import project
 from natproj_core.data.tableio import FolderOutput, atomic_write_text, json_text, read_table
 from pipelines import layout
-from pipelines.params import closed_loop as closed_loop_section, experiments, logs, natset, project as project_section, select
+from pipelines.params import closed_loop as closed_loop_section, grid
 from pipelines.params.base import Document, Params
 from pipelines.params.closed_loop import ClosedLoopSpec
 from pipelines.params.project import ProjectConfig, ReferenceKind, ReferenceSpec
@@ -79,11 +79,8 @@ def planner_for(spec: ReferenceSpec, x0: np.ndarray, dt: float) -> Planner:
 
 def load(path: Path) -> Params:
     doc = Document.read(path)
-    selected = select.read(doc)
-    natset_config, exps = natset.read(doc, experiments.read(doc))
-    config, exps = project_section.read(doc, exps, selected)
-    return Params(doc.path, select=selected, experiments=exps, natset=natset_config, project=config,
-                  logs=logs.read(doc), closed_loop=closed_loop_section.read(doc, exps, config))
+    params = grid.read(doc)
+    return replace(params, closed_loop=closed_loop_section.read(doc, params.experiments, params.project))
 
 
 def run(params: Params) -> None:

@@ -20,7 +20,7 @@ from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.references import feasible_start, polyline_reference, straight_reference
 from natproj_core.data.tableio import Output, TableError, check_output, conform, read_table, write_table, write_tables
 from pipelines import layout
-from pipelines.params import experiments, logs, natset, project as project_section, select
+from pipelines.params import grid
 from pipelines.params.base import Document, Params
 from pipelines.params.experiments import Experiment
 from pipelines.params.project import ReferenceKind, ReferenceSpec
@@ -113,12 +113,7 @@ def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, 
 
 
 def load(path: Path) -> Params:
-    doc = Document.read(path)
-    selected = select.read(doc)
-    natset_config, exps = natset.read(doc, experiments.read(doc))
-    config, exps = project_section.read(doc, exps, selected)
-    return Params(doc.path, select=selected, experiments=exps, natset=natset_config, project=config,
-                  logs=logs.read(doc))
+    return grid.read(Document.read(path))
 
 
 def run(params: Params) -> None:

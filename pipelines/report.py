@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import matplotlib
 
@@ -24,6 +23,7 @@ from pipelines.params import experiments, natset  # noqa: E402
 from pipelines.params.base import Document, Params  # noqa: E402
 
 FRAME_FRACTIONS = (0.25, 0.5, 0.75)  # frames of the set pictures, as fractions of the horizon
+OVERVIEW = "overview.png"  # the small picture of docs/overview.png (README)
 
 
 def _save(fig, name: str) -> None:
@@ -70,34 +70,79 @@ def along_track(traj: pd.DataFrame, params: Params) -> None:
     _save(fig, "along_track.png")
 
 
-def natset_pictures(params: Params, vertices: pd.DataFrame, traj: pd.DataFrame, proj: pd.DataFrame, steps: pd.DataFrame) -> None:
-    for exp in params.experiments.values():
-        methods = list(exp.methods)
-        horizon = int(steps[steps["experiment"] == exp.name].groupby("method")["step"].max().min()) + 1
-        frames = sorted({int(f * horizon) for f in FRAME_FRACTIONS})
-        fig, axes = plt.subplots(len(frames), len(methods), figsize=(4.2 * len(methods), 4.2 * len(frames)), squeeze=False)
+@dataclass(frozen=True)
+class SetScene:
+    """One experiment's set pictures: its humans, set vertices and projections, and the backdrop."""
+
+    backdrop: Backdrop
+    data: pd.DataFrame  # the experiment's trajectories
+    vertices: pd.DataFrame  # the experiment's set vertices
+    proj: pd.DataFrame  # the experiment's projections
+
+    @classmethod
+    def of(cls, exp, vertices: pd.DataFrame, traj: pd.DataFrame, proj: pd.DataFrame) -> "SetScene":
         data = traj[traj["experiment"] == exp.name]
-        backdrop = Backdrop.of(exp.map, data)
+        return cls(Backdrop.of(exp.map, data), data, vertices[vertices["experiment"] == exp.name],
+                   proj[proj["experiment"] == exp.name])
+
+    def hulls(self, method: str, t: int) -> pd.DataFrame:
+        v = self.vertices
+        return v[(v["method"] == method) & (v["step"] == t)]
+
+    def draw(self, ax, method: str, t: int) -> None:
+        """The set of `method` at step `t` over the humans there, with the references (cyan) and
+        projections (red) of the finest frame skip, zoomed to where the humans are."""
+        now = self.data[self.data["step"] == t]
+        lo, hi = now[["x", "y"]].min().to_numpy() - 15, now[["x", "y"]].max().to_numpy() + 15
+        self.backdrop.draw(ax)
+        ax.scatter(now["x"], now["y"], s=4, color="k", zorder=4)
+        for j, poly in self.hulls(method, t).groupby("cluster"):
+            xy = poly.sort_values("vertex")[["x", "y"]].to_numpy()
+            ax.fill(xy[:, 0], xy[:, 1], alpha=0.35, color=f"C{j % 10}", zorder=3)
+        cells = self.proj[self.proj["method"] == method]
+        for _, c in cells[cells["frame_skip"] == cells["frame_skip"].min()].groupby("reference"):
+            ax.plot(c["ref_x"], c["ref_y"], color="c", lw=1.2, zorder=5)
+            ax.plot(c["x"], c["y"], color="r", lw=1.2, zorder=6)
+            at = c[c["step"] == t]
+            ax.scatter(at["x"], at["y"], color="r", s=14, zorder=7)
+        ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", title=f"{method}, frame {t}")
+
+
+def _frames(steps: pd.DataFrame, experiment: str) -> list[int]:
+    horizon = int(steps[steps["experiment"] == experiment].groupby("method")["step"].max().min()) + 1
+    return sorted({int(f * horizon) for f in FRAME_FRACTIONS})
+
+
+def natset_pictures(params: Params, vertices: pd.DataFrame, traj: pd.DataFrame, proj: pd.DataFrame,
+                    steps: pd.DataFrame) -> None:
+    for exp in params.experiments.values():
+        methods, frames = list(exp.methods), _frames(steps, exp.name)
+        fig, axes = plt.subplots(len(frames), len(methods), figsize=(4.2 * len(methods), 4.2 * len(frames)),
+                                 squeeze=False)
+        scene = SetScene.of(exp, vertices, traj, proj)
         for row, t in zip(axes, frames):
-            # Zoom to where the humans are at this frame, so that small polygons stay visible.
-            now = data[data["step"] == t]
-            lo, hi = now[["x", "y"]].min().to_numpy() - 15, now[["x", "y"]].max().to_numpy() + 15
             for ax, method in zip(row, methods):
-                backdrop.draw(ax)
-                ax.scatter(now["x"], now["y"], s=4, color="k", zorder=4)
-                v = vertices[(vertices["experiment"] == exp.name) & (vertices["method"] == method) & (vertices["step"] == t)]
-                for j, poly in v.groupby("cluster"):
-                    xy = poly.sort_values("vertex")[["x", "y"]].to_numpy()
-                    ax.fill(xy[:, 0], xy[:, 1], alpha=0.35, color=f"C{j % 10}", zorder=3)
-                cells = proj[(proj["experiment"] == exp.name) & (proj["method"] == method)]
-                for _, c in cells[cells["frame_skip"] == cells["frame_skip"].min()].groupby("reference"):
-                    ax.plot(c["ref_x"], c["ref_y"], color="c", lw=1.2, zorder=5)
-                    ax.plot(c["x"], c["y"], color="r", lw=1.2, zorder=6)
-                    at = c[c["step"] == t]
-                    ax.scatter(at["x"], at["y"], color="r", s=14, zorder=7)
-                ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", title=f"{method}, frame {t}")
+                scene.draw(ax, method, t)
         fig.suptitle(f"{exp.name}: naturalistic set, references (cyan), projections (red)")
         _save(fig, f"natset_{exp.name}.png")
+
+
+def overview(params: Params, vertices: pd.DataFrame, traj: pd.DataFrame, proj: pd.DataFrame,
+             steps: pd.DataFrame) -> None:
+    """One small picture of the whole idea (the README's): the experiment with the most methods,
+    at the frame of its pictures and in the method whose set there has the most hulls (the
+    latest such frame, where the humans have spread the most)."""
+    exp = max(params.experiments.values(), key=lambda e: len(e.methods))
+    scene = SetScene.of(exp, vertices, traj, proj)
+    _, t, method = max((scene.hulls(m, t)["cluster"].nunique(), t, m) for t in _frames(steps, exp.name)
+                       for m in exp.methods)
+    fig, ax = plt.subplots(figsize=(4.4, 4.4))
+    scene.draw(ax, method, t)
+    ax.set_title(f"{exp.name}, {method}, frame {t}: set, references (cyan), projections (red)", fontsize=7)
+    ax.tick_params(labelsize=6)
+    with atomic_path(layout.FIGURES / OVERVIEW) as tmp:
+        fig.savefig(tmp, dpi=80, bbox_inches="tight", format="png")
+    plt.close(fig)
 
 
 def natset_metrics(steps: pd.DataFrame) -> None:
@@ -184,6 +229,7 @@ def run(params: Params) -> None:
 
     along_track(traj, params)
     natset_pictures(params, vertices, traj, proj, steps)
+    overview(params, vertices, traj, proj, steps)
     natset_metrics(steps)
     dist = distances(proj)
     quality = frame_skip_quality(proj)

@@ -15,6 +15,7 @@ from natproj_core.data.tableio import FolderOutput, json_text
 from pipelines import layout
 from pipelines.params import logs, simulate as simulate_section
 from pipelines.params.base import Document, Params
+from pipelines.params.simulate import SimRecording
 from pipelines.logs import lane_lines, stage_log
 
 RECORDINGS = FolderOutput("folder of recordings", ("[0-9][0-9]_tracks.csv", "[0-9][0-9]_tracksMeta.csv",

@@ -68,6 +68,15 @@ def stage_code(stage: str) -> set[str]:
     return {str(f.relative_to(ROOT)) for f in seen | {ROOT / ENTRY}}
 
 
+SECTION_ORDER = ("simulate", "ingest", "select", "experiments", "natset", "project", "closed_loop", "logs")
+
+
+def stage_params(stage: str) -> list[str]:
+    """The params.yaml sections the stage reads: one `pipelines/params/<section>.py` each."""
+    code = stage_code(stage)
+    return [s for s in SECTION_ORDER if f"pipelines/params/{s}.py" in code]
+
+
 def _covered(path: str, deps: list[str]) -> bool:
     return any(path == d or path.startswith(d.rstrip("/") + "/") for d in deps)
 
@@ -100,6 +109,13 @@ def test_the_early_stages_do_not_run_the_sets_or_the_solvers():
     assert not {p for p in stage_code("natset") if p.startswith("natproj_core/twin/")}
 
 
+def test_every_stage_lists_exactly_the_params_sections_it_reads():
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    listed = {name: stage.get("params", []) for name, stage in stages.items()}
+    assert listed == {name: stage_params(name) for name in stages}
+    assert "project" not in listed["slice"] and "natset" not in listed["select"]
+
+
 def test_the_check_sees_an_import_inside_a_function():
     """The project stage imports the solvers inside its functions; they must still count."""
     code = stage_code("project")
@@ -114,8 +130,8 @@ def test_dvc_lock_is_not_git_ignored():
 
 
 def rewrite(path: Path = ROOT / "dvc.yaml") -> None:
-    """Replace each stage's code dependencies in dvc.yaml by the current ones, keeping its data
-    dependencies and everything else as written (`python -m tests.test_dvc_deps`)."""
+    """Replace each stage's code dependencies and params sections in dvc.yaml by the current ones,
+    keeping its data dependencies and everything else as written (`python -m tests.test_dvc_deps`)."""
     lines, out, stage, i = path.read_text().split("\n"), [], None, 0
     while i < len(lines):
         line = lines[i]
@@ -131,6 +147,10 @@ def rewrite(path: Path = ROOT / "dvc.yaml") -> None:
                     data.append(dep)
                 i += 1
             out += [f"      - {d}" for d in data + sorted(stage_code(stage))]
+        elif line == "    params:" and stage:
+            while i < len(lines) and lines[i].startswith("      - "):
+                i += 1
+            out += [f"      - {s}" for s in stage_params(stage)]
     path.write_text("\n".join(out))
 
 

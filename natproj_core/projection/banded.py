@@ -71,28 +71,9 @@ class BandedQP:
 
         Mehrotra's predictor-corrector on  P x + q + G'z = 0,  G x + s = h,  s o z = mu,  with one
         banded factorisation per iteration."""
-        q, u, n = self.q, self.u, self.n
-        m = len(h)
-        c0, c1 = 2 * block, 2 * block + 1  # the two entries of w each row touches
-        g0, g1 = np.ascontiguousarray(G[:, 0]), np.ascontiguousarray(G[:, 1])
-        flat = np.column_stack([c0, c1]).ravel()
-        # Where each row's 2 x 2 block G_r' G_r lands in the band (Fortran order, as LAPACK keeps
-        # it): two diagonal entries (band row u) and the one above them (band row u - 1).
-        band_at = np.column_stack([u + (u + 1) * c0, u + (u + 1) * c1, u - 1 + (u + 1) * c1]).ravel()
-        outer = np.column_stack([g0 * g0, g1 * g1, g0 * g1])
-        band = self.ab.ravel(order="F")
-
-        def Gx(x):
-            return g0 * x[c0] + g1 * x[c1]
-
-        def Gtv(v):
-            return np.bincount(flat, (v[:, None] * G).ravel(), n)
-
-        def factor(d):
-            """P + G' diag(d) G: the rows add a 2 x 2 block per position."""
-            added = band + np.bincount(band_at, (d[:, None] * outer).ravel(), (u + 1) * n)
-            return _factor(added.reshape(u + 1, n, order="F"))
-
+        q, m = self.q, len(h)
+        rows = _Rows(block, G, self.u, self.n, self.ab.ravel(order="F"))
+        Gx, Gtv, factor = rows.times, rows.transpose_times, rows.factor
         if m == 0:
             x = _solve(self.factor, -q)
             f = 0.5 * x @ self._times_P(x) + q @ x
@@ -139,6 +120,34 @@ class BandedQP:
 
     def _times_P(self, x: np.ndarray) -> np.ndarray:
         return dsbmv(self.u, 1.0, self.ab, x)
+
+
+class _Rows:
+    """The constraint rows of one solve, G[r] . w[2 block[r] : 2 block[r] + 2] <= h[r]: products
+    with G and G', and the banded factorisation of P + G' diag(d) G."""
+
+    def __init__(self, block: np.ndarray, G: np.ndarray, u: int, n: int, band: np.ndarray):
+        self.G, self.u, self.n, self.band = G, u, n, band  # band: P's band, flattened in Fortran order
+        self.c0, self.c1 = 2 * block, 2 * block + 1  # the two entries of w each row touches
+        self.g0, self.g1 = np.ascontiguousarray(G[:, 0]), np.ascontiguousarray(G[:, 1])
+        self.flat = np.column_stack([self.c0, self.c1]).ravel()
+        # Where each row's 2 x 2 block G_r' G_r lands in the band (Fortran order, as LAPACK keeps
+        # it): two diagonal entries (band row u) and the one above them (band row u - 1).
+        self.band_at = np.column_stack([u + (u + 1) * self.c0, u + (u + 1) * self.c1,
+                                        u - 1 + (u + 1) * self.c1]).ravel()
+        self.outer = np.column_stack([self.g0 * self.g0, self.g1 * self.g1, self.g0 * self.g1])
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        return self.g0 * x[self.c0] + self.g1 * x[self.c1]
+
+    def transpose_times(self, v: np.ndarray) -> np.ndarray:
+        return np.bincount(self.flat, (v[:, None] * self.G).ravel(), self.n)
+
+    def factor(self, d: np.ndarray):
+        """P + G' diag(d) G: the rows add a 2 x 2 block per position."""
+        u, n = self.u, self.n
+        added = self.band + np.bincount(self.band_at, (d[:, None] * self.outer).ravel(), (u + 1) * n)
+        return _factor(added.reshape(u + 1, n, order="F"))
 
 
 def _max_step(s: np.ndarray, ds: np.ndarray, z: np.ndarray, dz: np.ndarray) -> float:

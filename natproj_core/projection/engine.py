@@ -435,12 +435,9 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = defaults.TIME_L
     `regions`: the relaxed regions' cache (`HullSearch`), shared by the caller's searches over
     one set."""
     start = time.perf_counter() if started is None else started
-    reason = problem.structural_infeasibility()
-    if reason:
-        return _finish(problem, Status.INFEASIBLE, None, float("inf"), 0, start, reason)
-    if not problem.enforced:
-        sol = problem.qp.solve({})
-        return _finish(problem, Status.OPTIMAL, (sol, {}), sol.objective, 1, start)
+    trivial = _without_search(problem, start)
+    if trivial is not None:
+        return trivial
     search = HullSearch(problem, gap, regions=regions)
     for sequence in warm:
         search.try_incumbent(search.flat(sequence))
@@ -485,6 +482,23 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = defaults.TIME_L
                 heapq.heappush(heap, (child.bound, next(counter), child.mask, node.here))
     else:
         lower = pruned  # every node closed
+    return _outcome(problem, search, status, lower, start, stats)
+
+
+def _without_search(problem: ProjectionProblem, start: float) -> ProjectionResult | None:
+    """The result when no search is needed: infeasible on its face, or nothing enforced."""
+    reason = problem.structural_infeasibility()
+    if reason:
+        return _finish(problem, Status.INFEASIBLE, None, float("inf"), 0, start, reason)
+    if not problem.enforced:
+        sol = problem.qp.solve({})
+        return _finish(problem, Status.OPTIMAL, (sol, {}), sol.objective, 1, start)
+    return None
+
+
+def _outcome(problem: ProjectionProblem, search: HullSearch, status: Status, lower: float, start: float,
+             stats: dict) -> ProjectionResult:
+    """The result of a search that stopped with `status` and the bound `lower`."""
     nodes = search.nodes
     if search.best is None:
         if status is Status.TIME_LIMIT:

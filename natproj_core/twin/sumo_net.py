@@ -325,7 +325,20 @@ def _stray_lanelets(root: ET.Element, net: SumoNetwork, lmap: LaneletMap) -> set
     return strays
 
 
-def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], setbacks: dict[int, float]) -> SumoNetwork:
+@dataclass
+class _Layout:
+    """The network before netconvert: node positions, each lanelet's edges, the ways through
+    the junctions, each lanelet's priority and the nodes with a stop sign."""
+
+    junction_nodes: list[str]
+    position: dict[str, np.ndarray]
+    parts: dict[int, list[_Edge]]
+    paths: dict[tuple[int, int], tuple[int, ...]]
+    priority: dict[int, int]
+    stop_nodes: set[str]
+
+
+def _layout(lmap: LaneletMap, extra: set[int]) -> _Layout:
     junction, nodes = _junction_lanelets(lmap, extra)
     drv = lmap.drivable
     node_id: dict[tuple[str, int], str] = {}
@@ -354,7 +367,13 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
     stop_nodes = {parts[a][-1].end for (a, _), via in paths.items()
                   if any(s.name == "STOP" for j in (a, *via) for s in drv[j].signs)}
     priority = {i: Priority.RING if i in lmap.ring else Priority.YIELDING if i in yielding else Priority.ROAD for i in parts}
+    return _Layout(junction_nodes, position, parts, paths, priority, stop_nodes)
 
+
+def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], setbacks: dict[int, float]) -> SumoNetwork:
+    lay = _layout(lmap, extra)
+    drv, parts, position, paths, priority = lmap.drivable, lay.parts, lay.position, lay.paths, lay.priority
+    junction_nodes, stop_nodes = lay.junction_nodes, lay.stop_nodes
     plain = _Plain([], [], [])
     links: list[tuple[str, str]] = []
     crossings = _Crosswalks(lmap, parts, position, plain, setbacks).place(junction_nodes)
@@ -392,6 +411,12 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
     ] + _swept_conflicts(first, {e.id: priority[i] for i, pieces in parts.items() for e in pieces}, set(junction_nodes))
     nod, edg, con = plain.write(folder)
     _netconvert(lmap.name, nod, edg, con, net_file)
+    return _network(net_file, lmap, lay, crossings)
+
+
+def _network(net_file: Path, lmap: LaneletMap, lay: _Layout, crossings) -> SumoNetwork:
+    """The built network with what the simulation needs to know of it."""
+    drv, parts, paths, stop_nodes = lmap.drivable, lay.parts, lay.paths, lay.stop_nodes
     lanes = list(ET.parse(net_file).getroot().iter("lane"))
     lane_length = {lane.get("id"): float(lane.get("length")) for lane in lanes}
     ours = {f"{e.id}_0" for pieces in parts.values() for e in pieces}
@@ -401,7 +426,7 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
         net_file, {i: tuple(e.id for e in pieces) for i, pieces in parts.items()}, crossings,
         {f"{e.id}_0": drv[i].width for i, pieces in parts.items() for e in pieces}, lane_length,
         frozenset(f"{parts[a][-1].id}_0" for (a, _) in paths if parts[a][-1].end in stop_nodes),
-        frozenset(junction_nodes), {e.id: (e.start, e.end) for pieces in parts.values() for e in pieces}, lane_shape,
+        frozenset(lay.junction_nodes), {e.id: (e.start, e.end) for pieces in parts.values() for e in pieces}, lane_shape,
     )
 
 
