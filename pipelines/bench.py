@@ -11,17 +11,16 @@ import statistics
 import time
 from dataclasses import asdict
 
-
 import schemas
-from natproj_core.projection.benchmark import BenchRow, exponent, run_side_by_side, scip_checks, sequence_qp_floor
-from natproj_core.sets.clustering import KMeans
 from natproj_core.common.errors import InputError
-from natproj_core.sets.natset import build_natset
+from natproj_core.data.tableio import atomic_write_text, json_text, read_table
+from natproj_core.projection.benchmark import BenchRow, exponent, run_side_by_side, scip_checks, sequence_qp_floor
 from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.references import feasible_start, offset_reference
 from natproj_core.projection.solve import project
 from natproj_core.projection.status import Status
-from natproj_core.data.tableio import atomic_write_text, json_text, read_table
+from natproj_core.sets.clustering import KMeans
+from natproj_core.sets.natset import build_natset
 from pipelines import layout
 from pipelines.params.base import Params
 from pipelines.project import experiment_cells, make_reference

@@ -13,23 +13,24 @@ import numpy as np
 import pandas as pd
 
 import schemas
+from natproj_core.common.errors import InputError
+from natproj_core.common.runlog import RunLog
+from natproj_core.data.tableio import FolderOutput, atomic_write_text, json_text, read_table
 from natproj_core.projection.closed_loop import LoopConfig, LoopRun, drive, summary
 from natproj_core.projection.dynamics import DoubleIntegrator
-from natproj_core.common.errors import InputError
 from natproj_core.projection.grid import distance_to_data
-from natproj_core.sets.natset import NatSet
 from natproj_core.projection.online import Projector
 from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.references import Planner, PolylinePlanner, StraightPlanner
-from natproj_core.common.runlog import RunLog
 from natproj_core.projection.solve import project
-from natproj_core.data.tableio import FolderOutput, atomic_write_text, json_text, read_table
+from natproj_core.sets.natset import NatSet
 from pipelines import layout
-from pipelines.params import closed_loop as closed_loop_section, grid
+from pipelines.logs import lane_lines, stage_log
+from pipelines.params import closed_loop as closed_loop_section
+from pipelines.params import grid
 from pipelines.params.base import Document, Params
 from pipelines.params.closed_loop import ClosedLoopSpec
 from pipelines.params.project import ProjectConfig, ReferenceKind, ReferenceSpec
-from pipelines.logs import lane_lines, stage_log
 from pipelines.progress import Progress
 from pipelines.project import CYAN, RED, experiment_cells, reference_speed
 

@@ -5,13 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import schemas
-from natproj_core.data.ingest import ingest
 from natproj_core.common.faults import checkpoint
+from natproj_core.data.ingest import ingest
 from natproj_core.data.tableio import check_output, read_table, write_table
 from pipelines import layout
-from pipelines.params import ingest as ingest_section, logs
-from pipelines.params.base import Document, Params
 from pipelines.logs import lane_lines, stage_log
+from pipelines.params import ingest as ingest_section
+from pipelines.params import logs
+from pipelines.params.base import Document, Params
 
 
 def ingest_to(raw: Path, out: Path, dataset: str | None = None, force: bool = False) -> int:

@@ -6,8 +6,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from natproj_core.data.lanelet import load_map
 from natproj_core.common.runlog import RunLog
+from natproj_core.data.lanelet import load_map
 from natproj_core.data.tasks import Region
 from pipelines import layout
 from pipelines.params.base import Params

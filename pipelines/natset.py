@@ -2,26 +2,26 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import json
 import time
 from concurrent.futures import Future
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 import schemas
-from natproj_core.sets.clustering import make_strategy
 from natproj_core.common.errors import InputError
 from natproj_core.common.executor import in_order, local_pool
-from natproj_core.sets.natset import NatSetBuild, build_natset
 from natproj_core.data.tableio import Output, read_table, write_tables
+from natproj_core.sets.clustering import make_strategy
+from natproj_core.sets.natset import NatSetBuild, build_natset
 from pipelines import layout
-from pipelines.params import experiments, logs, natset as natset_section, select
+from pipelines.logs import lane_lines, stage_log
+from pipelines.params import experiments, logs, select
+from pipelines.params import natset as natset_section
 from pipelines.params.base import Document, Params
 from pipelines.params.natset import Method
-from pipelines.logs import lane_lines, stage_log
 
 KEYS = ["experiment", "method"]
 MIN_HORIZON = 2  # steps 0 and 1 at least: step 1 is the first a projection is held to

@@ -11,20 +11,20 @@ import numpy as np
 import pandas as pd
 
 import schemas
-from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.common.errors import InputError
 from natproj_core.common.executor import make_executor
+from natproj_core.data.tableio import Output, TableError, check_output, conform, read_table, write_table, write_tables
+from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.grid import Cell, distance_to_data, solve_cell, trajectory_table
-from natproj_core.sets.natset import NatSet
 from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.references import feasible_start, polyline_reference, straight_reference
-from natproj_core.data.tableio import Output, TableError, check_output, conform, read_table, write_table, write_tables
+from natproj_core.sets.natset import NatSet
 from pipelines import layout
+from pipelines.logs import lane_lines, stage_log
 from pipelines.params import grid
 from pipelines.params.base import Document, Params
 from pipelines.params.experiments import Experiment
 from pipelines.params.project import ReferenceKind, ReferenceSpec
-from pipelines.logs import lane_lines, stage_log
 from pipelines.progress import Progress
 
 KEY_COLUMNS = ("experiment", "method")

@@ -11,8 +11,16 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from natproj_core.common.errors import InputError
-from natproj_core.data.refresh import (clear_stale_dvc_locks, commit, plan, read_manifest, refresh_lock, roll_forward, stage,
-                                  validate)
+from natproj_core.data.refresh import (
+    clear_stale_dvc_locks,
+    commit,
+    plan,
+    read_manifest,
+    refresh_lock,
+    roll_forward,
+    stage,
+    validate,
+)
 from pipelines import layout
 from pipelines.params.base import Params
 

@@ -12,9 +12,10 @@ from natproj_core.common.errors import InputError
 from natproj_core.data.tableio import read_table, write_table
 from natproj_core.data.tasks import select
 from pipelines import layout
-from pipelines.params import experiments, ingest, logs, select as select_section
-from pipelines.params.base import Document, Params
 from pipelines.logs import lane_lines, region_ring, stage_log
+from pipelines.params import experiments, ingest, logs
+from pipelines.params import select as select_section
+from pipelines.params.base import Document, Params
 
 
 def load(path: Path) -> Params:

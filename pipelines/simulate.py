@@ -7,16 +7,17 @@ import time
 from pathlib import Path
 
 from natproj_core.common.executor import local_pool
-from natproj_core.twin.interaction import STANDING, InteractionReport, StopCauses
 from natproj_core.data.lanelet import load_map
 from natproj_core.data.levelx import to_canonical, write_recording
-from natproj_core.twin.simulate import SimConfig, Simulation, run_simulation
 from natproj_core.data.tableio import FolderOutput, json_text
+from natproj_core.twin.interaction import STANDING, InteractionReport, StopCauses
+from natproj_core.twin.simulate import SimConfig, Simulation, run_simulation
 from pipelines import layout
-from pipelines.params import logs, simulate as simulate_section
+from pipelines.logs import lane_lines, stage_log
+from pipelines.params import logs
+from pipelines.params import simulate as simulate_section
 from pipelines.params.base import Document, Params
 from pipelines.params.simulate import SimRecording
-from pipelines.logs import lane_lines, stage_log
 
 RECORDINGS = FolderOutput("folder of recordings", ("[0-9][0-9]_tracks.csv", "[0-9][0-9]_tracksMeta.csv",
                                                   "[0-9][0-9]_recordingMeta.csv"))

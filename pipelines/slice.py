@@ -10,9 +10,9 @@ import schemas
 from natproj_core.data.tableio import read_table, write_table
 from natproj_core.data.tasks import slices
 from pipelines import layout
+from pipelines.logs import lane_lines, stage_log
 from pipelines.params import experiments, logs, select
 from pipelines.params.base import Document, Params
-from pipelines.logs import lane_lines, stage_log
 
 HULL_STATES = (40, 120, 220)  # colour of the hull states in the viewer
 

@@ -6,14 +6,25 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
-import pytest
-import yaml
+sys.dont_write_bytecode = True  # the tests write nothing into the repository (no __pycache__ there)
 
-from natproj_core.data.lanelet import load_map
-from natproj_core.data.levelx import Recording, write_recording
-from natproj_core.twin.simulate import SimConfig, simulate
+import pytest  # noqa: E402
+import yaml  # noqa: E402
+from hypothesis import settings  # noqa: E402
+from hypothesis.configuration import set_hypothesis_home_dir  # noqa: E402
+
+from natproj_core.data.lanelet import load_map  # noqa: E402
+from natproj_core.data.levelx import Recording, write_recording  # noqa: E402
+from natproj_core.twin.simulate import SimConfig, simulate  # noqa: E402
+
+# Hypothesis keeps no example database and its caches outside the repository (by default both
+# go to .hypothesis/ there): each run draws afresh, and a failure prints the example that broke.
+set_hypothesis_home_dir(Path(tempfile.gettempdir()) / "natproj-hypothesis")
+settings.register_profile("natproj", database=None)
+settings.load_profile("natproj")
 
 ROOT = Path(__file__).resolve().parents[1]
 MAPS = ROOT / "maps"
@@ -47,11 +58,16 @@ def pytest_collection_modifyitems(items):
 FAST_GRID = {"frame_skips": [4, 8]}  # the full grid's frame skip 1 belongs to the benchmark
 
 
+def copy_env(work, **extra) -> dict[str, str]:
+    """The environment of a command run in the scratch copy `work`: this venv's commands first,
+    and the copy's code before the checkout's editable install (PYTHONPATH comes first)."""
+    return {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+            "PYTHONPATH": str(work), **extra}
+
+
 def dvc(work, *args):
-    """`dvc` in the scratch copy `work`, its stages running the copy's code (PYTHONPATH comes
-    before the checkout's editable install)."""
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
-           "PYTHONPATH": str(work)}
+    """`dvc` in the scratch copy `work`: its stages run the copy's code."""
+    env = copy_env(work)
     out = subprocess.run(["dvc", *args], cwd=work, env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stdout + out.stderr
     return out.stdout + out.stderr

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from natproj_core.projection.benchmark import exponent
 from natproj_core.projection.references import offset_reference
+from tests.conftest import copy_env
 
 
 def test_offset_reference_moves_left_of_the_heading_and_keeps_it_when_stopped():
@@ -34,10 +32,9 @@ def test_exponent_reads_the_growth_rate():
 
 def test_bench_on_the_pipeline_data(project):
     """Engine, scip and the paper formulation side by side on the roundabout cells at frame skip 8."""
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     out = subprocess.run(["natproj", "bench", "--frame-skips", "8", "--baseline-time-limit", "1", "--no-scaling",
                           "--repeats", "2"],
-                         cwd=project, env=env, capture_output=True, text=True, timeout=600)
+                         cwd=project, env=copy_env(project), capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
     result = json.loads((project / "reports" / "bench.json").read_text())
     rows = result["rows"]

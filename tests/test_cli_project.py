@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from pipelines.cli import main
+from tests.conftest import ROOT
 from tests.test_projection import random_problem
 
 
@@ -225,3 +226,39 @@ def test_redundant_or_unnormalised_facets_are_the_same_polygon(files, capsys, ro
     _one_hull(tmp_path, rows)
     assert _run(tmp_path) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["objective"] == pytest.approx(square, rel=1e-6)
+
+
+def test_simulate_refuses_an_out_that_is_its_map_or_a_file_not_its_own(tmp_path, capsys):
+    from pipelines.cli import main
+
+    map_path = ROOT / "maps" / "DEU_AachenFrankenburg-1.xml"
+    notes = tmp_path / "notes.txt"
+    notes.write_text("mine")
+    for out, message in ((notes, "is not a previous folder of recordings"), (map_path, "would overwrite this input")):
+        assert main(["simulate", "--map", str(map_path), "--out", str(out), "--recording-id", "1", "--duration", "5"]) == 1
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+    assert notes.read_text() == "mine"
+
+
+def test_a_result_the_certificate_check_refuses_exits_3_and_leaves_no_out(files, capsys, monkeypatch):
+    """A solver that says optimal while its bound certifies less: status error, wherever that
+    was decided, so exit 3 and no trajectory (the previous run's output is gone too)."""
+    from natproj_core.projection import solve
+    from natproj_core.projection.formulation import Formulation
+
+    tmp_path, _ = files
+    assert _run(tmp_path, "--formulation", "engine") == 0 and (tmp_path / "out.parquet").exists()
+    real = solve.SOLVERS[Formulation.ENGINE]
+
+    def overclaiming(problem, **options):
+        result = real(problem, **options)
+        result.lower_bound, result.gap = result.objective - 0.5 * max(abs(result.objective), 1.0), 0.5
+        return result
+
+    monkeypatch.setitem(solve.SOLVERS, Formulation.ENGINE, overclaiming)
+    capsys.readouterr()
+    assert _run(tmp_path, "--formulation", "engine") == 3
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["status"] == "error" and summary["objective"] is None and "certifies a gap" in summary["message"]
+    assert not (tmp_path / "out.parquet").exists()

@@ -94,6 +94,40 @@ def _drop(path: str):
                                    "duration": -5}]), "simulate.recordings[0].duration: -5 is not a finite number > 0"),
     (_set("logs.enabled", "yes"), "logs.enabled: 'yes' is not true or false"),
     (_drop("select"), "missing key 'select'"),
+    # Values of the right key but the wrong kind: each names its key path and the value.
+    (_set("logs.maps.inD", [1, 2]), "logs.maps.inD: expected a mapping, got [1, 2]"),
+    (_set("logs.maps.inD", {1: "maps/nowhere.xml"}), "logs.maps.inD.1: 'maps/nowhere.xml' is not a file"),
+    (_set("closed_loop.method", ["a"]), "closed_loop.method: ['a'] is not a string"),
+    (_set("closed_loop.experiment", ["x"]), "closed_loop.experiment: ['x'] is not a string"),
+    (_set("closed_loop.references", "left"), "closed_loop.references: 'left' is not a list"),
+    (_set("ingest.raw_dir", 5), "ingest.raw_dir: 5 is not a string"),
+    (_set("ingest.raw_dir", None), "ingest.raw_dir: None is not a string"),
+    (_set("natset.methods.roundabout.kmeans7.k", "7"), "natset.methods.roundabout.kmeans7: k: '7' is not an integer >= 1"),
+    (_set("natset.methods.roundabout.kmeans7.k", 0), "natset.methods.roundabout.kmeans7: k: 0 is not an integer >= 1"),
+    (_set("natset.methods.roundabout.kmeans7.k", 2.5), "kmeans7: k: 2.5 is not an integer >= 1"),
+    (_set("natset.methods.roundabout.hdbscan.min_cluster_size", 0), "hdbscan: min_cluster_size: 0 is not an integer >= 2"),
+    (_set("natset.methods.roundabout.hdbscan.cluster_selection_epsilon", -1),
+     "hdbscan: cluster_selection_epsilon: -1 is not a finite number >= 0"),
+    (_set("natset.methods.roundabout.kmeans7.strategy", ["kmeans"]), "unknown clustering strategy ['kmeans']"),
+    (_set("project.grid.roundabout.references.left.waypoints", [[1, 2, 3]]),
+     "project.grid.roundabout.references.left.waypoints: [[1, 2, 3]] is not a list of at least 1 [x, y] pairs"),
+    (_set("project.grid.roundabout.references.left.waypoints", "abc"), "references.left.waypoints: 'abc' is not a list"),
+    (_set("project.grid.roundabout.references.left.waypoints", [[1, "a"]]), "references.left.waypoints: 'a' is not"),
+    (_set("project.grid.roundabout.references.left.speed", 0), "references.left.speed: 0 is not a finite number > 0"),
+    (_set("project.grid.roundabout.frame_skips", [1, 1]), "project.grid.roundabout.frame_skips: [1, 1] lists a frame skip twice"),
+    (_set("experiments.roundabout.start_set", {"circle": {"center": [99.3, -0.3], "radius": -4}}),
+     "experiments.roundabout.start_set.circle.radius: -4 is not a finite number > 0"),
+    (_set("experiments.roundabout.start_set", {"circle": {"center": [99.3], "radius": 4}}),
+     "experiments.roundabout.start_set.circle.center"),
+    (_set("experiments.roundabout.end_set", {"polygon": [[0, 0], [1, 1]]}),
+     "experiments.roundabout.end_set.polygon: [[0, 0], [1, 1]] is not a list of at least 3 [x, y] pairs"),
+    (_set("experiments.roundabout.recordings", [0, 0]), "experiments.roundabout.recordings: [0, 0] lists a recording twice"),
+    (_set("experiments.roundabout.dataset", ["rounD"]), "experiments.roundabout.dataset: ['rounD'] is not one of"),
+    (_set("simulate.recordings", [{"dataset": "inD", "recording_id": 1, "location_id": 4, "map": "maps/DEU_AachenAseag-1.xml"}] * 2),
+     "simulate.recordings[1]: inD recording 1 is listed twice"),
+    (_set("simulate.recordings", {"dataset": "inD"}), "simulate.recordings: {'dataset': 'inD'} is not a list"),
+    (_set("project.formulation", ["scip"]), "project.formulation: ['scip'] is not one of scip, engine, paper"),
+    (_set("closed_loop.compare_cold", 1), "closed_loop.compare_cold: 1 is not true or false"),
 ])
 def test_a_bad_value_names_its_key(tmp_path, monkeypatch, change, message):
     with pytest.raises(ParamsError) as exc:
@@ -112,3 +146,36 @@ def test_a_bad_params_file_is_one_line_and_exit_1(tmp_path, monkeypatch, capsys)
     assert main(["stage", "select", "--params", str(tmp_path / "params.yaml")]) == 1
     err = capsys.readouterr().err
     assert "select.rate: 2.7 is not an integer" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("stage,change,message", [
+    ("simulate", _set("simulate.recordings", "abc"), "simulate.recordings: 'abc' is not a list"),
+    ("ingest", _set("ingest.raw_dir", 5), "ingest.raw_dir: 5 is not a string"),
+    ("natset", _set("natset.methods.roundabout.kmeans7.k", "7"), "k: '7' is not an integer >= 1"),
+    ("project", _set("project.grid.roundabout.references.left.waypoints", "abc"), "waypoints: 'abc' is not a list"),
+    ("closed_loop", _set("closed_loop.method", ["a"]), "closed_loop.method: ['a'] is not a string"),
+])
+def test_a_stage_refuses_a_bad_value_of_its_own_sections_in_one_line(tmp_path, monkeypatch, capsys, stage, change,
+                                                                     message):
+    from pipelines.cli import main
+
+    params = copy.deepcopy(BASE)
+    change(params)
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    monkeypatch.chdir(ROOT)
+    assert main(["stage", stage, "--params", str(tmp_path / "params.yaml")]) == 1
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_stage_reads_only_its_own_sections(tmp_path, monkeypatch):
+    """A section the stage does not read is not checked by it (and is not a DVC param of it)."""
+    from pipelines import select
+
+    params = copy.deepcopy(BASE)
+    params["natset"]["methods"]["roundabout"]["kmeans7"]["k"] = 0  # natset's, not select's
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    monkeypatch.chdir(ROOT)
+    loaded = select.load(tmp_path / "params.yaml")
+    assert loaded.select.rate == 2 and loaded.natset is None and loaded.project is None
+    assert set(loaded.experiments) == {"curved_road", "intersection", "roundabout"}

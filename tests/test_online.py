@@ -4,11 +4,9 @@ shifted incumbents feasible; the closed loop and its command."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +14,7 @@ import pytest
 from natproj_core.projection.closed_loop import LoopConfig, cycle_starts, drive, summary
 from natproj_core.projection.online import FIRST_ENFORCED, Projector
 from natproj_core.projection.references import PolylinePlanner, StraightPlanner
-from tests.conftest import ROOT
+from tests.conftest import ROOT, copy_env
 from tests.oracle import brute_force
 from tests.test_projection import random_problem
 
@@ -139,8 +137,8 @@ def test_a_closed_loop_drives_every_step_with_an_answer_each_cycle():
 
 
 def _natproj(cwd, *args):
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    return subprocess.run(["natproj", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+    """`natproj` in the scratch copy `cwd`, running the copy's code."""
+    return subprocess.run(["natproj", *args], cwd=cwd, env=copy_env(cwd), capture_output=True, text=True, timeout=600)
 
 
 def test_closed_loop_command_on_the_pipeline_data(project, tmp_path):
@@ -161,10 +159,26 @@ def test_closed_loop_command_on_the_pipeline_data(project, tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+def test_closed_loop_refuses_a_horizon_beyond_the_set_and_an_out_not_its_own(project, tmp_path):
+    far = _natproj(project, "closed-loop", "--horizon", "100000", "--out", str(tmp_path / "far"))
+    assert far.returncode == 1 and "is beyond the set roundabout/kmeans7" in far.stderr, far.stderr
+    assert len(far.stderr.strip().splitlines()) == 1 and not (tmp_path / "far").exists()
+    params = _natproj(project, "closed-loop", "--out", "params.yaml")
+    assert params.returncode == 1 and "would overwrite this input" in params.stderr, params.stderr
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    theirs = _natproj(project, "closed-loop", "--out", str(mine))
+    assert theirs.returncode == 1 and "is not a previous closed-loop report folder" in theirs.stderr, theirs.stderr
+    assert "Traceback" not in params.stderr + theirs.stderr
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
+
+
 def test_the_readme_example_runs(project):
     text = (ROOT / "README.md").read_text()
-    example = text.split("## Online projection for planners")[1].split("```python\n")[1].split("```")[0]
-    out = subprocess.run([sys.executable, "-c", example], cwd=project, capture_output=True, text=True, timeout=300)
+    example = text.split("```python\n")[1].split("```")[0]
+    out = subprocess.run([sys.executable, "-c", example], cwd=project, env=copy_env(project), capture_output=True,
+                         text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()
     assert [line.split()[0] for line in lines] == ["0", "1", "2"]

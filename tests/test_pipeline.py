@@ -14,6 +14,7 @@ import schemas
 from natproj_core.data.levelx import VEHICLE_CLASSES
 from natproj_core.data.tableio import read_table
 from pipelines import layout
+from tests.conftest import copy_env
 from tests.conftest import dvc as _dvc
 
 
@@ -185,13 +186,9 @@ def _leftovers(folder):
 
 
 def _dvc_env(work, *args, env):
-    import os
     import subprocess
-    import sys
-    from pathlib import Path
 
-    full = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}", **env}
-    return subprocess.run(["dvc", *args], cwd=work, env=full, capture_output=True, text=True, timeout=900)
+    return subprocess.run(["dvc", *args], cwd=work, env=copy_env(work, **env), capture_output=True, text=True, timeout=900)
 
 
 def _natset_consistent(work):
@@ -238,17 +235,13 @@ def test_a_stage_killed_mid_write_leaves_consistent_outputs_and_the_next_run_no_
      "natset", "natset.methods.intersection.kmeans3: the set ends at step"),
 ])
 def test_a_stage_whose_input_is_empty_says_which_experiment_and_why(scratch, change, stage, message):
-    import os
     import subprocess
-    import sys
-    from pathlib import Path
 
     params = yaml.safe_load((scratch / "params.yaml").read_text())
     change(params)
     (scratch / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     before = _tables(scratch)
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    out = subprocess.run(["natproj", "stage", stage], cwd=scratch, env=env, capture_output=True, text=True, timeout=600)
+    out = subprocess.run(["natproj", "stage", stage], cwd=scratch, env=copy_env(scratch), capture_output=True, text=True, timeout=600)
     assert out.returncode == 1, out.stdout + out.stderr
     assert message in out.stderr and "Traceback" not in out.stderr
     assert _tables(scratch) == before, "nothing written"

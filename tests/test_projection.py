@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from natproj_core.projection.dynamics import DoubleIntegrator
-from natproj_core.sets.hulls import from_vertices
-from natproj_core.sets.natset import NatSet
 from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.solve import project, run_isolated
+from natproj_core.sets.hulls import from_vertices
+from natproj_core.sets.natset import NatSet
 from tests.oracle import brute_force
 
 TREES = ("engine", "scip")  # the two drivers of the engine's search: its own loop, SCIP's tree

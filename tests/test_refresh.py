@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -15,17 +14,17 @@ import yaml
 import schemas
 from natproj_core.data.levelx import Recording, write_recording
 from natproj_core.data.refresh import read_manifest, refresh_lock
-from natproj_core.twin.simulate import SimConfig, simulate
 from natproj_core.data.tableio import read_table
-from tests.conftest import ROOT, dvc
+from natproj_core.twin.simulate import SimConfig, simulate
+from tests.conftest import ROOT, copy_env, dvc
 
 STAGES = ("ingest", "select")  # a short pipeline: enough to see what re-runs
 
 
 def _natproj(work, *args, env=None):
     exe = Path(sys.executable).parent / "natproj"
-    full_env = {**os.environ, "PATH": f"{exe.parent}{os.pathsep}{os.environ['PATH']}", **(env or {})}
-    return subprocess.run([str(exe), *args], cwd=work, capture_output=True, text=True, env=full_env, timeout=600)
+    return subprocess.run([str(exe), *args], cwd=work, capture_output=True, text=True, env=copy_env(work, **(env or {})),
+                          timeout=600)
 
 
 _RECORDINGS: dict[tuple[int, int], Recording] = {}  # seeded, hence made once per test session
@@ -237,8 +236,7 @@ def test_a_refresh_killed_with_its_process_group_heals_in_one(proj, frankenburg)
     assert _natproj(work, "refresh", "--source", str(source)).returncode == 0
     _record(source, frankenburg, 8, seed=8)
     exe = Path(sys.executable).parent / "natproj"
-    env = {**os.environ, "PATH": f"{exe.parent}{os.pathsep}{os.environ['PATH']}",
-           "NATPROJ_REFRESH_KILL_GROUP_AT": "ingest-write"}
+    env = copy_env(work, NATPROJ_REFRESH_KILL_GROUP_AT="ingest-write")
     killed = subprocess.run([str(exe), "refresh", "--source", str(source)], cwd=work, env=env, capture_output=True,
                             text=True, timeout=600, start_new_session=True)
     assert killed.returncode == -9

@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 
 from natproj_core.common.geometry import box_corners
-from natproj_core.twin.interaction import StopCause, boxes_overlap, overlap_frames
 from natproj_core.data.lanelet import MapError, load_map
 from natproj_core.data.levelx import read_recording, write_recording
+from natproj_core.twin.interaction import StopCause, boxes_overlap, overlap_frames
 from natproj_core.twin.parking import LANE_MARGIN, PASSING_GAP
 from natproj_core.twin.simulate import SimConfig, read_fcd, run_simulation, simulate
 from natproj_core.twin.sumo_net import build_network

@@ -9,7 +9,6 @@ import pandas as pd
 
 from natproj_core.data.levelx import CLASSES, RecordingError, find_recordings, read_recording, to_canonical
 
-
 DATASET_FOLDER = re.compile(r"^(ind|round)(-dataset(-v[\d.]+)?)?$", re.IGNORECASE)
 
 

@@ -19,12 +19,12 @@ from xml.etree.ElementTree import ParseError
 
 import networkx as nx
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
+import shapely
 from commonroad.common.reader.file_reader_xml import XMLFileReader
 from commonroad.scenario.lanelet import Lanelet as CrLanelet
 from commonroad.scenario.lanelet import LaneletType, RoadUser
 from commonroad.scenario.traffic_sign import TrafficSignIDGermany as SignId
-import shapely
+from scipy.ndimage import gaussian_filter1d
 from shapely.geometry import LineString, Polygon
 
 from natproj_core.common.errors import InputError

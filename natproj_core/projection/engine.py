@@ -68,8 +68,14 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import ConvexHull
 
 from natproj_core.projection import defaults
-from natproj_core.projection.problem import (FEASIBILITY_TOL, ProjectionProblem, ProjectionResult, QPSolution, gap_scale,
-                                             relative_gap)
+from natproj_core.projection.problem import (
+    FEASIBILITY_TOL,
+    ProjectionProblem,
+    ProjectionResult,
+    QPSolution,
+    gap_scale,
+    relative_gap,
+)
 from natproj_core.projection.status import Status
 from natproj_core.sets.hulls import Hull, from_vertices
 

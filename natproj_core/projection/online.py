@@ -24,12 +24,12 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from natproj_core.common.errors import InputError
 from natproj_core.projection import defaults
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.engine import solve_engine
-from natproj_core.common.errors import InputError
-from natproj_core.sets.natset import NatSet
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
+from natproj_core.sets.natset import NatSet
 
 NO_DEADLINE = 60.0  # s: what a call without a deadline may take at most
 # The position at step 1 is fixed by the current state: enforcing it would only make a call

@@ -18,13 +18,13 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
+from natproj_core.common.errors import InputError
+from natproj_core.projection import defaults
 from natproj_core.projection.banded import BandedQP
 from natproj_core.projection.dynamics import DoubleIntegrator
-from natproj_core.common.errors import InputError
+from natproj_core.projection.status import Status
 from natproj_core.sets.hulls import Hull
 from natproj_core.sets.natset import NatSet
-from natproj_core.projection import defaults
-from natproj_core.projection.status import Status
 
 FEASIBILITY_TOL = 1e-7  # m; a position this close to a hull counts as inside
 GAP_FLOOR = 1.0  # cost units (m^2); below this objective the gap is measured absolutely

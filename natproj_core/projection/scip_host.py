@@ -51,7 +51,14 @@ from pyscipopt.scip import Relax
 
 from natproj_core.projection import defaults
 from natproj_core.projection.engine import HullSearch, NodeEval, NodeKind, _Parent
-from natproj_core.projection.problem import GAP_FLOOR, ProjectionProblem, ProjectionResult, QPSolution, chosen_hulls, relative_gap
+from natproj_core.projection.problem import (
+    GAP_FLOOR,
+    ProjectionProblem,
+    ProjectionResult,
+    QPSolution,
+    chosen_hulls,
+    relative_gap,
+)
 from natproj_core.projection.status import Status
 
 FORMULATION = "scip"

@@ -20,10 +20,10 @@ import time
 from multiprocessing.connection import Connection
 from typing import Callable
 
+from natproj_core.projection import defaults
 from natproj_core.projection.banded import GAP_TOL as BANDED_GAP_TOL
 from natproj_core.projection.baseline import solve_paper
 from natproj_core.projection.engine import solve_engine
-from natproj_core.projection import defaults
 from natproj_core.projection.formulation import Formulation, formulation
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.scip_host import solve_scip

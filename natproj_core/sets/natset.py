@@ -12,8 +12,8 @@ from typing import Iterator
 import numpy as np
 import pandas as pd
 
-from natproj_core.sets.clustering import NotClusterable, Strategy
 from natproj_core.common.errors import InputError
+from natproj_core.sets.clustering import NotClusterable, Strategy
 from natproj_core.sets.hulls import MIN_WIDTH, GeometryError, Hull, convex_hull, polygon
 
 TRAJ_KEYS = ["dataset", "recording_id", "track_id"]

@@ -26,9 +26,9 @@ import sumo
 from scipy.ndimage import gaussian_filter1d, minimum_filter1d
 
 from natproj_core.common.errors import InputError
-from natproj_core.twin.interaction import InteractionReport, StopCauses, interaction_report, stop_causes
 from natproj_core.data.lanelet import LaneletMap, Route, smooth_polyline
 from natproj_core.data.levelx import Recording
+from natproj_core.twin.interaction import InteractionReport, StopCauses, interaction_report, stop_causes
 from natproj_core.twin.parking import SLOWDOWN, ParkedCar, Waypoint, park, swerve
 from natproj_core.twin.sumo_net import LEAD_IN, SumoNetwork, build_network
 
