@@ -245,3 +245,33 @@ def test_a_stage_whose_input_is_empty_says_which_experiment_and_why(scratch, cha
     assert out.returncode == 1, out.stdout + out.stderr
     assert message in out.stderr and "Traceback" not in out.stderr
     assert _tables(scratch) == before, "nothing written"
+
+
+def test_frame_skips_1_and_2_on_a_real_size_set(project, monkeypatch):
+    """The session's grid runs frame skips 4 and 8 (1 and 2 are the bench's); here, once, frame
+    skips 1 and 2 of the roundabout's 7-means set and its `down` reference, solved by SCIP as
+    the project stage solves them, and frame skip 2 by the engine too."""
+    from dataclasses import replace
+
+    from natproj_core.projection.solve import project as solve
+    from natproj_core.projection.status import Status
+    from pipelines.project import experiment_cells, load
+
+    monkeypatch.chdir(project)
+    params = load(project / "params.yaml")
+    exp = replace(params.experiments["roundabout"], frame_skips=(1, 2),
+                  references={"down": params.experiments["roundabout"].references["down"]})
+    hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
+    traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
+    cells = [c for c in experiment_cells(exp, params, hs[hs["experiment"] == "roundabout"],
+                                         traj[traj["experiment"] == "roundabout"]) if c.method == "kmeans7"]
+    results = {c.frame_skip: solve(c.problem, "scip", 60.0, 1e-4) for c in cells}
+    for c in cells:
+        r = results[c.frame_skip]
+        assert r.status is Status.OPTIMAL and r.gap <= 1e-4, (c.frame_skip, r.summary())
+        assert len(c.problem.enforced) >= 140 // c.frame_skip
+        for t, j in r.hulls.items():
+            assert c.problem.hulls(t)[j].violation(r.states[t, [0, 2]]) <= 1e-6
+    assert results[1].objective >= results[2].objective * (1 - 1e-4), "more enforced steps cost at least as much"
+    engine = solve(next(c for c in cells if c.frame_skip == 2).problem, "engine", 60.0, 1e-4)
+    assert engine.objective == pytest.approx(results[2].objective, rel=2e-4)
