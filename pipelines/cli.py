@@ -77,14 +77,14 @@ def _cmd_view(a: argparse.Namespace) -> int:
 def _cmd_refresh(a: argparse.Namespace) -> int:
     from natproj_core.data.refresh import RefreshLocked
     from pipelines.params.full import load_params
-    from pipelines.refresh import refresh
+    from pipelines.refresh import EXIT_BUSY, refresh
 
     try:
         return refresh(load_params(a.params), a.source, prune=a.prune or a.prune_all, repro=not a.no_repro,
                        prune_all=a.prune_all)
     except RefreshLocked as exc:
         print(f"natproj refresh: {exc}; exiting", file=sys.stderr)
-        return 75  # EX_TEMPFAIL: try again later
+        return EXIT_BUSY
 
 
 def _cmd_bench(a: argparse.Namespace) -> None:

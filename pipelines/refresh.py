@@ -11,13 +11,16 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from natproj_core.common.errors import InputError
+from natproj_core.common.faults import checkpoint
 from natproj_core.data.refresh import (
+    RefreshLocked,
     clear_stale_dvc_locks,
     commit,
     plan,
     read_manifest,
     refresh_lock,
     roll_forward,
+    running_dvc,
     stage,
     validate,
 )
@@ -25,6 +28,7 @@ from pipelines import layout
 from pipelines.params.base import Params
 
 EXIT_REFUSED = 2  # something was quarantined; the rest went in
+EXIT_BUSY = 75  # EX_TEMPFAIL: another refresh, or a dvc repro, is running; try again later
 
 
 def _repro() -> tuple[bool, list[str], str]:
@@ -45,6 +49,10 @@ def refresh(params: Params, source: Path, prune: bool = False, repro: bool = Tru
     start = time.perf_counter()
     pending = layout.REFRESH / "pending"  # set while the pipeline has not caught up with the raw data
     with refresh_lock(layout.REFRESH / "lock"):
+        checkpoint("refresh-locked")
+        running = running_dvc(Path("."))
+        if running:  # new data must not go in under a running pipeline
+            raise RefreshLocked(f"a dvc repro is running (PID {', '.join(map(str, running))}); nothing was changed")
         recovered = roll_forward(raw)
         p, incoming = plan(source, raw, prune)
         if not p.found:  # an unmounted share looks like this: never prune on it
@@ -82,6 +90,10 @@ def refresh(params: Params, source: Path, prune: bool = False, repro: bool = Tru
     for key in p.unsettled:
         print(f"refresh: {key} changed while it was read (still being written?); left for the next refresh",
               file=sys.stderr)
+    if not ok and running_dvc(Path(".")):  # a dvc repro started beside ours
+        print("refresh: the new data is in, but another dvc repro is running; the next refresh runs the pipeline",
+              file=sys.stderr)
+        return EXIT_BUSY
     if not ok:
         print("refresh: dvc repro failed; the next refresh runs it again\n" + repro_log[-2000:], file=sys.stderr)
         return 1

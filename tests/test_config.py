@@ -71,6 +71,8 @@ def _drop(path: str):
     (_set("closed_loop.compare_cold", "yes"), "closed_loop.compare_cold: 'yes' is not true or false"),
     (_set("select.rate", 2.7), "select.rate: 2.7 is not an integer >= 1"),
     (_set("select.rate", "two"), "select.rate: 'two' is not an integer >= 1"),
+    (_set("select.rate", "2"), "select.rate: '2' is not an integer >= 1"),  # a YAML string, not a number
+    (_set("project.time_limit", "20"), "project.time_limit: '20' is not a finite number > 0"),
     (_set("select.min_travel", -1), "select.min_travel: -1 is not a finite number >= 0"),
     (_set("natset.min_width", 0), "natset.min_width: 0 is not a finite number > 0"),
     (_set("project.gap", 2), "project.gap: 2 is not a finite number in [0, 1)"),

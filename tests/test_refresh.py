@@ -6,6 +6,7 @@ import json
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -246,3 +247,70 @@ def test_a_refresh_killed_with_its_process_group_heals_in_one(proj, frankenburg)
     assert again.returncode == 0, again.stderr
     assert _tracks(work) == [7, 8]
     assert "Data and pipelines are up to date." in dvc(work, "status")
+
+
+def _start(work, *args, **env) -> subprocess.Popen:
+    exe = Path(sys.executable).parent / "natproj"
+    return subprocess.Popen([str(exe), *args], cwd=work, env=copy_env(work, **env), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _held(hold: Path) -> dict[str, str]:
+    """The environment that holds a process at the checkpoint NATPROJ_HOLD_AT while `hold` exists."""
+    hold.touch()
+    return {"NATPROJ_HOLD_FILE": str(hold)}
+
+
+def _wait_for(path: Path, process: subprocess.Popen, timeout: float = 300.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        assert process.poll() is None, f"it ended before {path.name}: {process.communicate()}"
+        assert time.monotonic() < deadline, f"{path} never appeared"
+        time.sleep(0.05)
+
+
+def test_two_real_refreshes_at_once_take_the_data_in_once(proj, frankenburg, tmp_path):
+    work, source = proj
+    hold = tmp_path / "hold"
+    first = _start(work, "refresh", "--source", str(source), NATPROJ_HOLD_AT="refresh-locked", **_held(hold))
+    try:
+        _wait_for(Path(f"{hold}.reached"), first)  # the first holds the lock, nothing taken in yet
+        second = _natproj(work, "refresh", "--source", str(source))
+        assert second.returncode == 75 and "another refresh is running" in second.stderr, second.stderr
+        assert not (work / "raw" / "manifest.json").exists()
+    finally:
+        hold.unlink(missing_ok=True)
+    _, err = first.communicate(timeout=600)
+    assert first.returncode == 0, err
+    # Started at the same moment: one takes the data in, the other waits its turn or finds nothing new.
+    _record(source, frankenburg, 8, seed=8)
+    both = [_start(work, "refresh", "--source", str(source)) for _ in range(2)]
+    outcomes = [(p.wait(timeout=600), p.communicate()[1]) for p in both]
+    assert sorted(code for code, _ in outcomes) in ([0, 0], [0, 75]), outcomes
+    assert set(read_manifest(work / "raw")) == {"inD/07", "inD/08"}
+    assert [e["new"] for e in _log(work)] == [["inD/07"], ["inD/08"]] + [[]] * (len(_log(work)) - 2)
+    assert _tracks(work) == [7, 8] and "up to date" in dvc(work, "status")
+
+
+def test_a_refresh_during_a_manual_repro_changes_nothing_and_says_try_later(proj, frankenburg, tmp_path):
+    work, source = proj
+    assert _natproj(work, "refresh", "--source", str(source)).returncode == 0
+    _record(source, frankenburg, 8, seed=8)
+    hold = tmp_path / "hold"
+    exe = Path(sys.executable).parent / "dvc"
+    manual = subprocess.Popen([str(exe), "repro", "--force", "ingest"], cwd=work, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True,
+                              env=copy_env(work, NATPROJ_HOLD_AT="ingest-write", **_held(hold)))
+    try:
+        _wait_for(Path(f"{hold}.reached"), manual)  # the manual repro is inside its ingest stage
+        busy = _natproj(work, "refresh", "--source", str(source))
+        assert busy.returncode == 75 and "a dvc repro is running" in busy.stderr, busy.stderr
+        assert set(read_manifest(work / "raw")) == {"inD/07"}, "nothing went in under the running pipeline"
+    finally:
+        hold.unlink(missing_ok=True)
+    out, err = manual.communicate(timeout=600)
+    assert manual.returncode == 0, out + err
+    again = _natproj(work, "refresh", "--source", str(source))
+    assert again.returncode == 0, again.stderr
+    assert set(read_manifest(work / "raw")) == {"inD/07", "inD/08"}
+    assert _tracks(work) == [7, 8] and "up to date" in dvc(work, "status")

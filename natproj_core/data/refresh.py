@@ -66,19 +66,28 @@ def _holds_dvc(pid: int) -> bool:
     return state != "Z" and "dvc" in cmdline
 
 
+def _stage_locks(repo: Path) -> tuple[Path, dict, set[int]]:
+    """DVC's stage lock (.dvc/tmp/rwlock): its path, its entries and the PIDs that hold them."""
+    path = repo / ".dvc" / "tmp" / "rwlock"
+    try:
+        locks = json.loads(path.read_text() or "{}")
+    except (FileNotFoundError, json.JSONDecodeError):
+        return path, {}, set()
+    holders = [i for infos in locks.get("read", {}).values() for i in infos] + list(locks.get("write", {}).values())
+    return path, locks, {int(i.get("pid", 0)) for i in holders}
+
+
+def running_dvc(repo: Path) -> list[int]:
+    """The live DVC processes that hold stage locks of `repo`: a `dvc repro` under way."""
+    return sorted(pid for pid in _stage_locks(repo)[2] if _holds_dvc(pid))
+
+
 def clear_stale_dvc_locks(repo: Path) -> list[int]:
     """Drop the entries of DVC's stage lock (.dvc/tmp/rwlock) whose process no longer exists: a
     `dvc repro` killed with its refresh leaves them behind, and the next one would refuse to
     run ("is busy, it is being blocked by"). Entries of live processes stay. The dead PIDs."""
-    path = repo / ".dvc" / "tmp" / "rwlock"
-    if not path.exists():
-        return []
-    try:
-        locks = json.loads(path.read_text() or "{}")
-    except json.JSONDecodeError:
-        return []
-    holders = [i for infos in locks.get("read", {}).values() for i in infos] + list(locks.get("write", {}).values())
-    dead = {pid for pid in {int(i.get("pid", 0)) for i in holders} if not _holds_dvc(pid)}
+    path, locks, pids = _stage_locks(repo)
+    dead = {pid for pid in pids if not _holds_dvc(pid)}
     if dead:
         read = {p: [i for i in infos if int(i.get("pid", 0)) not in dead] for p, infos in locks.get("read", {}).items()}
         _write_json(path, {"read": {p: infos for p, infos in read.items() if infos},
