@@ -120,7 +120,7 @@ def _drop(path: str):
     (_set("experiments.roundabout.start_set", {"circle": {"center": [99.3, -0.3], "radius": -4}}),
      "experiments.roundabout.start_set.circle.radius: -4 is not a finite number > 0"),
     (_set("experiments.roundabout.start_set", {"circle": {"center": [99.3], "radius": 4}}),
-     "experiments.roundabout.start_set.circle.center"),
+     "experiments.roundabout.start_set.circle.center: [99.3] is not an [x, y] pair"),
     (_set("experiments.roundabout.end_set", {"polygon": [[0, 0], [1, 1]]}),
      "experiments.roundabout.end_set.polygon: [[0, 0], [1, 1]] is not a list of at least 3 [x, y] pairs"),
     (_set("experiments.roundabout.recordings", [0, 0]), "experiments.roundabout.recordings: [0, 0] lists a recording twice"),

@@ -87,13 +87,18 @@ class Document:
             raise ParamsError(f"{self.where(key)}: {value!r} is not true or false")
         return value
 
+    def point(self, value, key: str) -> tuple[float, float]:
+        """An [x, y] pair of finite numbers."""
+        if not isinstance(value, (list, tuple)) or len(value) != 2:
+            raise ParamsError(f"{self.where(key)}: {value!r} is not an [x, y] pair")
+        return self.number(value[0], key, checks.FINITE), self.number(value[1], key, checks.FINITE)
+
     def points(self, value, key: str, least: int = 1) -> tuple[tuple[float, float], ...]:
         """A list of at least `least` [x, y] pairs of finite numbers."""
-        pair = checks.Range()
         if not isinstance(value, (list, tuple)) or len(value) < least or not all(
                 isinstance(p, (list, tuple)) and len(p) == 2 for p in value):
             raise ParamsError(f"{self.where(key)}: {value!r} is not a list of at least {least} [x, y] pairs")
-        return tuple((self.number(x, key, pair), self.number(y, key, pair)) for x, y in value)
+        return tuple(self.point(p, key) for p in value)
 
     def text(self, value, key: str, choices: tuple[str, ...] | None = None) -> str:
         if not isinstance(value, str) or (choices is not None and value not in choices):

@@ -70,7 +70,7 @@ def region(doc: Document, spec, key: str) -> Mapping[str, Any]:
                           f"got {spec!r}")
     if "circle" in spec:
         c = keys(spec["circle"], {"center", "radius"}, f"{where}.circle")
-        doc.points([c.get("center")], f"{key}.circle.center")
+        doc.point(c.get("center"), f"{key}.circle.center")
         doc.number(c.get("radius"), f"{key}.circle.radius", checks.POSITIVE)
     else:
         doc.points(spec["polygon"], f"{key}.polygon", least=3)
