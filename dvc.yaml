@@ -18,9 +18,6 @@ stages:
       - natproj_core/data/levelx.py
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
-      - natproj_core/projection/__init__.py
-      - natproj_core/projection/defaults.py
-      - natproj_core/projection/formulation.py
       - natproj_core/twin/__init__.py
       - natproj_core/twin/interaction.py
       - natproj_core/twin/parking.py
@@ -62,8 +59,6 @@ stages:
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
       - natproj_core/projection/__init__.py
-      - natproj_core/projection/defaults.py
-      - natproj_core/projection/formulation.py
       - natproj_core/projection/status.py
       - pipelines/__init__.py
       - pipelines/cli.py
@@ -100,8 +95,6 @@ stages:
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
       - natproj_core/projection/__init__.py
-      - natproj_core/projection/defaults.py
-      - natproj_core/projection/formulation.py
       - natproj_core/projection/status.py
       - pipelines/__init__.py
       - pipelines/cli.py
@@ -142,8 +135,6 @@ stages:
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
       - natproj_core/projection/__init__.py
-      - natproj_core/projection/defaults.py
-      - natproj_core/projection/formulation.py
       - natproj_core/projection/status.py
       - pipelines/__init__.py
       - pipelines/cli.py
@@ -183,8 +174,6 @@ stages:
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
       - natproj_core/projection/__init__.py
-      - natproj_core/projection/defaults.py
-      - natproj_core/projection/formulation.py
       - natproj_core/projection/status.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
@@ -300,8 +289,6 @@ stages:
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
       - natproj_core/projection/__init__.py
-      - natproj_core/projection/defaults.py
-      - natproj_core/projection/formulation.py
       - natproj_core/projection/status.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py

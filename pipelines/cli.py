@@ -13,8 +13,6 @@ from pathlib import Path
 from natproj_core.common import checks
 from natproj_core.common.checks import Range
 from natproj_core.common.errors import EXIT_INPUT, EXIT_INTERNAL, EXIT_NO_TRAJECTORY, USER_ERRORS, InputError
-from natproj_core.projection import defaults
-from natproj_core.projection.formulation import Formulation
 
 STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "report", "closed_loop")
 
@@ -154,16 +152,24 @@ class Number:
 POSITIVE, NON_NEGATIVE, COUNT, GAP = (Number(r) for r in (checks.POSITIVE, checks.NON_NEGATIVE, checks.COUNT, checks.GAP))
 
 
-def parser() -> argparse.ArgumentParser:
+def parser(stage_only: bool = False) -> argparse.ArgumentParser:
+    """The command line; `stage_only`: just `natproj stage`, which is what DVC runs, so that a
+    stage runs no code but its own (dvc.yaml lists this module's top-level imports for every
+    stage, and nothing the other commands' options need)."""
     p = argparse.ArgumentParser(prog="natproj", description="Naturalistic projection of planned trajectories.")
     sub = p.add_subparsers(dest="command", required=True)
-    _data_commands(sub)
-    _run_commands(sub)
+    if not stage_only:
+        _data_commands(sub)
+        _run_commands(sub)
+    _stage_command(sub)
     return p
 
 
 def _data_commands(sub) -> None:
     """The commands that make or read data: simulate, twin, ingest, project."""
+    from natproj_core.projection import defaults
+    from natproj_core.projection.formulation import Formulation
+
     s = sub.add_parser("simulate", help="simulate a digital-twin recording on a lanelet map")
     s.add_argument("--map", type=Path, required=True, help="CommonRoad lanelet XML file")
     s.add_argument("--out", type=Path, required=True, help="folder for the NN_*.csv triplet")
@@ -251,6 +257,8 @@ def _run_commands(sub) -> None:
     s.add_argument("--params", type=Path, default=Path("params.yaml"))
     s.set_defaults(func=_cmd_closed_loop)
 
+
+def _stage_command(sub) -> None:
     s = sub.add_parser("stage", help="run one pipeline stage on params.yaml (what dvc.yaml calls)")
     s.add_argument("name", choices=STAGES)
     s.add_argument("--params", type=Path, default=Path("params.yaml"))
@@ -258,7 +266,8 @@ def _run_commands(sub) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = parser(stage_only=argv[:1] == ["stage"]).parse_args(argv)
     try:
         return args.func(args) or 0
     except USER_ERRORS as exc:

@@ -4,8 +4,12 @@ that code changes): its pipelines module and every project module that one impor
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
+import sys
 from pathlib import Path
 
+import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,6 +118,21 @@ def test_every_stage_lists_exactly_the_params_sections_it_reads():
     listed = {name: stage.get("params", []) for name, stage in stages.items()}
     assert listed == {name: stage_params(name) for name in stages}
     assert "project" not in listed["slice"] and "natset" not in listed["select"]
+
+
+@pytest.mark.parametrize("stage", ["simulate", "select", "natset", "report"])
+def test_a_stage_imports_no_project_module_its_deps_leave_out(stage):
+    """What `natproj stage NAME` imports when it starts, seen in a fresh interpreter, is within the
+    code its deps list (the static walk above also sees the imports inside functions)."""
+    script = ("import sys; from pipelines.cli import parser; parser(stage_only=True); "
+              f"import pipelines.{stage}; print('\\n'.join(m.__file__ for m in list(sys.modules.values()) "
+              "if getattr(m, '__file__', None)))")
+    out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert out.returncode == 0, out.stderr
+    loaded = {str(Path(f).resolve().relative_to(ROOT)) for f in out.stdout.split() if Path(f).resolve().is_relative_to(ROOT)}
+    project = {f for f in loaded if f.split("/")[0] in PACKAGES}
+    assert project and project <= stage_code(stage), sorted(project - stage_code(stage))
 
 
 def test_the_check_sees_an_import_inside_a_function():
