@@ -153,21 +153,32 @@ def test_a_bad_params_file_is_one_line_and_exit_1(tmp_path, monkeypatch, capsys)
 @pytest.mark.parametrize("stage,change,message", [
     ("simulate", _set("simulate.recordings", "abc"), "simulate.recordings: 'abc' is not a list"),
     ("ingest", _set("ingest.raw_dir", 5), "ingest.raw_dir: 5 is not a string"),
+    ("ingest", _set("ingest.raw_dir", None), "ingest.raw_dir: None is not a string"),
+    ("ingest", _set("logs.maps.inD", [1, 2]), "logs.maps.inD: expected a mapping, got [1, 2]"),
+    ("select", _set("experiments.roundabout.start_set", {"circle": {"center": [99.3, -0.3], "radius": -4}}),
+     "experiments.roundabout.start_set.circle.radius: -4 is not a finite number > 0"),
+    ("select", _set("experiments.roundabout.recordings", [0, 0]), "recordings: [0, 0] lists a recording twice"),
     ("natset", _set("natset.methods.roundabout.kmeans7.k", "7"), "k: '7' is not an integer >= 1"),
+    ("natset", _set("natset.methods.roundabout.kmeans7.k", 0), "k: 0 is not an integer >= 1"),
+    ("natset", _set("natset.methods.roundabout.hdbscan.min_cluster_size", 0), "min_cluster_size: 0 is not an integer >= 2"),
     ("project", _set("project.grid.roundabout.references.left.waypoints", "abc"), "waypoints: 'abc' is not a list"),
+    ("project", _set("project.grid.roundabout.references.left.waypoints", [[1, 2, 3]]), "waypoints: [[1, 2, 3]] is not"),
     ("closed_loop", _set("closed_loop.method", ["a"]), "closed_loop.method: ['a'] is not a string"),
+    ("closed_loop", _set("closed_loop.experiment", ["x"]), "closed_loop.experiment: ['x'] is not a string"),
 ])
-def test_a_stage_refuses_a_bad_value_of_its_own_sections_in_one_line(tmp_path, monkeypatch, capsys, stage, change,
-                                                                     message):
+def test_a_stage_refuses_a_bad_value_of_its_own_sections_in_one_line_and_writes_nothing(tmp_path, monkeypatch, capsys,
+                                                                                        stage, change, message):
     from pipelines.cli import main
 
     params = copy.deepcopy(BASE)
     change(params)
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    monkeypatch.chdir(ROOT)
-    assert main(["stage", stage, "--params", str(tmp_path / "params.yaml")]) == 1
+    (tmp_path / "maps").symlink_to(ROOT / "maps")  # the maps params.yaml names, by their relative paths
+    monkeypatch.chdir(tmp_path)
+    assert main(["stage", stage]) == 1
     err = capsys.readouterr().err
-    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["maps", "params.yaml"], "nothing written"
 
 
 def test_a_stage_reads_only_its_own_sections(tmp_path, monkeypatch):
