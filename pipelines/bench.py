@@ -14,6 +14,7 @@ from dataclasses import asdict
 import schemas
 from natproj_core.common.errors import InputError
 from natproj_core.data.tableio import atomic_write_text, json_text, read_table
+from natproj_core.projection import defaults
 from natproj_core.projection.benchmark import BenchRow, exponent, run_side_by_side, scip_checks, sequence_qp_floor
 from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.references import feasible_start, offset_reference
@@ -32,8 +33,9 @@ def _fmt_time(seconds: float, status: str, limit: float) -> str:
     return f">= {limit:.0f}" if status == Status.TIME_LIMIT else f"{seconds:.3f}"
 
 
-def run_bench(params: Params, baseline_limit: float = 60.0, frame_skips: tuple[int, ...] | None = None,
-              baseline: bool = True, with_scaling: bool = True, repeats: int = 3) -> dict:
+def run_bench(params: Params, baseline_limit: float = defaults.BENCH_BASELINE_TIME_LIMIT,
+              frame_skips: tuple[int, ...] | None = None, baseline: bool = True, with_scaling: bool = True,
+              repeats: int = defaults.BENCH_REPEATS) -> dict:
     cfg = params.project
     exp = params.experiments[EXPERIMENT]
     hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)

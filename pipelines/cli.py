@@ -217,7 +217,9 @@ def _data_commands(sub) -> None:
 
 
 def _run_commands(sub) -> None:
-    """The commands that run or inspect the pipeline: view, refresh, bench, closed-loop, stage."""
+    """The commands that run or inspect the pipeline: view, refresh, bench, closed-loop."""
+    from natproj_core.projection import defaults
+
     s = sub.add_parser("view", help="open the run logs in the Rerun viewer")
     s.add_argument("paths", nargs="*", type=Path, help=".rrd files (default: logs/*/*.rrd)")
     s.set_defaults(func=_cmd_view)
@@ -231,12 +233,14 @@ def _run_commands(sub) -> None:
     s.set_defaults(func=_cmd_refresh)
 
     s = sub.add_parser("bench", help="the roundabout runtime table: engine, scip and the paper formulation")
-    s.add_argument("--baseline-time-limit", type=POSITIVE, default=60.0, help="seconds per paper solve (default 60)")
+    s.add_argument("--baseline-time-limit", type=POSITIVE, default=defaults.BENCH_BASELINE_TIME_LIMIT,
+                   help=f"seconds per paper solve (default {defaults.BENCH_BASELINE_TIME_LIMIT:g})")
     s.add_argument("--frame-skips", type=COUNT, nargs="*", help="only these frame skips (default: the grid's)")
     s.add_argument("--no-baseline", action="store_true", help="engine and scip only, no paper formulation")
     s.add_argument("--no-scaling", action="store_true", help="skip the horizon / cluster scaling table")
-    s.add_argument("--repeats", type=COUNT, default=3,
-                   help="runs of engine and scip per cell, alternating; the fastest of each is reported (default 3)")
+    s.add_argument("--repeats", type=COUNT, default=defaults.BENCH_REPEATS,
+                   help="runs of engine and scip per cell, alternating; the fastest of each is reported "
+                        f"(default {defaults.BENCH_REPEATS})")
     s.add_argument("--params", type=Path, default=Path("params.yaml"))
     s.set_defaults(func=_cmd_bench)
 

@@ -11,3 +11,5 @@ TIME_LIMIT = 60.0  # s per solve
 GAMMA = 0.1  # control effort weight
 DT = 0.08  # s: 25 Hz recordings downsampled by 2
 MASS = 1.0  # kg; with M = 1 the control is an acceleration
+BENCH_BASELINE_TIME_LIMIT = 60.0  # s per solve of the paper's formulation in the bench
+BENCH_REPEATS = 3  # runs of engine and scip per bench cell; the fastest of each is reported
