@@ -56,7 +56,9 @@ def test_scip_reports_its_own_figures():
     s = r.stats
     assert r.status == "optimal" and s["scip_status"] in ("optimal", "gaplimit")
     assert r.nodes >= 1 and s["qp_nodes"] >= 1 and s["solutions_accepted"] >= 1 and s["solutions_refused"] == 0
-    assert s["scip_dual_bound"] >= r.lower_bound - 1e-9  # the certificate never claims more than SCIP
+    best, _ = brute_force(p)  # the certificate holds against every hull sequence, not only against SCIP's figure
+    assert r.lower_bound <= best + 1e-9 and r.objective == pytest.approx(best, rel=1e-6, abs=1e-9)
+    assert np.isfinite(s["scip_dual_bound"]) and r.lower_bound <= s["scip_dual_bound"] + 1e-9
     assert all(s[f"{plugin.name.lower()}_seconds"] >= 0 for plugin in scip_host.Plugin)
 
 
