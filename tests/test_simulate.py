@@ -258,3 +258,18 @@ def test_fcd_rows_of_another_form_are_an_error_not_lost_rows(tmp_path):
     path.write_text(FCD.format(person=PERSON).replace(' leaderID="v1"', ""))  # SUMO asked for other attributes
     with pytest.raises(RuntimeError, match="unexpected form"):
         read_fcd(path)
+
+
+def test_overlap_frames_counts_each_frame_with_touching_boxes_once():
+    """Two cars that touch in frames 3 and 4 (twice in frame 4), a walker under a car in frame 5,
+    two walkers together (no box of their own) and a car far away: 2 + 1 frames."""
+    rows = [  # trackId, frame, x, y, heading
+        *[(0, f, 0.0, 0.0, 0.0) for f in range(8)],
+        *[(1, f, 4.0 if f in (3, 4) else 20.0, 0.5, 0.0) for f in range(8)],
+        (2, 4, -4.0, 0.0, 180.0),
+        (3, 5, 1.0, 0.2, 90.0), (4, 6, 50.0, 50.0, 0.0), (5, 6, 50.1, 50.0, 0.0),
+        *[(6, f, 300.0, 300.0, 0.0) for f in range(8)],
+    ]
+    tracks = pd.DataFrame(rows, columns=["trackId", "frame", "xCenter", "yCenter", "heading"]).assign(length=4.5, width=1.8)
+    meta = pd.DataFrame({"trackId": range(7), "class": ["car", "car", "car", "pedestrian", "pedestrian", "pedestrian", "truck"]})
+    assert overlap_frames(tracks, meta) == (2, 1)

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from scipy.spatial import cKDTree
 
 from natproj_core.common.geometry import box_corners
 from natproj_core.data.levelx import VEHICLE_CLASSES
@@ -43,7 +44,7 @@ def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return overlap
 
 
-def overlap_frames(tracks: pd.DataFrame, meta: pd.DataFrame, chunk: int = 2000) -> tuple[int, int]:
+def overlap_frames(tracks: pd.DataFrame, meta: pd.DataFrame) -> tuple[int, int]:
     """Frames in which two vehicles' boxes overlap, and in which a vehicle's box covers a
     pedestrian (their centre: a walker's own box is a shoulder's width)."""
     t = tracks.merge(meta[["trackId", "class"]], on="trackId")
@@ -51,23 +52,29 @@ def overlap_frames(tracks: pd.DataFrame, meta: pd.DataFrame, chunk: int = 2000) 
     ped = (t["class"] == "pedestrian").to_numpy()
     length = np.where(ped, 0.0, t["length"].to_numpy())
     width = np.where(ped, 0.0, t["width"].to_numpy())
-    corners = box_corners(t["xCenter"].to_numpy(), t["yCenter"].to_numpy(), np.radians(t["heading"].to_numpy()), length, width)
-    df = pd.DataFrame({"frame": t["frame"].to_numpy(), "row": np.arange(len(t)), "ped": ped,
-                       "x": t["xCenter"].to_numpy(), "y": t["yCenter"].to_numpy(), "r": 0.5 * np.hypot(length, width)})
-    vv, vp = set(), set()
-    frames = np.unique(df["frame"])
-    for start in range(0, len(frames), chunk):
-        part = df[df["frame"].isin(frames[start:start + chunk])]
-        pairs = part.merge(part, on="frame", suffixes=("_a", "_b"))
-        pairs = pairs[(pairs["row_a"] < pairs["row_b"]) & ~(pairs["ped_a"] & pairs["ped_b"])]
-        near = np.hypot(pairs["x_a"] - pairs["x_b"], pairs["y_a"] - pairs["y_b"]) < pairs["r_a"] + pairs["r_b"]
-        pairs = pairs[near.to_numpy()]
-        hit = boxes_overlap(corners[pairs["row_a"].to_numpy()], corners[pairs["row_b"].to_numpy()])
-        hits = pairs[hit]
-        with_ped = (hits["ped_a"] | hits["ped_b"]).to_numpy()
-        vv |= set(hits["frame"].to_numpy()[~with_ped])
-        vp |= set(hits["frame"].to_numpy()[with_ped])
-    return len(vv), len(vp)
+    x, y, frame = t["xCenter"].to_numpy(), t["yCenter"].to_numpy(), t["frame"].to_numpy()
+    corners = box_corners(x, y, np.radians(t["heading"].to_numpy()), length, width)
+    a, b = _near_pairs(x, y, frame, 0.5 * np.hypot(length, width))
+    keep = ~(ped[a] & ped[b])
+    a, b = a[keep], b[keep]
+    hit = boxes_overlap(corners[a], corners[b])
+    with_ped = ped[a[hit]] | ped[b[hit]]
+    frames = frame[a[hit]]
+    return len(np.unique(frames[~with_ped])), len(np.unique(frames[with_ped]))
+
+
+def _near_pairs(x: np.ndarray, y: np.ndarray, frame: np.ndarray, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row pairs (a < b) of one frame whose circles of `radius` around the centres meet: the
+    only pairs whose boxes can overlap. One k-d tree over (x, y, frame), the frames spread so far
+    apart that no search reaches from one into the next."""
+    if len(x) < 2:
+        return np.zeros(0, int), np.zeros(0, int)
+    reach = 2.0 * float(radius.max()) + 1.0
+    spread = frame.astype(float) * 10.0 * (reach + np.ptp(x) + np.ptp(y))
+    pairs = cKDTree(np.column_stack([x, y, spread])).query_pairs(reach, output_type="ndarray")
+    a, b = pairs.min(axis=1), pairs.max(axis=1)
+    near = np.hypot(x[a] - x[b], y[a] - y[b]) < radius[a] + radius[b]
+    return a[near], b[near]
 
 
 @dataclass(frozen=True)
