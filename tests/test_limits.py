@@ -19,6 +19,7 @@ from natproj_core.projection import engine, online
 from natproj_core.projection.online import Projector
 from natproj_core.projection.solve import project
 from natproj_core.projection.status import Status
+from tests.oracle import brute_force
 from tests.test_projection import random_problem
 
 TICK = 1e-3  # s the fake clock advances at each reading
@@ -106,3 +107,28 @@ def test_the_scip_certificate_holds_under_time_limits_that_stop_mid_search(seed)
         if r.status is Status.TIME_LIMIT and np.isfinite(r.lower_bound):
             stopped.append(r)
     assert stopped, "no time limit stopped SCIP in the middle of its search"
+
+
+def test_bounds_under_time_limits_hold_against_brute_force(monkeypatch):
+    """On an instance small enough to enumerate (4 enforced steps of 6 hulls, 1296 sequences)
+    that still takes about ten nodes: every bound, wherever a limit stops either search, is at or
+    below the brute-force optimum. The engine stops after 1, 2, ... ticks of its ticking clock;
+    SCIP at real time limits down to a tenth of its full solve."""
+    p = random_problem(8, n_steps=12, max_hulls=6, min_hulls=6, frame_skip=3)
+    best, _ = brute_force(p)
+    tol = 1e-7 * max(1.0, best)
+    start = time.perf_counter()
+    full = project(p, "scip", gap=1e-9, isolate=False)
+    seconds = time.perf_counter() - start
+    assert full.objective == pytest.approx(best, rel=1e-6)
+    for fraction in (0.1, 0.3, 0.6):
+        r = project(p, "scip", gap=1e-9, isolate=False, time_limit=fraction * seconds)
+        assert r.lower_bound <= best + tol, (fraction, r.summary())
+    clock = types.SimpleNamespace(perf_counter=TickingClock().perf_counter)
+    monkeypatch.setattr(engine, "time", clock)
+    stopped = 0
+    for ticks in range(1, 12):
+        r = project(p, "engine", gap=1e-9, isolate=False, time_limit=ticks * TICK)
+        assert r.lower_bound <= best + tol, (ticks, r.summary())
+        stopped += r.status is Status.TIME_LIMIT and r.nodes > 0
+    assert stopped >= 3, "the engine's search was stopped in its middle"
