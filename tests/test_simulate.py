@@ -66,12 +66,23 @@ def test_pedestrians_cross_and_vehicles_wait_for_them(frankenburg):
 
 
 def test_roundabout_entries_yield_to_the_ring():
-    sim = run_simulation(load_map(MAPS / "DEU_Kackertstrasse-1.xml"), 1, "rounD", 1,
-                         SimConfig(duration=300.0, arrivals_per_minute=8.0, pedestrians_per_minute=0.0), seed=3)
+    """Vehicles that stop for one with priority stand on their entry, before the ring, and the
+    first of them at its edge: checked by position (lane names say nothing: ring lanes are L...
+    too)."""
+    from shapely.geometry import Point
+    from shapely.ops import unary_union
+
+    lmap = load_map(MAPS / "DEU_Kackertstrasse-1.xml")
+    sim = run_simulation(lmap, 1, "rounD", 1, SimConfig(duration=300.0, arrivals_per_minute=8.0,
+                                                        pedestrians_per_minute=0.0), seed=3)
     stops = sim.stops()
     assert stops.counts()[StopCause.PRIORITY_VEHICLE.value] >= 3
-    entering = sim.fcd.merge(stops.stops, on=["trackId", "frame"])
-    assert entering["lane"].str.startswith("L").any(), "they wait on their entry, before the ring"
+    waiting = sim.recording.tracks.merge(stops.stops[stops.stops["cause"] == StopCause.PRIORITY_VEHICLE.value],
+                                         on=["trackId", "frame"])
+    ring = unary_union([lmap.lanelets[i].polygon for i in lmap.ring])
+    where = [Point(x, y) for x, y in zip(waiting["xCenter"], waiting["yCenter"])]
+    assert not any(ring.contains(p) for p in where), "nobody waits on the ring for a vehicle with priority"
+    assert min(ring.distance(p) for p in where) < 8.0, "the first in line waits at the ring's edge"
 
 
 def test_full_stops_have_causes_and_cautious_drivers_are_named(frankenburg):
