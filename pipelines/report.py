@@ -26,10 +26,10 @@ FRAME_FRACTIONS = (0.25, 0.5, 0.75)  # frames of the set pictures, as fractions 
 OVERVIEW = "overview.png"  # the small picture of docs/overview.png (README)
 
 
-def _save(fig, name: str) -> None:
+def _save(fig, name: str, dpi: int = 110) -> None:
     path = layout.FIGURES / name
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format="png")
     plt.close(fig)
 
 
@@ -113,13 +113,11 @@ def _frames(steps: pd.DataFrame, experiment: str) -> list[int]:
     return sorted({int(f * horizon) for f in FRAME_FRACTIONS})
 
 
-def natset_pictures(params: Params, vertices: pd.DataFrame, traj: pd.DataFrame, proj: pd.DataFrame,
-                    steps: pd.DataFrame) -> None:
+def natset_pictures(params: Params, scenes: dict[str, SetScene], steps: pd.DataFrame) -> None:
     for exp in params.experiments.values():
-        methods, frames = list(exp.methods), _frames(steps, exp.name)
+        methods, frames, scene = list(exp.methods), _frames(steps, exp.name), scenes[exp.name]
         fig, axes = plt.subplots(len(frames), len(methods), figsize=(4.2 * len(methods), 4.2 * len(frames)),
                                  squeeze=False)
-        scene = SetScene.of(exp, vertices, traj, proj)
         for row, t in zip(axes, frames):
             for ax, method in zip(row, methods):
                 scene.draw(ax, method, t)
@@ -127,22 +125,19 @@ def natset_pictures(params: Params, vertices: pd.DataFrame, traj: pd.DataFrame, 
         _save(fig, f"natset_{exp.name}.png")
 
 
-def overview(params: Params, vertices: pd.DataFrame, traj: pd.DataFrame, proj: pd.DataFrame,
-             steps: pd.DataFrame) -> None:
+def overview(params: Params, scenes: dict[str, SetScene], steps: pd.DataFrame) -> None:
     """One small picture of the whole idea (the README's): the experiment with the most methods,
     at the frame of its pictures and in the method whose set there has the most hulls (the
     latest such frame, where the humans have spread the most)."""
     exp = max(params.experiments.values(), key=lambda e: len(e.methods))
-    scene = SetScene.of(exp, vertices, traj, proj)
+    scene = scenes[exp.name]
     _, t, method = max((scene.hulls(m, t)["cluster"].nunique(), t, m) for t in _frames(steps, exp.name)
                        for m in exp.methods)
     fig, ax = plt.subplots(figsize=(4.4, 4.4))
     scene.draw(ax, method, t)
     ax.set_title(f"{exp.name}, {method}, frame {t}: set, references (cyan), projections (red)", fontsize=7)
     ax.tick_params(labelsize=6)
-    with atomic_path(layout.FIGURES / OVERVIEW) as tmp:
-        fig.savefig(tmp, dpi=80, bbox_inches="tight", format="png")
-    plt.close(fig)
+    _save(fig, OVERVIEW, dpi=80)
 
 
 def natset_metrics(steps: pd.DataFrame) -> None:
@@ -228,8 +223,10 @@ def run(params: Params) -> None:
     solves = read_table(layout.SOLVES, schemas.SOLVES)
 
     along_track(traj, params)
-    natset_pictures(params, vertices, traj, proj, steps)
-    overview(params, vertices, traj, proj, steps)
+    # Each experiment's map and tables are read and filtered once, for its pictures and the overview.
+    scenes = {name: SetScene.of(exp, vertices, traj, proj) for name, exp in params.experiments.items()}
+    natset_pictures(params, scenes, steps)
+    overview(params, scenes, steps)
     natset_metrics(steps)
     dist = distances(proj)
     quality = frame_skip_quality(proj)

@@ -1,2 +1,2 @@
-"""What every part of natproj uses: errors and exit codes, number rules, defaults, statuses, process
-pools, fault points for tests, box geometry and the run log."""
+"""What every part of natproj uses: errors and exit codes, number rules, process pools, fault
+points for tests, box geometry and the run log."""

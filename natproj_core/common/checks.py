@@ -27,10 +27,14 @@ class Range:
             return f"{what} {'<' if self.high_open else '<='} {self.high:g}"
         return what
 
-    def check(self, value, name: str):
+    def check(self, value, name: str, text: bool = True):
         """`value` as an int or float if it is one in range; an InputError naming `name` if not.
-        Strings are parsed (the command line); a bool, a fractional integer, NaN or inf are not numbers here."""
+        Strings are parsed when `text` (the command line's); where values come typed (params.yaml,
+        a library call) a string is no number. A bool, a fractional integer, NaN or inf are not
+        numbers here."""
         number = value
+        if isinstance(value, str) and not text:
+            raise InputError(f"{name}: {value!r} is not {self}")
         if isinstance(value, str):
             try:
                 number = int(value) if self.integer else float(value)

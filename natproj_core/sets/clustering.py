@@ -21,10 +21,8 @@ MIN_CLUSTER = checks.Range(integer=True, low=2)  # HDBSCAN's least cluster size
 
 
 def _option(value, name: str, rule: checks.Range):
-    """A strategy's option checked by value (a string is no number here: it comes from params.yaml)."""
-    if isinstance(value, str):
-        raise InputError(f"{name}: {value!r} is not {rule}")
-    return rule.check(value, name)
+    """A strategy's option checked by value; options come typed (params.yaml), not as text."""
+    return rule.check(value, name, text=False)
 
 
 class NotClusterable(Exception):

@@ -71,8 +71,8 @@ def _near_pairs(x: np.ndarray, y: np.ndarray, frame: np.ndarray, radius: np.ndar
         return np.zeros(0, int), np.zeros(0, int)
     reach = 2.0 * float(radius.max()) + 1.0
     spread = frame.astype(float) * 10.0 * (reach + np.ptp(x) + np.ptp(y))
-    pairs = cKDTree(np.column_stack([x, y, spread])).query_pairs(reach, output_type="ndarray")
-    a, b = pairs.min(axis=1), pairs.max(axis=1)
+    pairs = cKDTree(np.column_stack([x, y, spread])).query_pairs(reach, output_type="ndarray")  # rows i < j
+    a, b = pairs[:, 0], pairs[:, 1]
     near = np.hypot(x[a] - x[b], y[a] - y[b]) < radius[a] + radius[b]
     return a[near], b[near]
 

@@ -70,10 +70,8 @@ class Document:
         """`value` of params key `key` (dotted) checked against `rule`."""
         if value is None:
             raise ParamsError(f"{self.where(key)}: missing")
-        if isinstance(value, str):  # a YAML number, not a string that looks like one
-            raise ParamsError(f"{self.where(key)}: {value!r} is not {rule}")
-        try:
-            return rule.check(value, self.where(key))
+        try:  # a YAML number, not a string that looks like one
+            return rule.check(value, self.where(key), text=False)
         except InputError as exc:
             raise ParamsError(str(exc)) from None
 

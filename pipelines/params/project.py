@@ -10,7 +10,7 @@ from typing import Mapping
 from natproj_core.common import checks
 from natproj_core.projection import defaults
 from natproj_core.projection.formulation import Formulation
-from pipelines.params.base import Document, ParamsError, build, keys
+from pipelines.params.base import FRAME_RATE, Document, ParamsError, build, keys
 from pipelines.params.experiments import Experiment
 from pipelines.params.select import SelectConfig
 
@@ -55,7 +55,7 @@ def read(doc: Document, experiments: Mapping[str, Experiment],
     config = ProjectConfig(**given)
     if abs(config.dt - select.dt) > 1e-9:
         raise ParamsError(f"{doc.path}: project.dt is {config.dt:g} s, but select.rate {select.rate} at "
-                          f"{select.rate / select.dt:g} Hz makes steps of {select.dt:g} s")
+                          f"{FRAME_RATE:g} Hz makes steps of {select.dt:g} s")
     grid = keys(spec.get("grid") or {}, experiments, doc.where("project.grid"))
     return config, {name: _grid(doc, exp, grid.get(name) or {}) for name, exp in experiments.items()}
 
