@@ -150,17 +150,8 @@ class LaneletMap:
         # A ring lanelet typed `intersection` where an entry merges just before an exit leaves
         # stays on the ring: a vehicle that enters and leaves there follows the ring's traffic.
         typed = {i for i, ll in drv.items() if LaneletType.INTERSECTION in ll.types and i not in self.ring}
-        lines = {i: LineString(ll.center) for i, ll in drv.items()}
-        areas = {i: ll.polygon for i, ll in drv.items()}
-        ids = sorted(drv)
-        crossing: set[int] = set()
-        overlapping: list[tuple[int, int]] = []
-        for k, a in enumerate(ids):
-            for b in ids[k + 1:]:
-                if not self._neighbours(a, b) and lines[a].crosses(lines[b]):
-                    crossing |= {a, b}
-                elif not self._consecutive(a, b) and areas[a].intersection(areas[b]).area > MERGE_OVERLAP:
-                    overlapping.append((a, b))
+        crossing = {i for pair in self.crossing_pairs for i in pair}
+        overlapping = self.overlapping_pairs
         inside = typed | crossing
         grown = True
         while grown:  # a lane overlapping a junction's lane is in that junction too
@@ -174,6 +165,32 @@ class LaneletMap:
                 inside.add(add)
                 grown = True
         return frozenset(inside)
+
+    @cached_property
+    def crossing_pairs(self) -> tuple[tuple[int, int], ...]:
+        """Pairs of drivable lanelets (a < b) whose centre lines cross, neighbours apart."""
+        return self._pairs[0]
+
+    @cached_property
+    def overlapping_pairs(self) -> tuple[tuple[int, int], ...]:
+        """Pairs of drivable lanelets (a < b), not consecutive and not crossing, that overlap by
+        more than MERGE_OVERLAP."""
+        return self._pairs[1]
+
+    @cached_property
+    def _pairs(self) -> tuple[tuple[tuple[int, int], ...], tuple[tuple[int, int], ...]]:
+        drv = self.drivable
+        lines = {i: LineString(ll.center) for i, ll in drv.items()}
+        areas = {i: ll.polygon for i, ll in drv.items()}
+        ids = sorted(drv)
+        crossing, overlapping = [], []
+        for k, a in enumerate(ids):
+            for b in ids[k + 1:]:
+                if not self._neighbours(a, b) and lines[a].crosses(lines[b]):
+                    crossing.append((a, b))
+                elif not self._consecutive(a, b) and areas[a].intersection(areas[b]).area > MERGE_OVERLAP:
+                    overlapping.append((a, b))
+        return tuple(crossing), tuple(overlapping)
 
     @cached_property
     def ring(self) -> frozenset[int]:

@@ -17,6 +17,9 @@ MOVING = 1.0  # m/s; a vehicle faster than this is under way
 STANDING = 0.05  # m/s; slower than this is a full stop
 QUEUE_GAP = 10.0  # m; a standing vehicle this close behind its leader waits in a queue
 PEDESTRIAN_REACH = 10.0  # m from a vehicle's front within which a pedestrian makes it wait
+CROSSING_AHEAD = 16.0  # m ahead of a vehicle's front where the crossing it waits at may lie
+PATH_HALF_WIDTH = 1.5  # m either side of a vehicle's path ahead that a pedestrian on it stands in
+CROSSING_REACH = 20.0  # m to the side of a vehicle's path that a crossing over its arm reaches
 FOE_REACH = 40.0  # m; a moving vehicle this near a vehicle standing at a junction is its foe
 JUNCTION_REACH = 6.0  # m before its lane's end a vehicle stands at the junction
 BOXED = VEHICLE_CLASSES | {"trailer", "bicycle"}
@@ -104,7 +107,7 @@ def stop_causes(fcd: pd.DataFrame, tracks: pd.DataFrame, meta: pd.DataFrame, pla
     events = fcd[start & moved]
     classes = meta.set_index("trackId")["class"]
     t = tracks.assign(cls=tracks["trackId"].map(classes))
-    peds = t[t["cls"] == "pedestrian"].groupby("frame")[["xCenter", "yCenter"]]
+    peds = t[t["cls"] == "pedestrian"].groupby("frame")[["xCenter", "yCenter", "xVelocity", "yVelocity"]]
     movers = t[t["cls"].isin(BOXED) & (np.hypot(t["xVelocity"], t["yVelocity"]) > MOVING)]
     movers = movers.groupby("frame")
     pose = tracks.set_index(["trackId", "frame"])[["xCenter", "yCenter", "heading", "length"]]
@@ -113,7 +116,7 @@ def stop_causes(fcd: pd.DataFrame, tracks: pd.DataFrame, meta: pd.DataFrame, pla
     for ev in events.itertuples(index=False):
         x, y, heading, length = pose.loc[(ev.trackId, ev.frame)]
         front = np.array([x, y]) + 0.5 * length * np.array([np.cos(np.radians(heading)), np.sin(np.radians(heading))])
-        causes.append(_cause(ev, front, plan, peds, movers, lane_length, stop_sign_lanes).value)
+        causes.append(_cause(ev, front, np.radians(heading), plan, peds, movers, lane_length, stop_sign_lanes).value)
     return StopCauses(pd.DataFrame({"trackId": events["trackId"].to_numpy(), "frame": events["frame"].to_numpy(), "cause": causes}))
 
 
@@ -127,12 +130,30 @@ def _near(groups, frame: int, point: np.ndarray, reach: float, exclude: int | No
     return bool((np.hypot(g["xCenter"] - point[0], g["yCenter"] - point[1]) < reach).any())
 
 
-def _cause(ev, front, plan, peds, movers, lane_length, stop_sign_lanes) -> StopCause:
+def _pedestrian_ahead(peds, frame: int, front: np.ndarray, heading: float) -> bool:
+    """A pedestrian near the front, or on or entering a crossing of the vehicle's path ahead:
+    standing in the path, or walking towards it from the side (SUMO's drivers yield to anyone on
+    the crossing who will walk past their lane)."""
+    try:
+        g = peds.get_group(frame)
+    except KeyError:
+        return False
+    rel = g[["xCenter", "yCenter"]].to_numpy() - front
+    ahead_dir = np.array([np.cos(heading), np.sin(heading)])
+    left = np.array([-ahead_dir[1], ahead_dir[0]])
+    along, side = rel @ ahead_dir, rel @ left
+    towards = -np.sign(side) * (g[["xVelocity", "yVelocity"]].to_numpy() @ left)  # speed towards the path
+    entering = (np.abs(side) <= PATH_HALF_WIDTH) | ((towards > 0.3) & (np.abs(side) < CROSSING_REACH))
+    near = np.hypot(rel[:, 0], rel[:, 1]) < PEDESTRIAN_REACH
+    return bool((near | ((along > 0) & (along < CROSSING_AHEAD) & entering)).any())
+
+
+def _cause(ev, front, heading, plan, peds, movers, lane_length, stop_sign_lanes) -> StopCause:
     if ev.leader >= 0 and 0 <= ev.leader_gap < QUEUE_GAP:
         return StopCause.LEADER
     if plan.get(ev.trackId) == ev.lane:
         return StopCause.CAUTIOUS
-    if _near(peds, ev.frame, front, PEDESTRIAN_REACH):
+    if _pedestrian_ahead(peds, ev.frame, front, heading):
         return StopCause.PEDESTRIAN
     at_junction = ev.lane.startswith(":") or lane_length.get(ev.lane, np.inf) - ev.pos < JUNCTION_REACH
     if at_junction and ev.lane in stop_sign_lanes:

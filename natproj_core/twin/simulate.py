@@ -45,7 +45,7 @@ CAUTIOUS_ROOM = 4.0  # m of lane a cautious driver needs to stop on before a jun
 OFF_TRACKING = 0.2  # m a long body may reach further out of its lanes on a bend than a car does
 LONG_BODY = 6.0  # m; a body this long or shorter cuts no bend noticeably
 WAIT_MARGIN = 0.3  # m a waiting vehicle's rear keeps from a zebra crossing behind it
-JUNCTION_TIME_GAP = 2.0  # s a driver on a minor link leaves before a vehicle with priority arrives
+JUNCTION_TIME_GAP = 1.0  # s a driver on a minor link leaves before a vehicle with priority arrives
 SWERVE_SMOOTHING = 0.4  # s; how gently a driver moves out round a parked car
 
 

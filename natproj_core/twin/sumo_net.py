@@ -24,7 +24,7 @@ from natproj_core.common.errors import InputError
 from natproj_core.data.lanelet import LaneletMap, resample, smooth_polyline
 
 NETCONVERT = Path(sumo.SUMO_HOME) / "bin" / "netconvert"
-A_LAT_CURVE = 2.5  # m/s^2; edge speed limits keep the lateral acceleration in curves below this
+A_LAT_CURVE = 3.5  # m/s^2; edge speed limits keep the lateral acceleration in curves below this
 ARM_GAP = np.radians(45)  # lanes of one arm run within this angle of each other
 ARM_REACH = 14.0  # m; the lanes of one arm are this close where the crossing spans them
 FOOTPATH_LENGTH = 8.0  # m; the sidewalk stub at each corner where pedestrians appear and leave
@@ -33,6 +33,7 @@ ROAD_LANE_TYPES = frozenset({LaneletType.BUS_LANE, LaneletType.BICYCLE_LANE})  #
 CROSSWALK_SETBACK = 9.0  # m from a junction to where a zebra crossing spans its arm: room for a car between them
 MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
 MIN_WAIT_POS = 0.5  # m into a junction where a vehicle waits at the earliest
+MIN_WAIT_LEAD = 2.0  # m; a link that netconvert gave no waiting point gets one this far in or more
 CAR_ROOM = 11.0  # m of lane at the least between a crossing and its junction's shape: two cars queue there
 CURVE_WINDOW = 5.0  # m over which a bend's heading change is measured
 SMOOTHING = 2.0  # m; the Gaussian that takes the corners off the map's polylines
@@ -129,6 +130,11 @@ def _cluster(lmap: LaneletMap, junction: set[int]) -> _Nodes:
             nodes.union(("e", i), ("s", s))
         if i in junction:
             nodes.union(("s", i), ("e", i))
+    # Two junction lanelets that cross or overlap share one junction's right of way, even where
+    # no lane joins them: SUMO knows no conflicts between the links of two nodes.
+    for a, b in (*lmap.crossing_pairs, *lmap.overlapping_pairs):
+        if a in junction and b in junction:
+            nodes.union(("s", a), ("s", b))
     return nodes
 
 
@@ -196,7 +202,7 @@ def _link_speeds(net: ET.Element, limit: float) -> dict[tuple[str, str], float]:
     return out
 
 
-def _wait_positions(net: ET.Element, junctions: set[str]) -> dict[tuple[str, str], float]:
+def _wait_positions(net: ET.Element, junctions: set[str], ring_nodes: set[str]) -> dict[tuple[str, str], float]:
     """Where a link's vehicles wait inside a junction (netconvert's internal junction), moved
     back where netconvert put it on or beside the path of a conflicting link: netconvert puts it
     where the centre lines meet, and at a shallow angle the waiting car's front corner stands
@@ -218,10 +224,11 @@ def _wait_positions(net: ET.Element, junctions: set[str]) -> dict[tuple[str, str
             continue
         requests = {int(r.get("index")): r for r in j.iter("request")}
         for i, (frm, to, via) in links[node].items():
-            if requests[i].get("cont") != "1" or via[:via.rindex("_")] not in after:
+            cont = requests[i].get("cont") == "1" and via[:via.rindex("_")] in after
+            if not cont and (node not in ring_nodes or "1" not in requests[i].get("response")):
                 continue
             wait = shapes[via]
-            path = LineString(list(wait.coords) + list(shapes[after[via[:via.rindex("_")]]].coords)[1:])
+            path = LineString(list(wait.coords) + list(shapes[after[via[:via.rindex("_")]]].coords)[1:]) if cont else wait
             foes = [shapes[v] for k, (f, _, v) in links[node].items()
                     if f != frm and requests[i].get("foes")[::-1][k] == "1"]
             close = [foe for foe in foes if foe.distance(Point(wait.coords[-1])) < SWEPT_CLEARANCE]
@@ -230,7 +237,10 @@ def _wait_positions(net: ET.Element, junctions: set[str]) -> dict[tuple[str, str
             reach = 0.0  # how far in the link's path stays clear of all of them
             while reach + 0.25 < wait.length and all(foe.distance(path.interpolate(reach + 0.25)) >= SWEPT_CLEARANCE for foe in close):
                 reach += 0.25
-            out[(frm, to)] = max(reach, MIN_WAIT_POS)  # no clear point at all: wait as soon as in
+            if cont:
+                out[(frm, to)] = max(reach, MIN_WAIT_POS)  # no clear point at all: wait as soon as in
+            elif reach >= MIN_WAIT_LEAD:
+                out[(frm, to)] = reach
     return out
 
 
@@ -403,7 +413,8 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
     # Built again with what the first build shows: the conflicts its centre lines missed and
     # the speeds its bends allow.
     first = ET.parse(net_file).getroot()
-    speeds, waits = _link_speeds(first, speed_limit), _wait_positions(first, set(junction_nodes))
+    ring_nodes = {n for e in ring_edges for n in (e.start, e.end)}
+    speeds, waits = _link_speeds(first, speed_limit), _wait_positions(first, set(junction_nodes), ring_nodes)
     plain.connections = crossing_lines + [
         f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"' + (f' speed="{speeds[(a, b)]:.2f}"' if (a, b) in speeds else "")
         + (f' contPos="{waits[(a, b)]:.2f}"' if (a, b) in waits else "") + "/>"
