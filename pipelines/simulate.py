@@ -86,8 +86,9 @@ def twin_table(maps: list[Path], duration: float | None, seed: int) -> str:
     """One recording of `duration` seconds on each map, as a markdown table of the simulation's
     wall time and the interaction figures (what `natproj twin` prints)."""
     rows = ["| map | sim [s] | tracks | overlap frames (vehicles, pedestrian) | full stops | caused | "
-            "people crossed | gap p5 [m] | headway p5 [s] | speed max / limit | lon. acc p99 | lat. acc p99 |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            "people crossed | waiting p90 [s], worst approach | gap p5 [m] | headway p5 [s] | speed max / limit | "
+            "lon. acc p99 | lat. acc p99 |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for path in maps:
         dataset = "rounD" if load_map(path).ring else "inD"  # only the class names differ
         start = time.perf_counter()
@@ -98,6 +99,7 @@ def twin_table(maps: list[Path], duration: float | None, seed: int) -> str:
         rows.append(
             f"| {path.stem} | {seconds:.1f} | {len(simulation.recording.tracks_meta)} | {r.overlap_frames_vehicles}, "
             f"{r.overlap_frames_pedestrian} | {r.stops} | {100 * r.caused_share:.0f} % | {r.pedestrians_crossed} | "
+            f"{max((w['p90'] for w in r.waiting_s.values()), default=0.0):.1f} | "
             f"{r.gap_m.get('p5', float('nan')):.2f} | {r.headway_s.get('p5', float('nan')):.2f} | "
             f"{r.speed_max / r.speed_limit:.2f} | {r.lon_accel_p99:.2f} | {r.lat_accel_p99:.2f} |"
         )

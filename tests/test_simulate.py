@@ -11,7 +11,7 @@ import pytest
 from natproj_core.common.geometry import box_corners
 from natproj_core.data.lanelet import MapError, load_map
 from natproj_core.data.levelx import read_recording, write_recording
-from natproj_core.twin.interaction import StopCause, boxes_overlap, overlap_frames
+from natproj_core.twin.interaction import StopCause, _pedestrian_ahead, boxes_overlap, overlap_frames, waiting_by_approach
 from natproj_core.twin.parking import LANE_MARGIN, PASSING_GAP
 from natproj_core.twin.simulate import SimConfig, read_fcd, run_simulation, simulate
 from natproj_core.twin.sumo_net import build_network
@@ -284,3 +284,31 @@ def test_overlap_frames_counts_each_frame_with_touching_boxes_once():
     tracks = pd.DataFrame(rows, columns=["trackId", "frame", "xCenter", "yCenter", "heading"]).assign(length=4.5, width=1.8)
     meta = pd.DataFrame({"trackId": range(7), "class": ["car", "car", "car", "pedestrian", "pedestrian", "pedestrian", "truck"]})
     assert overlap_frames(tracks, meta) == (2, 1)
+
+
+def test_waiting_is_summarised_per_approach_from_each_vehicles_standing_time():
+    """Two vehicles from L1 stand 2 s and 0 s, one from L7 stands 1 s, at 25 Hz; rows without an
+    approach (a parked car's) count for none."""
+    fcd = pd.DataFrame({
+        "trackId": [0] * 100 + [1] * 50 + [2] * 60 + [3] * 40,
+        "speed": [0.0] * 50 + [5.0] * 50 + [5.0] * 50 + [0.01] * 25 + [3.0] * 35 + [0.0] * 40,
+        "approach": ["L1"] * 150 + ["L7"] * 60 + [""] * 40,
+    }).astype({"approach": "category"})
+    w = waiting_by_approach(fcd, 25.0)
+    assert set(w) == {"L1", "L7"}
+    assert w["L1"]["vehicles"] == 2 and w["L1"]["max"] == pytest.approx(2.0) and w["L1"]["p50"] == pytest.approx(1.0)
+    assert w["L7"] == {"vehicles": 1, "p50": 1.0, "p90": 1.0, "max": 1.0}
+
+
+@pytest.mark.parametrize(("x", "y", "vy", "ahead"), [
+    (5.0, 0.5, 0.0, True),      # standing in the path ahead
+    (5.0, 14.0, -1.0, True),    # on the crossing, walking towards the path
+    (5.0, 14.0, 1.0, False),    # walking away from it
+    (-12.0, 0.5, 0.0, False),   # behind the vehicle
+    (30.0, 0.5, 0.0, False),    # too far ahead for the crossing it waits at
+    (1.0, 8.0, 0.0, True),      # within PEDESTRIAN_REACH of the front
+])
+def test_a_stop_is_caused_by_a_pedestrian_on_or_entering_the_crossing_ahead(x, y, vy, ahead):
+    peds = pd.DataFrame({"frame": [3], "xCenter": [x], "yCenter": [y], "xVelocity": [0.0], "yVelocity": [vy]}).groupby("frame")
+    assert _pedestrian_ahead(peds, 3, np.zeros(2), 0.0) is ahead
+    assert _pedestrian_ahead(peds, 4, np.zeros(2), 0.0) is False

@@ -4,7 +4,7 @@ headways, full stops and their causes, and the human ranges of speed and acceler
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -178,6 +178,7 @@ class InteractionReport:
     speed_p99: float
     lon_accel_p99: float
     lat_accel_p99: float
+    waiting_s: dict[str, dict[str, float]] = field(default_factory=dict)  # approach -> vehicles, p50, p90, max standing time
 
 
 def _quantiles(values: np.ndarray) -> dict[str, float]:
@@ -186,8 +187,24 @@ def _quantiles(values: np.ndarray) -> dict[str, float]:
     return {"min": float(values.min()), **{f"p{q}": float(np.percentile(values, q)) for q in (1, 5, 50)}}
 
 
+def waiting_by_approach(fcd: pd.DataFrame, frame_rate: float) -> dict[str, dict[str, float]]:
+    """Each vehicle's time standing (below STANDING), summarised per approach (the lanelet its
+    route enters the map on): how long drivers wait at the junctions, crossings and queues."""
+    if "approach" not in fcd or fcd.empty:
+        return {}
+    still = fcd.assign(still=fcd["speed"] < STANDING).groupby(["approach", "trackId"], observed=True)["still"].sum()
+    out = {}
+    for approach, per_vehicle in still.groupby(level="approach", observed=True):
+        if not approach:
+            continue
+        w = per_vehicle.to_numpy() / frame_rate
+        out[str(approach)] = {"vehicles": int(len(w)), "p50": float(np.median(w)), "p90": float(np.percentile(w, 90)),
+                              "max": float(w.max())}
+    return dict(sorted(out.items()))
+
+
 def interaction_report(tracks: pd.DataFrame, meta: pd.DataFrame, fcd: pd.DataFrame, causes: StopCauses,
-                       pedestrians_crossed: int, speed_limit: float) -> InteractionReport:
+                       pedestrians_crossed: int, speed_limit: float, frame_rate: float) -> InteractionReport:
     vv, vp = overlap_frames(tracks, meta)
     following = fcd[(fcd["leader"] >= 0) & (fcd["leader_gap"] >= 0)]
     under_way = following[following["speed"] > MOVING]
@@ -205,4 +222,5 @@ def interaction_report(tracks: pd.DataFrame, meta: pd.DataFrame, fcd: pd.DataFra
         speed_p99=float(np.percentile(speed[moving], 99)) if moving.any() else 0.0,
         lon_accel_p99=float(np.percentile(np.abs(veh["lonAcceleration"]), 99)) if len(veh) else 0.0,
         lat_accel_p99=float(np.percentile(np.abs(veh["latAcceleration"]), 99)) if len(veh) else 0.0,
+        waiting_s=waiting_by_approach(fcd, frame_rate),
     )

@@ -152,7 +152,7 @@ class Simulation:
     """A simulated recording and what SUMO said about each vehicle at each frame."""
 
     recording: Recording
-    fcd: pd.DataFrame  # trackId, frame, lane, pos, leader (trackId or -1), leader_gap, speed
+    fcd: pd.DataFrame  # trackId, frame, lane, pos, leader (trackId or -1), leader_gap, speed, approach (entry lanelet)
     planned_stops: pd.DataFrame  # trackId, lane: the cautious drivers' stops
     pedestrians_crossed: int  # people who walked over a zebra crossing
     network: SumoNetwork
@@ -166,7 +166,7 @@ class Simulation:
     def interaction(self, stops: StopCauses | None = None) -> InteractionReport:
         r = self.recording
         return interaction_report(r.tracks, r.tracks_meta, self.fcd, stops or self.stops(), self.pedestrians_crossed,
-                                  float(r.recording_meta["speedLimit"].iloc[0]))
+                                  float(r.recording_meta["speedLimit"].iloc[0]), r.frame_rate)
 
 
 def simulate(
@@ -444,6 +444,9 @@ def _recording(net, demand, parked, fcd, recording_id, dataset, location_id, con
         "leader_gap": veh["leaderGap"],
     })
     sim_fcd = sim_fcd[sim_fcd["trackId"] >= 0]
+    lanelet_of = {e: i for i, edges in net.edges_of.items() for e in edges}
+    entry = {track_of[v.id]: f"L{lanelet_of[v.edges[0]]}" for v in demand.vehicles if v.id in track_of}
+    sim_fcd["approach"] = sim_fcd["trackId"].map(entry).fillna("").astype("category")
     planned = pd.DataFrame(
         [(track_of[v.id], v.planned_stop.lane) for v in demand.vehicles if v.planned_stop and v.id in track_of],
         columns=["trackId", "lane"],
