@@ -206,7 +206,10 @@ def _wait_positions(net: ET.Element, junctions: set[str], ring_nodes: set[str]) 
     """Where a link's vehicles wait inside a junction (netconvert's internal junction), moved
     back where netconvert put it on or beside the path of a conflicting link: netconvert puts it
     where the centre lines meet, and at a shallow angle the waiting car's front corner stands
-    in the other path."""
+    in the other path. A minor link at one of `ring_nodes` that netconvert gave no waiting point
+    (a roundabout entry merging) gets one where its path comes within SWEPT_CLEARANCE of the
+    ring's, if that is at least MIN_WAIT_LEAD in: its drivers wait at the conflict, not at the
+    junction's edge, so the gap they need is the time to clear the merge."""
     shapes = {lane.get("id"): LineString([tuple(map(float, p.split(","))) for p in lane.get("shape").split()])
               for lane in net.iter("lane") if lane.get("id", "").startswith(":")}
     after = {c.get("from"): c.get("via") for c in net.iter("connection") if c.get("from", "").startswith(":") and c.get("via")}
