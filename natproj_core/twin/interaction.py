@@ -20,6 +20,7 @@ PEDESTRIAN_REACH = 10.0  # m from a vehicle's front within which a pedestrian ma
 CROSSING_AHEAD = 16.0  # m ahead of a vehicle's front where the crossing it waits at may lie
 PATH_HALF_WIDTH = 1.5  # m either side of a vehicle's path ahead that a pedestrian on it stands in
 CROSSING_REACH = 20.0  # m to the side of a vehicle's path that a crossing over its arm reaches
+WALKING = 0.3  # m/s towards a vehicle's path above which a pedestrian is walking into it
 FOE_REACH = 40.0  # m; a moving vehicle this near a vehicle standing at a junction is its foe
 JUNCTION_REACH = 6.0  # m before its lane's end a vehicle stands at the junction
 BOXED = VEHICLE_CLASSES | {"trailer", "bicycle"}
@@ -120,10 +121,17 @@ def stop_causes(fcd: pd.DataFrame, tracks: pd.DataFrame, meta: pd.DataFrame, pla
     return StopCauses(pd.DataFrame({"trackId": events["trackId"].to_numpy(), "frame": events["frame"].to_numpy(), "cause": causes}))
 
 
-def _near(groups, frame: int, point: np.ndarray, reach: float, exclude: int | None = None) -> bool:
+def _at(groups, frame: int) -> pd.DataFrame | None:
+    """The rows of one frame of a grouped table, None if it has none."""
     try:
-        g = groups.get_group(frame)
+        return groups.get_group(frame)
     except KeyError:
+        return None
+
+
+def _near(groups, frame: int, point: np.ndarray, reach: float, exclude: int | None = None) -> bool:
+    g = _at(groups, frame)
+    if g is None:
         return False
     if exclude is not None and "trackId" in g:
         g = g[g["trackId"] != exclude]
@@ -134,16 +142,15 @@ def _pedestrian_ahead(peds, frame: int, front: np.ndarray, heading: float) -> bo
     """A pedestrian near the front, or on or entering a crossing of the vehicle's path ahead:
     standing in the path, or walking towards it from the side (SUMO's drivers yield to anyone on
     the crossing who will walk past their lane)."""
-    try:
-        g = peds.get_group(frame)
-    except KeyError:
+    g = _at(peds, frame)
+    if g is None:
         return False
     rel = g[["xCenter", "yCenter"]].to_numpy() - front
     ahead_dir = np.array([np.cos(heading), np.sin(heading)])
     left = np.array([-ahead_dir[1], ahead_dir[0]])
     along, side = rel @ ahead_dir, rel @ left
     towards = -np.sign(side) * (g[["xVelocity", "yVelocity"]].to_numpy() @ left)  # speed towards the path
-    entering = (np.abs(side) <= PATH_HALF_WIDTH) | ((towards > 0.3) & (np.abs(side) < CROSSING_REACH))
+    entering = (np.abs(side) <= PATH_HALF_WIDTH) | ((towards > WALKING) & (np.abs(side) < CROSSING_REACH))
     near = np.hypot(rel[:, 0], rel[:, 1]) < PEDESTRIAN_REACH
     return bool((near | ((along > 0) & (along < CROSSING_AHEAD) & entering)).any())
 

@@ -77,11 +77,10 @@ class ParkedCar:
 
 def park(lmap: LaneletMap, net: SumoNetwork, rng: np.random.Generator, n: int) -> list[ParkedCar]:
     """Up to `n` parked cars on the curb side of lanes outside junctions."""
-    lanelet_of = {f"{e}_0": i for i, edges in net.edges_of.items() for e in edges}
     entry_lanelets = set(lmap.entries())
     entries = {f"{edges[0]}_0" for i, edges in net.edges_of.items() if i in entry_lanelets}
     lanes = sorted(lane for lane, shape in net.lane_shape.items()
-                   if lane in lanelet_of and _intrusion(net.lane_width[lane]) >= MIN_INTRUSION
+                   if _intrusion(net.lane_width[lane]) >= MIN_INTRUSION
                    and net.lane_length[lane] - (LEAD_IN if lane in entries else 0.0) >= 2 * END_CLEARANCE + 5.0)
     ids = list(lmap.lanelets)
     tree = STRtree([lmap.lanelets[i].polygon for i in ids])
@@ -93,7 +92,7 @@ def park(lmap: LaneletMap, net: SumoNetwork, rng: np.random.Generator, n: int) -
         car = _place(net, lane, rng, LEAD_IN if lane in entries else 0.0)
         if _bend(net.lane_shape[lane], car.rear - STRAIGHT_REACH, car.front + STRAIGHT_REACH) > STRAIGHT_BEND:
             continue  # a long vehicle cuts the inside of a bend: cars park on straight stretches
-        own = lmap.lanelets[lanelet_of[lane]]
+        own = lmap.lanelets[net.lanelet_of[lane.rsplit("_", 1)[0]]]
         allowed = {own.id, *own.successors, *own.predecessors}
         foot = Polygon(box_corners(*car.centre[:, None], np.array([car.heading]), np.array([car.length + 1.0]),
                                    np.array([car.width]))[0])

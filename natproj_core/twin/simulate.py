@@ -444,8 +444,7 @@ def _recording(net, demand, parked, fcd, recording_id, dataset, location_id, con
         "leader_gap": veh["leaderGap"],
     })
     sim_fcd = sim_fcd[sim_fcd["trackId"] >= 0]
-    lanelet_of = {e: i for i, edges in net.edges_of.items() for e in edges}
-    entry = {track_of[v.id]: f"L{lanelet_of[v.edges[0]]}" for v in demand.vehicles if v.id in track_of}
+    entry = {track_of[v.id]: f"L{net.lanelet_of[v.edges[0]]}" for v in demand.vehicles if v.id in track_of}
     sim_fcd["approach"] = sim_fcd["trackId"].map(entry).fillna("").astype("category")
     planned = pd.DataFrame(
         [(track_of[v.id], v.planned_stop.lane) for v in demand.vehicles if v.planned_stop and v.id in track_of],

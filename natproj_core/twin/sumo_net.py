@@ -12,6 +12,7 @@ from __future__ import annotations
 import subprocess
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +74,11 @@ class SumoNetwork:
     junctions: frozenset[str]  # the nodes that are junctions of the map (not joints of two lanelets)
     edge_ends: dict[str, tuple[str, str]]  # edge id -> (from node, to node)
     lane_shape: dict[str, np.ndarray] = field(default_factory=dict)  # SUMO lane id -> (n, 2) centre line, for those edges' lanes
+
+    @cached_property
+    def lanelet_of(self) -> dict[str, int]:
+        """Edge id -> the lanelet it is (a part of)."""
+        return {e: i for i, edges in self.edges_of.items() for e in edges}
 
     def ends_at_junction(self, edge: str) -> bool:
         return self.edge_ends.get(edge, ("", ""))[1] in self.junctions
@@ -303,7 +309,7 @@ def _short_of_junction(net: SumoNetwork, setbacks: dict[int, float]) -> dict[int
 
 def _stray_lanelets(root: ET.Element, net: SumoNetwork, lmap: LaneletMap) -> set[int]:
     """Lanelets whose lane lies under a junction's internal lanes without entering or leaving it."""
-    lanelet_of = {e: i for i, edges in net.edges_of.items() for e in edges}
+    lanelet_of = net.lanelet_of
     ends: dict[str, tuple[str, str]] = {}
     areas: list[tuple[str, str, Polygon]] = []  # owner (edge or junction), lane id, footprint
     for edge in root.iter("edge"):
@@ -405,9 +411,9 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
     for a, b in paths:
         links.append((parts[a][-1].id, parts[b][0].id))
     ring_edges = [e for i in sorted(lmap.ring) if i in parts for e in parts[i]]
+    ring_nodes = {n for e in ring_edges for n in (e.start, e.end)}
     if ring_edges:
-        ring_nodes = sorted({e.start for e in ring_edges} | {e.end for e in ring_edges})
-        plain.edges.append(f'  <roundabout nodes="{" ".join(ring_nodes)}" edges="{" ".join(e.id for e in ring_edges)}"/>')
+        plain.edges.append(f'  <roundabout nodes="{" ".join(sorted(ring_nodes))}" edges="{" ".join(e.id for e in ring_edges)}"/>')
     net_file = folder / "map.net.xml"
     crossing_lines = plain.connections
     plain.connections = crossing_lines + [f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"/>' for a, b in links]
@@ -416,7 +422,6 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
     # Built again with what the first build shows: the conflicts its centre lines missed and
     # the speeds its bends allow.
     first = ET.parse(net_file).getroot()
-    ring_nodes = {n for e in ring_edges for n in (e.start, e.end)}
     speeds, waits = _link_speeds(first, speed_limit), _wait_positions(first, set(junction_nodes), ring_nodes)
     plain.connections = crossing_lines + [
         f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"' + (f' speed="{speeds[(a, b)]:.2f}"' if (a, b) in speeds else "")
