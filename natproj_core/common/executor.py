@@ -25,9 +25,15 @@ class LocalPool(ProcessPoolExecutor):
         """Cancel the jobs not started and kill the running ones (Python 3.14 has this method;
         3.11's shutdown lets the jobs already handed to a worker run to their end)."""
         running = list((self._processes or {}).values())  # shutdown lets go of them
+        calls = self._call_queue
         self.shutdown(wait=False, cancel_futures=True)
         for process in running:
             process.terminate()
+        # A job being written to the workers' pipe when they died blocks its feeder thread for
+        # good (nobody reads the pipe again), and exit would wait for that thread
+        # (python/cpython#94777): it no longer does.
+        if calls is not None:
+            calls.cancel_join_thread()
 
 
 def local_pool(jobs: int) -> LocalPool:
