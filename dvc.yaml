@@ -219,6 +219,7 @@ stages:
     deps:
       - data/natset
       - data/trajectories
+      - maps
       - natproj_core/__init__.py
       - natproj_core/common/__init__.py
       - natproj_core/common/checks.py
@@ -242,9 +243,13 @@ stages:
       - natproj_core/projection/grid.py
       - natproj_core/projection/problem.py
       - natproj_core/projection/references.py
+      - natproj_core/projection/rules.py
       - natproj_core/projection/scip_host.py
       - natproj_core/projection/solve.py
       - natproj_core/projection/status.py
+      - natproj_core/rules/__init__.py
+      - natproj_core/rules/monitor.py
+      - natproj_core/rules/road_rules.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
       - natproj_core/sets/hulls.py
@@ -276,6 +281,8 @@ stages:
           persist: true
       - data/solves.parquet:
           persist: true
+      - data/rule_checks.parquet:
+          persist: true
       - logs/project
     metrics:
       - reports/project.json:
@@ -287,6 +294,7 @@ stages:
       - data/natset
       - data/projections
       - data/solves.parquet
+      - data/rule_checks.parquet
       - maps
       - natproj_core/__init__.py
       - natproj_core/common/__init__.py
@@ -299,6 +307,7 @@ stages:
       - natproj_core/data/tableio.py
       - natproj_core/data/tasks.py
       - natproj_core/projection/__init__.py
+      - natproj_core/projection/rules.py
       - natproj_core/projection/status.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
@@ -319,6 +328,7 @@ stages:
     outs:
       - reports/figures
       - reports/runtime.md
+      - reports/rules.md
     metrics:
       - reports/metrics.json:
           cache: false
@@ -365,9 +375,13 @@ stages:
       - natproj_core/projection/online.py
       - natproj_core/projection/problem.py
       - natproj_core/projection/references.py
+      - natproj_core/projection/rules.py
       - natproj_core/projection/scip_host.py
       - natproj_core/projection/solve.py
       - natproj_core/projection/status.py
+      - natproj_core/rules/__init__.py
+      - natproj_core/rules/monitor.py
+      - natproj_core/rules/road_rules.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
       - natproj_core/sets/hulls.py

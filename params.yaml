@@ -59,6 +59,7 @@ project:
   mass: 1.0
   dt: 0.08              # s; must match select.rate at 25 Hz
   steps: 150            # Ta of every reference
+  rules: [none, road]   # every cell without rules (the paper's problem) and with the map's speed limits (docs/rules.md)
   grid:  # per experiment: frame skips and references (each starts at the data's mean initial state)
     curved_road:
       frame_skips: [1]

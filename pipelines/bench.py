@@ -1,5 +1,6 @@
 """`natproj bench`: the paper's runtime table on the roundabout: the engine, SCIP hosting the
-engine, and the paper formulation side by side.
+engine, and the paper formulation side by side; and the same cells again with the road's rules
+(the engine and SCIP), beside their rule-free twins.
 
 Solves run one at a time (one solver thread each, nothing else on the other core), so the ratios
 in one run compare like with like.
@@ -24,6 +25,7 @@ from natproj_core.sets.clustering import KMeans
 from natproj_core.sets.natset import build_natset
 from pipelines import layout
 from pipelines.params.base import Params
+from natproj_core.projection.rules import RuleSet
 from pipelines.project import experiment_cells, make_reference
 
 EXPERIMENT = "roundabout"
@@ -40,34 +42,71 @@ def run_bench(params: Params, baseline_limit: float = defaults.BENCH_BASELINE_TI
     exp = params.experiments[EXPERIMENT]
     hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
     traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
-    cells = experiment_cells(exp, params, hs[hs["experiment"] == EXPERIMENT], traj[traj["experiment"] == EXPERIMENT])
+    cells = experiment_cells(exp, params, hs[hs["experiment"] == EXPERIMENT], traj[traj["experiment"] == EXPERIMENT],
+                             rule_sets=tuple(RuleSet))
     if frame_skips:
         cells = [c for c in cells if c.frame_skip in frame_skips]
     rows, floors = [], {}
     start = time.perf_counter()
     for i, cell in enumerate(cells):
-        results = run_side_by_side(cell.problem, baseline_limit, cfg.time_limit, cfg.gap, baseline, repeats)
+        # The paper formulation on the rule-free cells only: its times are the paper's table.
+        results = run_side_by_side(cell.problem, baseline_limit, cfg.time_limit, cfg.gap,
+                                   baseline and cell.rules == RuleSet.NONE, repeats)
         got = [BenchRow.of(cell.key, f, r) for f, r in results.items()]
         rows += got
         if results["engine"].status is Status.OPTIMAL:
-            floors[(cell.method, cell.frame_skip, cell.reference)] = sequence_qp_floor(cell.problem, results["engine"].hulls)
-        print(f"bench: {i + 1}/{len(cells)} {cell.method} fs{cell.frame_skip} {cell.reference}: "
+            floors[got[0].cell] = sequence_qp_floor(cell.problem, results["engine"].hulls)
+        print(f"bench: {i + 1}/{len(cells)} {cell.method} fs{cell.frame_skip} {cell.reference} rules {cell.rules}: "
               + ", ".join(f"{r.formulation} {r.status} {r.seconds:.2f} s" for r in got), flush=True)
     result = {
         "experiment": EXPERIMENT, "baseline_time_limit": baseline_limit, "engine_time_limit": cfg.time_limit,
         "gap": cfg.gap, "repeats": repeats, "wall_seconds": round(time.perf_counter() - start, 1),
         "rows": [asdict(r) for r in rows],
-        "sequence_qp_floor": {f"{m}/fs{fs}/{r}": s for (m, fs, r), s in floors.items()},
+        "sequence_qp_floor": {_floor_key(*cell): s for cell, s in floors.items()},
     }
     for formulation in ("engine", "scip"):
-        result[formulation] = _totals([r for r in rows if r.formulation == formulation], cfg.gap)
-    engine = {(r.method, r.frame_skip, r.reference): r for r in rows if r.formulation == "engine"}
-    checks = [scip_checks(engine[(r.method, r.frame_skip, r.reference)], r, cfg.gap)
-              for r in rows if r.formulation == "scip"]
+        result[formulation] = _totals([r for r in rows if r.formulation == formulation and r.rules == RuleSet.NONE],
+                                      cfg.gap)
+    engine = {r.cell: r for r in rows if r.formulation == "engine"}
+    checks = [scip_checks(engine[r.cell], r, cfg.gap) for r in rows if r.formulation == "scip" and r.rules == RuleSet.NONE]
     result["scip"]["cells_meeting"] = {k: sum(c[k] for c in checks) for k in (checks[0] if checks else {})}
+    result["rules"] = _rules_summary(rows, cfg.gap)
     if with_scaling:
         result["scaling"] = scaling(params, cells, traj[traj["experiment"] == EXPERIMENT])
     return result
+
+
+def _floor_key(method: str, frame_skip: int, reference: str, rules: str) -> str:
+    return f"{method}/fs{frame_skip}/{reference}" + ("" if rules == RuleSet.NONE else f"/{rules}")
+
+
+# What a cell with the road's rules may cost beside the same cell without them (issue 25).
+RULES_TIME_RATIO = 2.0
+
+
+def _rules_summary(rows: list[BenchRow], gap: float) -> dict:
+    """Each ruled cell's time beside its rule-free twin's (engine and scip), and scip beside the
+    engine on the ruled cells."""
+    by = {(r.formulation, r.cell): r for r in rows}
+    ratios: dict[str, list[float]] = {"engine": [], "scip": []}
+    checks = []
+    for (formulation, cell), r in by.items():
+        if cell[3] == RuleSet.NONE or formulation not in ratios:
+            continue
+        free = by[(formulation, cell[:3] + (RuleSet.NONE.value,))]
+        ratios[formulation].append(r.seconds / max(free.seconds, 1e-9))
+        if formulation == "scip":
+            checks.append(scip_checks(by[("engine", cell)], r, gap))
+    ruled = [r for r in rows if r.rules != RuleSet.NONE]
+    return {
+        "cells": len(ratios["engine"]),
+        "all_within_gap": all(r.status is Status.OPTIMAL and r.gap <= gap for r in ruled),
+        "time_ratio_target": RULES_TIME_RATIO,
+        **{f"{f}_time_ratio_max": max(v, default=None) for f, v in ratios.items()},
+        **{f"{f}_time_ratio_median": statistics.median(v) if v else None for f, v in ratios.items()},
+        **{f"{f}_cells_within_target": sum(x <= RULES_TIME_RATIO for x in v) for f, v in ratios.items()},
+        "scip_cells_meeting": {k: sum(c[k] for c in checks) for k in (checks[0] if checks else {})},
+    }
 
 
 def _totals(rows: list[BenchRow], gap: float) -> dict:
@@ -140,7 +179,8 @@ def markdown(result: dict) -> str:
     limit = result["baseline_time_limit"]
     by_cell: dict[tuple, dict] = {}
     for r in result["rows"]:
-        by_cell.setdefault((r["method"], r["frame_skip"], r["reference"]), {})[r["formulation"]] = r
+        if r["rules"] == RuleSet.NONE:
+            by_cell.setdefault((r["method"], r["frame_skip"], r["reference"]), {})[r["formulation"]] = r
     lines = [
         f"# Projection runtimes: {result['experiment']}",
         "",
@@ -179,6 +219,7 @@ def markdown(result: dict) -> str:
                   f"optimal within the gap {meeting['optimal']}/{n}; time <= max(1.5 x engine, engine + 0.1 s) "
                   f"{meeting['time']}/{n}; nodes <= 1.5 x engine {meeting['nodes']}/{n}; objective within 1e-4 "
                   f"{meeting['objective']}/{n}."]
+    lines += _rules_markdown(result)
     if "scaling" in result:
         s = result["scaling"]
         lines += ["", "## Scaling (roundabout data)", "",
@@ -193,6 +234,36 @@ def markdown(result: dict) -> str:
             lines += ["", f"Reference {name}: engine time grows as steps^{slope:.2f} over the solved rows of the "
                       f"horizon table; {unsolved} of its {len(rows)} rows hit the time limit."]
     return "\n".join(lines) + "\n"
+
+
+def _rules_markdown(result: dict) -> list[str]:
+    by = {(r["formulation"], r["method"], r["frame_skip"], r["reference"], r["rules"]): r for r in result["rows"]}
+    ruled = sorted({k[1:] for k in by if k[4] != RuleSet.NONE})
+    if not ruled:
+        return []
+    lines = ["", "## With the road's rules", "",
+             "The same cells with the map's speed limits kept at every state (`project.rules: road`), beside "
+             "the rule-free cell: times in seconds, fastest of the same repeats.", "",
+             "| method | frame skip | reference | rules | engine [s] | / no rules | scip [s] | / no rules | "
+             "scip / engine | status | objective | objective without rules |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for m, fs, ref, rules in ruled:
+        e, s = by[("engine", m, fs, ref, rules)], by[("scip", m, fs, ref, rules)]
+        e0, s0 = by[("engine", m, fs, ref, RuleSet.NONE.value)], by[("scip", m, fs, ref, RuleSet.NONE.value)]
+        lines.append(f"| {m} | {fs} | {ref} | {rules} | {e['seconds']:.3f} | {e['seconds'] / max(e0['seconds'], 1e-9):.2f} | "
+                     f"{s['seconds']:.3f} | {s['seconds'] / max(s0['seconds'], 1e-9):.2f} | "
+                     f"{s['seconds'] / max(e['seconds'], 1e-9):.2f} | {e['status']} | {e['objective']:.2f} | "
+                     f"{e0['objective']:.2f} |")
+    r = result["rules"]
+    n = r["cells"]
+    meeting = r["scip_cells_meeting"]
+    lines += ["", f"With rules: {n} cells, every one within the gap: {r['all_within_gap']}; time beside the rule-free "
+              f"cell, engine median {r['engine_time_ratio_median']:.2f} (worst {r['engine_time_ratio_max']:.2f}), "
+              f"scip median {r['scip_time_ratio_median']:.2f} (worst {r['scip_time_ratio_max']:.2f}); cells within "
+              f"{r['time_ratio_target']:g} x: engine {r['engine_cells_within_target']}/{n}, scip "
+              f"{r['scip_cells_within_target']}/{n}; scip beside engine: time {meeting.get('time', 0)}/{n}, "
+              f"objective {meeting.get('objective', 0)}/{n}."]
+    return lines
 
 
 def write(result: dict) -> None:

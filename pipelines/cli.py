@@ -52,10 +52,12 @@ def _cmd_project(a: argparse.Namespace) -> int:
     import json
 
     from natproj_core.projection.status import Status
+    from natproj_core.projection.rules import RuleSet
     from pipelines.project import project_file
 
     summary = project_file(a.halfspaces, a.reference, a.out, frame_skip=a.frame_skip, gamma=a.gamma, dt=a.dt,
-                           mass=a.mass, time_limit=a.time_limit, gap=a.gap, formulation=a.formulation, force=a.force)
+                           mass=a.mass, time_limit=a.time_limit, gap=a.gap, formulation=a.formulation, force=a.force,
+                           rules=RuleSet(a.rules), map_path=a.map, speed_limit=a.speed_limit)
     print(json.dumps(summary))
     # The status decides, wherever it was decided: error and infeasible carry no trajectory.
     found = Status(summary["status"]).has_trajectory and summary["objective"] is not None
@@ -175,6 +177,7 @@ def _data_commands(sub) -> None:
     """The commands that make or read data: simulate, twin, ingest, project."""
     from natproj_core.projection import defaults
     from natproj_core.projection.formulation import Formulation
+    from natproj_core.projection.rules import RuleSet
 
     s = sub.add_parser("simulate", help="simulate a digital-twin recording on a lanelet map")
     s.add_argument("--map", type=Path, required=True, help="CommonRoad lanelet XML file")
@@ -224,6 +227,12 @@ def _data_commands(sub) -> None:
     s.add_argument("--formulation", choices=[f.value for f in Formulation], default=defaults.FORMULATION.value,
                    help=f"scip: SCIP's tree hosting the engine; engine: the engine's own search; paper: CVXPY + SCIP, "
                         f"big-M 1000 (default {defaults.FORMULATION.value})")
+    s.add_argument("--rules", choices=[r.value for r in RuleSet], default=RuleSet.NONE.value,
+                   help="none: wherever the humans were (the paper's problem); road: keep the speed limits of --map "
+                        "(docs/rules.md) (default none)")
+    s.add_argument("--map", type=Path, default=None, help="the set's lanelet map (CommonRoad XML), for --rules road")
+    s.add_argument("--speed-limit", type=POSITIVE, default=None,
+                   help="m/s wherever no sign of --map sets a limit (the recording's speedLimit); default: only the signs")
     s.set_defaults(func=_cmd_project)
 
 

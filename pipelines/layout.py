@@ -13,6 +13,7 @@ REPORTS = Path("reports")
 NATSET_SUMMARY = REPORTS / "natset.json"
 PROJECTIONS = DATA / "projections"
 SOLVES = DATA / "solves.parquet"
+RULE_CHECKS = DATA / "rule_checks.parquet"  # the rule monitor on the grid's humans, references and projections
 PROJECT_SUMMARY = REPORTS / "project.json"
 FIGURES = REPORTS / "figures"
 REFRESH = Path("refresh")  # lock, log.jsonl, quarantine/ and the pending marker of natproj refresh

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import time
 from contextlib import ExitStack
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,8 +17,12 @@ from natproj_core.common.executor import make_executor
 from natproj_core.data.tableio import Output, TableError, check_output, conform, read_table, write_table, write_tables
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.grid import Cell, distance_to_data, solve_cell, trajectory_table
-from natproj_core.projection.problem import ProjectionProblem
+from natproj_core.data.lanelet import load_map
+from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.references import feasible_start, polyline_reference, straight_reference
+from natproj_core.projection.rules import RuleSet, SetRules
+from natproj_core.rules.monitor import Monitor, Trajectory
+from natproj_core.rules.road_rules import read_rules
 from natproj_core.sets.natset import NatSet
 from pipelines import layout
 from pipelines.logs import lane_lines, stage_log
@@ -60,17 +65,28 @@ def read_reference(path: Path) -> np.ndarray:
 
 
 def project_file(halfspaces: Path, reference: Path, out: Path, *, frame_skip: int, gamma: float, dt: float,
-                 mass: float, time_limit: float, gap: float, formulation: str, force: bool = False) -> dict:
-    """Project one reference file into one set file. Afterwards `out` holds this run's trajectory,
-    or does not exist (no trajectory found): never a file of an earlier run."""
+                 mass: float, time_limit: float, gap: float, formulation: str, force: bool = False,
+                 rules: RuleSet = RuleSet.NONE, map_path: Path | None = None, speed_limit: float | None = None) -> dict:
+    """Project one reference file into one set file, keeping the rules of `map_path` under
+    `rules` road (with `speed_limit` wherever no sign sets one). Afterwards `out` holds this
+    run's trajectory, or does not exist (no trajectory found): never a file of an earlier run."""
     from natproj_core.projection.solve import project
 
-    check_output(out, schemas.PROJECTION, inputs=(halfspaces, reference), force=force)
+    if rules is RuleSet.ROAD and map_path is None:
+        raise InputError("--rules road needs the set's map (--map M.xml)")
+    check_output(out, schemas.PROJECTION, inputs=(halfspaces, reference) + ((map_path,) if map_path else ()), force=force)
     natset, ref = read_set(halfspaces), read_reference(reference)
     problem = ProjectionProblem(ref, natset, frame_skip=frame_skip, gamma=gamma, dynamics=DoubleIntegrator(dt, mass))
     if not problem.enforced:
         raise InputError(f"{halfspaces}: frame skip {frame_skip} enforces no step (the set has steps up to "
                          f"{natset.horizon - 1}, the reference {problem.n_steps}): nothing to project into")
+    if rules is RuleSet.ROAD:
+        lmap = load_map(map_path)
+        monitor = Monitor.of(read_rules(map_path, lmap), lmap, speed_limit)
+        if not monitor.limits:
+            raise InputError(f"{map_path}: the map sets no speed limit and --speed-limit is not given: "
+                             "--rules road has no rule to keep")
+        problem = replace(problem, rules=set_rules(monitor, natset).for_problem(problem.enforced, problem.n_steps))
     result = project(problem, formulation, time_limit, gap)
     if result.states is not None:
         write_table(trajectory_table(problem, result), out, schemas.PROJECTION)
@@ -95,21 +111,62 @@ def make_reference(spec: ReferenceSpec, x0: np.ndarray, steps: int, dt: float) -
     raise InputError(f"unknown reference kind {spec.kind!r} (straight or polyline)")
 
 
-def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, traj: pd.DataFrame) -> list[Cell]:
+def road_monitor(exp: Experiment, traj: pd.DataFrame) -> Monitor:
+    """The rules of the experiment's map, with its recordings' speed limit (the least, if they
+    differ) wherever no sign sets another."""
+    lmap = load_map(exp.map)
+    return Monitor.of(read_rules(exp.map, lmap), lmap, float(traj["speed_limit"].min()))
+
+
+def set_rules(monitor: Monitor, natset: NatSet) -> SetRules:
+    """The map's rules over the set's steps (`SetRules`)."""
+    return SetRules(tuple(monitor.limit_on([h.vertices for h in hulls]) if hulls else monitor.lowest
+                          for hulls in natset.steps), monitor.lowest)
+
+
+def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, traj: pd.DataFrame,
+                     rule_sets: tuple[RuleSet, ...] | None = None) -> list[Cell]:
+    """The experiment's cells, once per rule set (`project.rules` unless given)."""
     cfg = params.project
     sets = {m: NatSet.from_tables(halfspaces[halfspaces["method"] == m]) for m in exp.methods}
     start = traj[traj["step"] == 0][["x", "vx", "y", "vy"]].mean().to_numpy()
     # The data's mean initial state, its velocity nudged so that p_1 lies in a hull of every set.
     x0 = feasible_start(start, [s.steps[1] for s in sets.values() if s.horizon > 1], cfg.dt)
     dyn = DoubleIntegrator(cfg.dt, cfg.mass)
+    rule_sets = cfg.rules if rule_sets is None else rule_sets
+    road = {m: set_rules(road_monitor(exp, traj), s) for m, s in sets.items()} if RuleSet.ROAD in rule_sets else {}
     cells = []
     for name, spec in exp.references.items():
         ref = make_reference(spec, x0, cfg.steps, cfg.dt)
         for method, natset in sets.items():
             for fs in exp.frame_skips:
                 problem = ProjectionProblem(ref, natset, frame_skip=fs, gamma=cfg.gamma, dynamics=dyn)
-                cells.append(Cell(exp.name, method, fs, name, problem, cfg.formulation, cfg.time_limit, cfg.gap))
+                for rules in rule_sets:
+                    ruled = problem if rules is RuleSet.NONE else replace(
+                        problem, rules=road[method].for_problem(problem.enforced, problem.n_steps))
+                    cells.append(Cell(exp.name, method, fs, name, ruled, cfg.formulation, cfg.time_limit, cfg.gap,
+                                      rules))
     return cells
+
+
+def rule_checks(exp: Experiment, monitor: Monitor, traj: pd.DataFrame, cells: list[tuple[Cell, ProjectionResult]],
+                dt: float) -> pd.DataFrame:
+    """The monitor on every human trajectory of the experiment, each reference and each projection."""
+    rows = []
+
+    def add(subject: str, name: str, states: np.ndarray) -> None:
+        for c in monitor.check(Trajectory(states[:, [0, 2]], states[:, [1, 3]], dt)):
+            if c.applies:
+                rows.append((exp.name, subject, name, c.rule, c.kind.value, c.passed, c.margin))
+
+    for (dataset, rec, track), g in traj.groupby(["dataset", "recording_id", "track_id"]):
+        add("human", f"{dataset}/{rec}/{track}", g.sort_values("step")[["x", "vx", "y", "vy"]].to_numpy())
+    for ref in {c.reference: c.problem.reference for c, _ in cells}.items():
+        add("reference", ref[0], ref[1])
+    for cell, result in cells:
+        if result.states is not None:
+            add("projection", f"{cell.method}/fs{cell.frame_skip}/{cell.reference}/{cell.rules}", result.states)
+    return pd.DataFrame(rows, columns=[f.name for f in schemas.RULE_CHECKS])
 
 
 def load(path: Path) -> Params:
@@ -123,7 +180,7 @@ def run(params: Params) -> None:
     for exp in params.experiments.values():
         cells += experiment_cells(exp, params, hs[hs["experiment"] == exp.name], traj[traj["experiment"] == exp.name])
     start = time.perf_counter()
-    paths, solves = [], []
+    paths, solves, done = [], [], []
     progress = Progress("project", len(cells))
     with make_executor() as pool, ExitStack() as stack:
         logs = {}
@@ -148,18 +205,23 @@ def run(params: Params) -> None:
                                        if result.states is not None else np.nan),
             })
             paths.append(table)
+            done.append((cell, result))
             _log_cell(logs[cell.experiment], cell, result, table, params.project.dt)
             progress.step(f"{cell.experiment}/{cell.method}/fs{cell.frame_skip}/{cell.reference}: "
                           f"{result.status}, gap {result.gap:.1e}, {result.solve_seconds:.2f} s")
     solves_df = pd.DataFrame(solves)
+    checks = [rule_checks(exp, road_monitor(exp, traj[traj["experiment"] == exp.name]),
+                          traj[traj["experiment"] == exp.name], [d for d in done if d[0].experiment == exp.name],
+                          params.project.dt) for exp in params.experiments.values()]
     write_tables([Output(pd.concat(paths, ignore_index=True), layout.PROJECTIONS, schemas.PROJECTIONS, KEY_COLUMNS),
-                  Output(solves_df, layout.SOLVES, schemas.SOLVES)],
+                  Output(solves_df, layout.SOLVES, schemas.SOLVES),
+                  Output(pd.concat(checks, ignore_index=True), layout.RULE_CHECKS, schemas.RULE_CHECKS)],
                  texts={layout.PROJECT_SUMMARY: json.dumps(_summary(solves_df, time.perf_counter() - start), indent=2) + "\n"})
     progress.done()
 
 
 def _log_cell(log, cell: Cell, result, table: pd.DataFrame, dt: float) -> None:
-    name = f"{cell.reference}/{cell.method}/fs{cell.frame_skip}"
+    name = f"{cell.reference}/{cell.method}/fs{cell.frame_skip}" + ("" if cell.rules == RuleSet.NONE else f"/{cell.rules}")
     if result.states is not None:
         log.log_path(f"world/projection/{name}", result.states[:, [0, 2]], RED, f"/projection/{cell.reference}")
     log.log_series(f"metrics/distance/{name}", table["step"], table["step"] * dt, table["distance"], topic="/metrics")
@@ -169,7 +231,7 @@ def _log_cell(log, cell: Cell, result, table: pd.DataFrame, dt: float) -> None:
 def _summary(solves: pd.DataFrame, seconds: float) -> dict:
     out = {"cells": len(solves), "wall_seconds": round(seconds, 2),
            "statuses": solves["status"].value_counts().to_dict()}
-    for (exp, method), g in solves.groupby(["experiment", "method"]):
+    for (exp, method), g in solves[solves["rules"] == RuleSet.NONE].groupby(["experiment", "method"]):
         out[f"{exp}/{method}"] = {
             "mean_solve_seconds": round(float(g["solve_seconds"].mean()), 4),
             "max_gap": float(g["gap"].max()),

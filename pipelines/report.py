@@ -21,6 +21,7 @@ from natproj_core.projection.status import Status  # noqa: E402
 from pipelines import layout  # noqa: E402
 from pipelines.params import experiments, natset  # noqa: E402
 from pipelines.params.base import Document, Params  # noqa: E402
+from natproj_core.projection.rules import RuleSet  # noqa: E402
 
 FRAME_FRACTIONS = (0.25, 0.5, 0.75)  # frames of the set pictures, as fractions of the horizon
 OVERVIEW = "overview.png"  # the small picture of docs/overview.png (README)
@@ -198,13 +199,31 @@ def frame_skip_quality(proj: pd.DataFrame) -> pd.DataFrame:
 
 
 def runtime_table(solves: pd.DataFrame) -> str:
-    lines = ["| experiment | method | frame skip | reference | status | time [s] | gap | nodes | objective |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for r in solves.sort_values(["experiment", "method", "frame_skip", "reference"]).itertuples():
+    lines = ["| experiment | method | frame skip | reference | rules | status | time [s] | gap | nodes | objective |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in solves.sort_values(["experiment", "method", "frame_skip", "reference", "rules"]).itertuples():
         gap = "-" if pd.isna(r.gap) else f"{r.gap:.1e}"
         obj = "-" if pd.isna(r.objective) else f"{r.objective:.2f}"
-        lines.append(f"| {r.experiment} | {r.method} | {r.frame_skip} | {r.reference} | {r.status} | "
+        lines.append(f"| {r.experiment} | {r.method} | {r.frame_skip} | {r.reference} | {r.rules} | {r.status} | "
                      f"{r.solve_seconds:.3f} | {gap} | {r.nodes} | {obj} |")
+    return "\n".join(lines) + "\n"
+
+
+def rules_table(checks: pd.DataFrame) -> str:
+    """Per experiment and rule: how many of the humans, the references, the projections without
+    rules and those with them broke it, of those that came under it."""
+    def subject(c: pd.DataFrame) -> pd.Series:
+        ruled = c["name"].str.rsplit("/", n=1).str[-1]
+        return c["subject"].where(c["subject"] != "projection", "projection, rules " + ruled)
+
+    checks = checks.assign(who=subject(checks))
+    columns = ["human", "reference"] + [f"projection, rules {r.value}" for r in RuleSet]
+    lines = ["| experiment | rule | " + " | ".join(f"{c}: broken / under it" for c in columns) + " |",
+             "|---|---|" + "---|" * len(columns)]
+    for (exp, rule), g in checks.groupby(["experiment", "rule"]):
+        counts = g.groupby("who")["passed"].agg(broken=lambda p: int((~p).sum()), under="size")
+        cells = [f"{counts.loc[c, 'broken']} / {counts.loc[c, 'under']}" if c in counts.index else "-" for c in columns]
+        lines.append(f"| {exp} | {rule} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -221,6 +240,12 @@ def run(params: Params) -> None:
     vertices = read_table(layout.NATSET / "vertices", schemas.VERTICES)
     proj = read_table(layout.PROJECTIONS, schemas.PROJECTIONS)
     solves = read_table(layout.SOLVES, schemas.SOLVES)
+    checks = read_table(layout.RULE_CHECKS, schemas.RULE_CHECKS)
+    atomic_write_text(layout.REPORTS / "rules.md", "# Rules of the road\n\nThe rule monitor (docs/rules.md) on the grid.\n\n"
+                      + rules_table(checks))
+    atomic_write_text(layout.REPORTS / "runtime.md", "# Projection runtimes\n\n" + runtime_table(solves))
+    # The pictures and metrics are the paper's: the cells without rules.
+    proj, solves = proj[proj["rules"] == RuleSet.NONE], solves[solves["rules"] == RuleSet.NONE]
 
     along_track(traj, params)
     # Each experiment's map and tables are read and filtered once, for its pictures and the overview.
@@ -230,7 +255,6 @@ def run(params: Params) -> None:
     natset_metrics(steps)
     dist = distances(proj)
     quality = frame_skip_quality(proj)
-    atomic_write_text(layout.REPORTS / "runtime.md", "# Projection runtimes\n\n" + runtime_table(solves))
 
     plots = layout.REPORTS / "plots"
     plots.mkdir(exist_ok=True)
@@ -252,4 +276,4 @@ def run(params: Params) -> None:
         m["projection_to_data"] = round(float(g["projection_to_data"].mean()), 3)
         m["reference_to_data"] = round(float(g["reference_to_data"].mean()), 3)
     atomic_write_text(layout.REPORTS / "metrics.json", json.dumps(metrics, indent=2) + "\n")
-    print(f"report: figures, runtime.md, plots/ and metrics.json in {layout.REPORTS}")
+    print(f"report: figures, runtime.md, rules.md, plots/ and metrics.json in {layout.REPORTS}")

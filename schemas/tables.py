@@ -44,6 +44,7 @@ TRACKS = _schema(
     _f("ay", pa.float64(), "m/s^2"),
     _f("width", pa.float64(), "m"),
     _f("length", pa.float64(), "m"),
+    _f("speed_limit", pa.float64(), "m/s", "recordingMeta's speedLimit: the limit wherever no sign sets another"),
 )
 
 _STATE = (
@@ -63,6 +64,7 @@ TRAJECTORIES = _schema(
     _f("step", pa.int32(), doc="0 at the trajectory's first kept frame"),
     _f("time", pa.float64(), "s", "step * dt"),
     *_STATE,
+    _f("speed_limit", pa.float64(), "m/s", "the recording's speed limit (tracks)"),
 )
 
 SLICES = _schema(
@@ -142,6 +144,7 @@ _CELL = (
     _f("method", pa.string()),
     _f("frame_skip", pa.int32(), doc="dphi: the set is enforced at steps dphi, 2 dphi, ..."),
     _f("reference", pa.string()),
+    _f("rules", pa.string(), doc="the rules of the road the projection keeps: none or road (docs/rules.md)"),
 )
 
 PROJECTION = _schema(
@@ -194,6 +197,18 @@ SOLVES = _schema(
     _f("solutions_refused", pa.int64(), doc="incumbents SCIP's check refused", nullable=True),
 )
 
+RULE_CHECKS = _schema(
+    "rule_checks",
+    "The rule monitor's verdict on every human trajectory, reference and projection of the grid, rule by rule.",
+    _f("experiment", pa.string()),
+    _f("subject", pa.string(), doc="human, reference or projection"),
+    _f("name", pa.string(), doc="a human: dataset/recording/track; otherwise method/fs<frame skip>/reference/rules"),
+    _f("rule", pa.string(), doc="the rule, in words"),
+    _f("kind", pa.string(), doc="speed_limit or stop"),
+    _f("passed", pa.bool_()),
+    _f("margin", pa.float64(), "m/s or s", "m/s below the limit, or s standing beyond the dwell; negative: broken by that much"),
+)
+
 STOPS = _schema(
     "stops",
     "Every full stop of a vehicle under way in a digital-twin recording, with its cause (the twin's ground truth; real data has none).",
@@ -211,7 +226,7 @@ SOLVE_STATS = ("scip_status", "scip_dual_bound", "scip_gap", "qp_nodes", "relaxa
 ALL: dict[str, pa.Schema] = {
     s.metadata[b"name"].decode(): s
     for s in (TRACKS, TRAJECTORIES, SLICES, HALFSPACES, VERTICES, NATSET_STEPS, ASSIGNMENTS,
-              REFERENCE, HALFSPACE_SET, PROJECTION, PROJECTIONS, SOLVES, STOPS)
+              REFERENCE, HALFSPACE_SET, PROJECTION, PROJECTIONS, SOLVES, RULE_CHECKS, STOPS)
 }
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from natproj_core.projection.banded import BandedQP
+from natproj_core.projection.banded import BandedQP, PairRows
 
 
 def random_qp(seed: int, n_blocks: int = 30, u: int = 4):
@@ -80,3 +80,28 @@ def test_no_rows_is_the_unconstrained_minimum():
     res = BandedQP(ab, q).solve(np.zeros(0, dtype=int), np.zeros((0, 2)), np.zeros(0))
     np.testing.assert_allclose(res.x, np.linalg.solve(P, -q), atol=1e-9)
     assert res.bound == pytest.approx(res.objective)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_pair_rows_over_two_blocks_match_clarabel(seed):
+    """Rows over two consecutive blocks (a rule on a velocity) with the polygon rows."""
+    P, q, block, G, h, ab = random_qp(seed)
+    rng = np.random.default_rng(100 + seed)
+    n_blocks = len(q) // 2
+    first = np.sort(rng.choice(n_blocks - 1, size=10, replace=False))
+    F = rng.normal(size=(10, 4))
+    f = rng.uniform(0.1, 1.0, 10)  # the origin is strictly inside again
+    res = BandedQP(ab, q).solve(block, G, h, pairs=PairRows(first, F, f))
+    A = np.zeros((len(h) + len(f), len(q)))
+    A[np.arange(len(h)), 2 * block], A[np.arange(len(h)), 2 * block + 1] = G[:, 0], G[:, 1]
+    for r, (c, row) in enumerate(zip(first, F)):
+        A[len(h) + r, 2 * c:2 * c + 4] = row
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    best = clarabel.DefaultSolver(sp.triu(sp.csc_matrix(P), format="csc"), q, sp.csc_matrix(A), np.concatenate([h, f]),
+                                  [clarabel.NonnegativeConeT(len(A))], settings).solve()
+    assert res.status == "solved"
+    assert res.objective == pytest.approx(best.obj_val, rel=1e-6, abs=1e-6)
+    assert res.bound <= best.obj_val + 1e-7 * max(1.0, abs(best.obj_val))
+    assert (A @ res.x - np.concatenate([h, f])).max() <= 1e-8
+    np.testing.assert_allclose(P @ res.center + q + A.T @ res.z, 0.0, atol=1e-8)

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+from contextlib import nullcontext
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from natproj_core.sets.hulls import from_vertices
+from natproj_core.sets.natset import NatSet
 from pipelines.cli import main
 from tests.conftest import ROOT
 from tests.test_projection import random_problem
@@ -262,3 +265,63 @@ def test_a_result_the_certificate_check_refuses_exits_3_and_leaves_no_out(files,
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["status"] == "error" and summary["objective"] is None and "certifies a gap" in summary["message"]
     assert not (tmp_path / "out.parquet").exists()
+
+
+@pytest.fixture
+def on_a_road(tmp_path):
+    """The speed test's set and reference (tests.test_rules_projection), moved onto the lanes of
+    a shipped map: a place where the whole path lies on drivable lanelets."""
+    from shapely.geometry import box
+    from shapely.ops import unary_union
+
+    from natproj_core.data.lanelet import load_map
+    from tests.test_rules_projection import speed_problem
+
+    path = ROOT / "maps" / "DEU_AachenAseag-1.xml"
+    lmap = load_map(path)
+    road = unary_union([lmap.lanelets[i].polygon for i in lmap.drivable])
+    at = next(c for i in sorted(lmap.drivable) for c in lmap.lanelets[i].center
+              if road.contains(box(c[0] - 1.5, c[1] - 2.5, c[0] + 6.0, c[1] + 2.5)))
+    p = speed_problem(3, limit=None)
+    moved = NatSet(tuple(tuple(from_vertices(h.vertices + at) for h in hulls) for hulls in p.natset.steps))
+    ref = p.reference.copy()
+    ref[:, 0] += at[0]
+    ref[:, 2] += at[1]
+    moved.halfspace_table().to_parquet(tmp_path / "h.parquet")
+    pd.DataFrame(ref, columns=["x", "vx", "y", "vy"]).assign(step=np.arange(len(ref))).to_parquet(tmp_path / "r.parquet")
+    return tmp_path, path
+
+
+def test_rules_road_keeps_the_maps_limit(on_a_road, capsys):
+    tmp_path, map_path = on_a_road
+    assert _run(tmp_path) == 0
+    free = pd.read_parquet(tmp_path / "out.parquet")
+    assert np.hypot(free["vx"], free["vy"]).max() > 5.6
+    capsys.readouterr()
+    assert _run(tmp_path, "--rules", "road", "--map", str(map_path), "--speed-limit", "5.5") == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["status"] == "optimal" and summary["solution_checked"]
+    ruled = pd.read_parquet(tmp_path / "out.parquet")
+    assert np.hypot(ruled["vx"], ruled["vy"]).max() <= 5.5
+
+
+def test_rules_road_with_a_start_too_fast_exits_3_naming_the_rule_and_step(on_a_road, capsys):
+    tmp_path, map_path = on_a_road
+    assert _run(tmp_path, "--rules", "road", "--map", str(map_path), "--speed-limit", "4.0") == 3
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["status"] == "infeasible"
+    assert "speed limit 4.00 m/s is broken at step 0" in summary["message"]
+    assert not (tmp_path / "out.parquet").exists()
+
+
+@pytest.mark.parametrize("extra, message", [
+    (("--rules", "road"), "--rules road needs the set's map (--map M.xml)"),
+    (("--rules", "road", "--map", str(ROOT / "maps" / "DEU_AachenAseag-1.xml")),
+     "the map sets no speed limit and --speed-limit is not given"),
+    (("--rules", "traffic"), "invalid choice: 'traffic'"),
+])
+def test_rules_road_without_what_it_needs_is_refused(on_a_road, capsys, extra, message):
+    tmp_path, _ = on_a_road
+    with pytest.raises(SystemExit) if "traffic" in extra else nullcontext():  # argparse exits on a bad choice
+        assert _run(tmp_path, *extra) == 1
+    assert message in capsys.readouterr().err

@@ -129,6 +129,9 @@ def _drop(path: str):
      "simulate.recordings[1]: inD recording 1 is listed twice"),
     (_set("simulate.recordings", {"dataset": "inD"}), "simulate.recordings: {'dataset': 'inD'} is not a list"),
     (_set("project.formulation", ["scip"]), "project.formulation: ['scip'] is not one of scip, engine, paper"),
+    (_set("project.rules", ["speed"]), "project.rules: 'speed' is not one of none, road"),
+    (_set("project.rules", ["none", "none"]), "project.rules: ['none', 'none'] lists a rule set twice"),
+    (_set("project.rules", "road"), "project.rules: a non-empty list of rule sets (none, road) is needed"),
     (_set("closed_loop.compare_cold", 1), "closed_loop.compare_cold: 1 is not true or false"),
 ])
 def test_a_bad_value_names_its_key(tmp_path, monkeypatch, change, message):

@@ -61,14 +61,14 @@ def test_grid_on_a_dask_cluster_gives_the_same_results_table(project, tmp_path, 
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster:
         monkeypatch.setenv("NATPROJ_DASK_SCHEDULER", cluster.scheduler_address)
         assert main(["stage", "project"]) == 0
-    cols = ["experiment", "method", "frame_skip", "reference", "status", "objective", "nodes"]
+    cols = ["experiment", "method", "frame_skip", "reference", "rules", "status", "objective", "nodes"]
 
     def table(root):
         t = read_table(root / layout.SOLVES, schemas.SOLVES)
         t = t[(t["experiment"] != "roundabout") | (t["frame_skip"] == 8)]
-        return t[cols].sort_values(cols[:4]).reset_index(drop=True)
+        return t[cols].sort_values(cols[:5]).reset_index(drop=True)
 
-    assert len(table(work)) == 4 + 12
+    assert len(table(work)) == (4 + 12) * 2  # rule sets none and road
     pd.testing.assert_frame_equal(table(work), table(project))
 
 

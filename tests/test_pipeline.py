@@ -123,15 +123,29 @@ def test_natset_tables_do_not_depend_on_the_number_of_workers(project, tmp_path,
 
 def test_projections_and_report(project):
     solves = read_table(project / layout.SOLVES, schemas.SOLVES)
+    assert (solves["status"] == "optimal").all() and (solves["gap"] <= 1e-4).all()
     rb = solves[solves["experiment"] == "roundabout"]
-    assert len(rb) == 4 * 2 * 3 and (rb["status"] == "optimal").all() and (rb["gap"] <= 1e-4).all()
+    assert len(rb) == 4 * 2 * 3 * 2, "every cell without rules and with the road's"
+    rb = rb[rb["rules"] == "none"]
     multimodal = rb[rb["method"] != "unimodal"]
     assert (multimodal["projection_to_data"] < multimodal["reference_to_data"]).all(), "moved toward the humans"
     for name in ("along_track", "natset_roundabout", "natset_metrics", "distance", "frame_skip_quality"):
         assert (project / layout.FIGURES / f"{name}.png").stat().st_size > 10_000
     metrics = json.loads((project / "reports" / "metrics.json").read_text())
     assert metrics["roundabout"]["kmeans7"]["optimal_cells"] == 6
-    assert "| roundabout | kmeans7 | 8 | left | optimal |" in (project / "reports" / "runtime.md").read_text()
+    assert "| roundabout | kmeans7 | 8 | left | road | optimal |" in (project / "reports" / "runtime.md").read_text()
+
+
+def test_projections_with_rules_keep_them(project):
+    checks = read_table(project / layout.RULE_CHECKS, schemas.RULE_CHECKS)
+    solves = read_table(project / layout.SOLVES, schemas.SOLVES)
+    ruled = checks[(checks["subject"] == "projection") & checks["name"].str.endswith("/road")]
+    assert len(ruled) >= (solves["rules"] == "road").sum(), "every ruled projection is checked against a rule"
+    assert ruled["passed"].all() and (ruled["margin"] >= 0).all()
+    humans = checks[checks["subject"] == "human"]
+    assert set(humans["experiment"]) == set(solves["experiment"]) and (~humans["passed"]).any(), "the twin's speeders"
+    table = (project / "reports" / "rules.md").read_text()
+    assert "| roundabout | speed limit 13.89 m/s on lanelets 11, 90, 104, 106" in table
 
 
 def test_repro_after_a_run_does_nothing(project):

@@ -13,7 +13,7 @@ def _track(tid, cls, x0, vx, n=50, y=0.0):
     frames = np.arange(10, 10 + n)
     return pd.DataFrame({
         "dataset": "inD", "recording_id": 1, "track_id": tid, "frame": frames, "time": frames / 25,
-        "agent_class": cls, "x": x0 + vx * (frames - 10) / 25, "y": y, "vx": vx, "vy": 0.0,
+        "agent_class": cls, "x": x0 + vx * (frames - 10) / 25, "y": y, "vx": vx, "vy": 0.0, "speed_limit": 13.89,
     })
 
 

@@ -98,8 +98,9 @@ def read_recording(folder: str | Path, recording_id: int, dataset: str | None = 
                 f"{path}: row {_line(df, bad)}: column 'recordingId' is "
                 f"{df['recordingId'][bad].iloc[0]}, expected {recording_id} (from the file name)"
             )
-    if not 0 < rec["frameRate"].iloc[0] < np.inf:
-        raise RecordingError(f"{rec_path}: row 2: column 'frameRate' must be positive and finite")
+    for column in ("frameRate", "speedLimit"):
+        if not 0 < rec[column].iloc[0] < np.inf:
+            raise RecordingError(f"{rec_path}: row 2: column '{column}' must be positive and finite")
     _check_tracks(tracks_path, tracks, meta_path, meta, dataset)
     return Recording(recording_id, tracks, meta, rec)
 
@@ -154,6 +155,7 @@ def to_canonical(rec: Recording, dataset: str) -> pd.DataFrame:
         "ay": t["yAcceleration"].to_numpy(),
         "width": t["width"].to_numpy(),
         "length": t["length"].to_numpy(),
+        "speed_limit": float(rec.recording_meta["speedLimit"].iloc[0]),
     })
 
 

@@ -112,14 +112,18 @@ class TableOutput:
         return f"{self.schema.metadata[b'name'].decode()} table"
 
     def owns(self, path: Path) -> bool:
+        """A table this kind of output wrote: its schema's name says so (an earlier version's table,
+        columns added since, counts), or it holds every column."""
         try:
             if path.is_dir():
-                names = set(ds.dataset(path, format="parquet", partitioning="hive").schema.names)
+                found = ds.dataset(path, format="parquet", partitioning="hive").schema
             else:
-                names = set(pq.read_schema(path).names)
+                found = pq.read_schema(path)
         except (pa.ArrowInvalid, OSError, ValueError):
             return False
-        return {f.name for f in self.schema} <= names
+        if (found.metadata or {}).get(b"name") == self.schema.metadata[b"name"]:
+            return True
+        return {f.name for f in self.schema} <= set(found.names)
 
 
 @dataclass(frozen=True)

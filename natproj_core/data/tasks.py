@@ -69,7 +69,7 @@ def select(tracks: pd.DataFrame, task: TaskFilter) -> pd.DataFrame:
     offset = t["frame"] - grouped["frame"].transform("first")
     t = t.assign(time=t["time"] - grouped["time"].transform("first"))[offset % task.rate == 0]
     t["step"] = (offset[offset % task.rate == 0] // task.rate).astype(np.int32)
-    cols = keys + ["agent_class", "step", "time", "x", "vx", "y", "vy"]
+    cols = keys + ["agent_class", "step", "time", "x", "vx", "y", "vy", "speed_limit"]
     return t[cols].reset_index(drop=True)
 
 

@@ -1,11 +1,14 @@
 """A primal-dual interior-point method for the engine's QPs: a banded Hessian and polygon rows.
 
-    min  w'P w / 2 + q'w   s.t.  G_r . w_{b(r)} <= h_r   (row r constrains one 2-vector block b(r))
+    min  w'P w / 2 + q'w   s.t.  G_r . w_{b(r)} <= h_r            (row r constrains one 2-vector block b(r))
+                              F_r . (w_{c(r)}, w_{c(r)+1}) <= f_r   (pair row r: two consecutive blocks)
 
 The positions-only projection QP has exactly this shape: P is banded (velocities and controls
-are differences of positions) and each polygon row touches the position of one step. So every
-Newton matrix P + G' D G is banded like P (the rows add 2 x 2 blocks on its diagonal) and costs
-one banded Cholesky (LAPACK pbtrf): O(N), with no symbolic analysis to repeat per node.
+are differences of positions), each polygon row touches the position of one step and each rule
+row (a velocity: the difference of two positions) the positions of two consecutive steps. So
+every Newton matrix P + G' D G is banded like P (the rows add 2 x 2 and 4 x 4 blocks on its
+diagonal, inside a band of half-width 4) and costs one banded Cholesky (LAPACK pbtrf): O(N),
+with no symbolic analysis to repeat per node.
 
 For any multipliers z >= 0 the dual function
 
@@ -28,6 +31,23 @@ from scipy.linalg.lapack import dpbtrf, dpbtrs
 STEP_FRACTION = 0.99  # of the way to the boundary of s, z >= 0
 GAP_TOL = 1e-6  # relative duality gap at which a QP counts as solved (its bound is rigorous anyway)
 FEAS_TOL = 1e-9  # m, primal residual (hull membership is checked to 1e-7)
+
+
+@dataclass(frozen=True)
+class PairRows:
+    """Rows F[r] . (w_{c(r)}, w_{c(r)+1}) <= f[r] over two consecutive 2-vector blocks; their
+    multipliers follow the single-block rows' in `BandedResult.z`."""
+
+    block: np.ndarray  # (m,) c(r), the first of the two blocks
+    F: np.ndarray  # (m, 4)
+    f: np.ndarray  # (m,)
+
+    @staticmethod
+    def none() -> "PairRows":
+        return PairRows(np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros(0))
+
+    def __len__(self) -> int:
+        return len(self.f)
 
 
 @dataclass(frozen=True)
@@ -61,8 +81,8 @@ class BandedQP:
 
     def solve(self, block: np.ndarray, G: np.ndarray, h: np.ndarray, cutoff: float = np.inf,
               max_iter: int = 60, warm: tuple[np.ndarray, np.ndarray] | None = None,
-              floor: float = 0.1, offset: float = 0.0) -> BandedResult:
-        """Rows G[r] . w[2 block[r] : 2 block[r] + 2] <= h[r] (block sorted); stop early once the
+              floor: float = 0.1, offset: float = 0.0, pairs: PairRows | None = None) -> BandedResult:
+        """Rows G[r] . w[2 block[r] : 2 block[r] + 2] <= h[r], then `pairs`; stop early once the
         bound reaches `cutoff`. `warm` = (x, z) starts from a related solution, its slacks lifted
         to at least `floor` and its multipliers so that every product s z is at least `floor` too
         (measured: 8 % fewer iterations than lifting both to `floor`). The relative gap is
@@ -71,8 +91,13 @@ class BandedQP:
 
         Mehrotra's predictor-corrector on  P x + q + G'z = 0,  G x + s = h,  s o z = mu,  with one
         banded factorisation per iteration."""
+        pairs = PairRows.none() if pairs is None else pairs
+        if len(pairs):
+            h = np.concatenate([h, pairs.f])
+        if len(pairs) and self.u < 3:
+            raise ValueError("the Hessian band must hold the 4 x 4 blocks of the pair rows")
         q, m = self.q, len(h)
-        rows = _Rows(block, G, self.u, self.n, self.ab.ravel(order="F"))
+        rows = _Rows(block, G, self.u, self.n, self.ab.ravel(order="F"), pairs)
         Gx, Gtv, factor = rows.times, rows.transpose_times, rows.factor
         if m == 0:
             x = _solve(self.factor, -q)
@@ -123,30 +148,45 @@ class BandedQP:
 
 
 class _Rows:
-    """The constraint rows of one solve, G[r] . w[2 block[r] : 2 block[r] + 2] <= h[r]: products
-    with G and G', and the banded factorisation of P + G' diag(d) G."""
+    """The constraint rows of one solve, G[r] . w[2 block[r] : 2 block[r] + 2] <= h[r] and then
+    the pair rows: products with the whole row matrix and its transpose, and the banded
+    factorisation of P + G' diag(d) G."""
 
-    def __init__(self, block: np.ndarray, G: np.ndarray, u: int, n: int, band: np.ndarray):
-        self.G, self.u, self.n, self.band = G, u, n, band  # band: P's band, flattened in Fortran order
-        self.c0, self.c1 = 2 * block, 2 * block + 1  # the two entries of w each row touches
-        self.g0, self.g1 = np.ascontiguousarray(G[:, 0]), np.ascontiguousarray(G[:, 1])
-        self.flat = np.column_stack([self.c0, self.c1]).ravel()
-        # Where each row's 2 x 2 block G_r' G_r lands in the band (Fortran order, as LAPACK keeps
-        # it): two diagonal entries (band row u) and the one above them (band row u - 1).
-        self.band_at = np.column_stack([u + (u + 1) * self.c0, u + (u + 1) * self.c1,
-                                        u - 1 + (u + 1) * self.c1]).ravel()
-        self.outer = np.column_stack([self.g0 * self.g0, self.g1 * self.g1, self.g0 * self.g1])
+    def __init__(self, block: np.ndarray, G: np.ndarray, u: int, n: int, band: np.ndarray, pairs: PairRows):
+        self.u, self.n, self.band = u, n, band  # band: P's band, flattened in Fortran order
+        self.single = len(G)
+        c0 = 2 * np.asarray(block, dtype=np.int64)
+        # Every row as (columns, coefficients): two entries for a polygon row, four for a pair row.
+        self.cols = [np.column_stack([c0, c0 + 1])]
+        self.vals = [np.ascontiguousarray(G)]
+        if len(pairs):
+            c = 2 * np.asarray(pairs.block, dtype=np.int64)
+            self.cols.append(np.column_stack([c, c + 1, c + 2, c + 3]))
+            self.vals.append(np.ascontiguousarray(pairs.F))
+        # Where each row's block G_r' G_r lands in the band (upper storage, Fortran order, as
+        # LAPACK keeps it): entry (i, j), i <= j, at band row u + i - j of column j.
+        self.band_at, self.outer = [], []
+        for cols, vals in zip(self.cols, self.vals):
+            k, l = np.triu_indices(cols.shape[1])
+            self.band_at.append((u + cols[:, k] - cols[:, l] + (u + 1) * cols[:, l]).ravel())
+            self.outer.append(vals[:, k] * vals[:, l])
+        self.flat = np.concatenate([c.ravel() for c in self.cols])
+        self.band_at = np.concatenate(self.band_at)
 
     def times(self, x: np.ndarray) -> np.ndarray:
-        return self.g0 * x[self.c0] + self.g1 * x[self.c1]
+        return np.concatenate([(v * x[c]).sum(1) for c, v in zip(self.cols, self.vals)])
 
-    def transpose_times(self, v: np.ndarray) -> np.ndarray:
-        return np.bincount(self.flat, (v[:, None] * self.G).ravel(), self.n)
+    def transpose_times(self, y: np.ndarray) -> np.ndarray:
+        parts = np.split(y, [self.single])
+        weighted = np.concatenate([(p[:, None] * v).ravel() for p, v in zip(parts, self.vals)])
+        return np.bincount(self.flat, weighted, self.n)
 
     def factor(self, d: np.ndarray):
-        """P + G' diag(d) G: the rows add a 2 x 2 block per position."""
+        """P + G' diag(d) G: each row adds its block on the diagonal."""
         u, n = self.u, self.n
-        added = self.band + np.bincount(self.band_at, (d[:, None] * self.outer).ravel(), (u + 1) * n)
+        parts = np.split(d, [self.single])
+        weighted = np.concatenate([(p[:, None] * o).ravel() for p, o in zip(parts, self.outer)])
+        added = self.band + np.bincount(self.band_at, weighted, (u + 1) * n)
         return _factor(added.reshape(u + 1, n, order="F"))
 
 

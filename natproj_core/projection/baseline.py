@@ -33,6 +33,11 @@ def solve_paper(problem: ProjectionProblem, time_limit: float = defaults.TIME_LI
     cons = [x[0] == ref[0], x[1:] == x[:-1] @ dyn.A.T + u @ dyn.B.T]
     if problem.u_max is not None:
         cons.append(cp.abs(u) <= problem.u_max)
+    rules = problem.rules.rows(N)
+    if len(rules):
+        xs = x[rules.step]
+        cons.append(cp.sum(cp.multiply(np.column_stack([rules.pos[:, 0], rules.vel[:, 0], rules.pos[:, 1], rules.vel[:, 1]]),
+                                       xs), axis=1) <= rules.rhs)
     for t in problem.enforced:
         hulls = problem.hulls(t)
         s = cp.Variable(len(hulls), boolean=True)

@@ -25,12 +25,16 @@ class BenchRow:
     lower_bound: float
     gap: float
     nodes: int
-
+    rules: str = "none"  # the cell's rule set (pipelines.params.project.RuleSet)
 
     @classmethod
     def of(cls, keys: dict, formulation: str, r: ProjectionResult) -> "BenchRow":
         return cls(keys["method"], keys["frame_skip"], keys["reference"], formulation, r.status,
-                   r.solve_seconds, r.objective, r.lower_bound, r.gap, r.nodes)
+                   r.solve_seconds, r.objective, r.lower_bound, r.gap, r.nodes, keys["rules"])
+
+    @property
+    def cell(self) -> tuple[str, int, str, str]:
+        return self.method, self.frame_skip, self.reference, self.rules
 
 
 def run_side_by_side(problem: ProjectionProblem, baseline_limit: float, engine_limit: float,

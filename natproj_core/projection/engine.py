@@ -491,6 +491,27 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = defaults.TIME_L
     return _outcome(problem, search, status, lower, start, stats)
 
 
+def rules_conflict(problem: ProjectionProblem) -> str | None:
+    """Why the rules cannot be kept, where the relaxation shows it: the first enforced step by
+    which no trajectory keeping the rules reaches the union of every step's hulls (bisection
+    over the enforced steps; a relaxation that is infeasible proves it)."""
+    if not problem.rules or not problem.enforced:
+        return None
+    regions = {t: union_hull(problem.hulls(t)) for t in problem.enforced}
+
+    def feasible(k: int) -> bool:
+        return problem.qp.solve({t: (regions[t].G, regions[t].h) for t in problem.enforced[:k]}).ok
+
+    if feasible(len(problem.enforced)):
+        return None
+    lo, hi = 0, len(problem.enforced)  # feasible(lo), not feasible(hi)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if feasible(mid) else (lo, mid)
+    return (f"{problem.rules.describe()} cannot be kept: no trajectory within it reaches the set's hulls at step "
+            f"{problem.enforced[hi - 1]}")
+
+
 def _without_search(problem: ProjectionProblem, start: float) -> ProjectionResult | None:
     """The result when no search is needed: infeasible on its face, or nothing enforced."""
     reason = problem.structural_infeasibility()

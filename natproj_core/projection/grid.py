@@ -9,6 +9,7 @@ import pandas as pd
 
 from natproj_core.projection import defaults
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
+from natproj_core.projection.rules import RuleSet
 from natproj_core.projection.solve import project
 
 
@@ -22,11 +23,12 @@ class Cell:
     formulation: str = defaults.FORMULATION.value
     time_limit: float = defaults.TIME_LIMIT
     gap: float = defaults.GAP
+    rules: RuleSet = RuleSet.NONE  # the rule set the problem's rules come from
 
     @property
     def key(self) -> dict:
         return {"experiment": self.experiment, "method": self.method, "frame_skip": self.frame_skip,
-                "reference": self.reference}
+                "reference": self.reference, "rules": self.rules.value}
 
 
 def solve_cell(cell: Cell) -> tuple[Cell, ProjectionResult]:

@@ -19,7 +19,7 @@ factor and covariance (`projection.cost_structure`, one per horizon) and the set
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
@@ -29,6 +29,7 @@ from natproj_core.projection import defaults
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.engine import solve_engine
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
+from natproj_core.projection.rules import SetRules
 from natproj_core.sets.natset import NatSet
 
 NO_DEADLINE = 60.0  # s: what a call without a deadline may take at most
@@ -49,16 +50,18 @@ class Projector:
     """`project(reference, x0, t0, deadline, gap)` for a vehicle at step t0 of `natset`.
 
     `warm=False` solves every call from scratch, with neither the shifted incumbent nor the
-    regions of earlier calls (to measure what warm starts buy)."""
+    regions of earlier calls (to measure what warm starts buy). `rules`: the rules of the road
+    over the set's steps, kept by every answer."""
 
     def __init__(self, natset: NatSet, dynamics: DoubleIntegrator = DoubleIntegrator(), *, frame_skip: int = 1,
-                 gamma: float = defaults.GAMMA, gap: float = defaults.GAP, warm: bool = True):
+                 gamma: float = defaults.GAMMA, gap: float = defaults.GAP, warm: bool = True,
+                 rules: SetRules | None = None):
         if frame_skip < 1:
             raise InputError(f"frame skip must be >= 1, got {frame_skip}")
         if natset.horizon < 2:
             raise InputError(f"the set has {natset.horizon} step(s): nothing to project into")
         self.natset, self.dynamics = natset, dynamics
-        self.frame_skip, self.gamma, self.gap, self.warm = frame_skip, gamma, gap, warm
+        self.frame_skip, self.gamma, self.gap, self.warm, self.rules = frame_skip, gamma, gap, warm, rules
         self.last: Plan | None = None
         self.regions: dict = {}  # the relaxed regions of the set's steps, shared by every call (engine.HullSearch)
 
@@ -82,7 +85,10 @@ class Projector:
         if not 0 <= t0 < self.natset.horizon - 1:
             raise InputError(f"t0 = {t0} is outside the set's steps 0..{self.natset.horizon - 2} that have a next step")
         window = NatSet(self.natset.steps[t0:t0 + len(reference)])
-        return ProjectionProblem(reference, window, self.frame_skip, self.gamma, self.dynamics, enforce_from=FIRST_ENFORCED)
+        problem = ProjectionProblem(reference, window, self.frame_skip, self.gamma, self.dynamics, enforce_from=FIRST_ENFORCED)
+        if self.rules is None:
+            return problem
+        return replace(problem, rules=self.rules.for_problem(problem.enforced, problem.n_steps, t0))
 
     def project(self, reference: np.ndarray, x0: np.ndarray | None = None, t0: int = 0,
                 deadline: float | None = None, gap: float | None = None) -> ProjectionResult:

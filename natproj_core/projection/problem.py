@@ -20,8 +20,9 @@ import scipy.sparse as sp
 
 from natproj_core.common.errors import InputError
 from natproj_core.projection import defaults
-from natproj_core.projection.banded import BandedQP
+from natproj_core.projection.banded import BandedQP, PairRows
 from natproj_core.projection.dynamics import DoubleIntegrator
+from natproj_core.projection.rules import ProjectionRules
 from natproj_core.projection.status import Status
 from natproj_core.sets.hulls import Hull
 from natproj_core.sets.natset import NatSet
@@ -47,6 +48,7 @@ class ProjectionProblem:
     # The first step that may be enforced. Online (natproj_core.projection.online) it is 2: the position at
     # step 1 is fixed by the vehicle's current state, so no plan can change it.
     enforce_from: int = 1
+    rules: ProjectionRules = ProjectionRules()  # rules of the road the projection keeps at every state
 
     def __post_init__(self):
         ref = np.asarray(self.reference, dtype=float)
@@ -80,6 +82,14 @@ class ProjectionProblem:
             if viol > FEASIBILITY_TOL:
                 return (f"the position at step 1 is fixed by x_0 to ({p1[0]:.3f}, {p1[1]:.3f}), "
                         f"{viol:.3g} m outside every hull of step 1")
+        rows = self.rules.rows(self.n_steps)
+        at_start = rows.step == 0  # x_0 is given: its rows hold or nothing can help
+        if at_start.any():
+            viol = rows.violations(self.reference)[at_start]
+            if viol.max() > FEASIBILITY_TOL:
+                name = rows.names[int(rows.rule[at_start][np.argmax(viol)])]
+                speed = float(np.hypot(self.reference[0, 1], self.reference[0, 3]))
+                return f"{name} is broken at step 0: the start state x_0 (speed {speed:.2f} m/s) breaks it by {viol.max():.3g}"
         return None
 
     def hulls(self, t: int) -> tuple[Hull, ...]:
@@ -208,6 +218,72 @@ def cost_structure(n_steps: int, dt: float, mass: float, gamma: float) -> CostSt
     return CostStructure(Ep, Ev, Eu, P, band, qp.factor, covariance)
 
 
+class LazyRuleRows:
+    """The rules' rows in the QP's deviation variables, active only once some solution broke
+    them. The rules are the same at every node, so a row activated once stays active for every
+    later solve of the problem; a QP with fewer rows is a relaxation, so its bound holds, and no
+    solution leaves `SequenceQP.solve` while it breaks a row (it is solved again with the row).
+    A limit the trajectory keeps far from costs one check per solve instead of its rows.
+
+    pos . p_t + vel . v_t <= rhs with v_t = (p_{t+1} - p_t) / dt is
+    (pos - vel / dt) . p_t + (vel / dt) . p_{t+1} <= rhs. A row of state 1 touches only p_2 (p_1
+    is fixed): a one-block row. A row of state 0 touches nothing free
+    (`ProjectionProblem.structural_infeasibility` checks it)."""
+
+    TOL = 1e-9  # what a solution may break a row by (the interior-point method's own tolerance)
+
+    def __init__(self, rows, anchor: np.ndarray, dt: float):
+        keep = rows.step >= 1
+        t, a, b = rows.step[keep], rows.pos[keep] - rows.vel[keep] / dt, rows.vel[keep] / dt
+        self.t, self.a, self.b = t, a, b
+        self.rhs = rows.rhs[keep] - np.einsum("ij,ij->i", a, anchor[t]) - np.einsum("ij,ij->i", b, anchor[t + 1])
+        self.active = np.zeros(0, dtype=np.int64)  # sorted indices of the active rows
+        self._built: tuple | None = None
+
+    def __len__(self) -> int:
+        return len(self.rhs)
+
+    def rows(self):
+        """(blocks, G, h) of the active one-block rows, and the active pair rows."""
+        if self._built is None:
+            idx = self.active
+            t, a, b, rhs = self.t[idx], self.a[idx], self.b[idx], self.rhs[idx]
+            one = t == 1
+            self._built = (np.zeros(one.sum(), dtype=np.int64), b[one], rhs[one],
+                           PairRows(t[~one] - 2, np.hstack([a[~one], b[~one]]), rhs[~one]))
+        return self._built
+
+    def activate_broken(self, w: np.ndarray) -> bool:
+        """Activate the rows the deviations w (p_2..p_{N+1}) break; True if there were any."""
+        if not len(self.rhs):
+            return False
+        d = np.vstack([np.zeros((2, 2)), w.reshape(-1, 2)])  # deviations of p_0..p_{N+1}; p_0, p_1 are fixed
+        viol = np.einsum("ij,ij->i", self.a, d[self.t]) + np.einsum("ij,ij->i", self.b, d[self.t + 1]) - self.rhs
+        viol[self.active] = 0.0  # the solver's own tolerance on the rows it had
+        broken = np.flatnonzero(viol > self.TOL)
+        if not len(broken):
+            return False
+        # The whole polygon of each step with a broken row: its neighbours are next.
+        steps = np.unique(self.t[broken])
+        self.active = np.union1d(self.active, np.flatnonzero(np.isin(self.t, steps)))
+        self._built = None
+        return True
+
+    def carry(self, z: np.ndarray, was: np.ndarray, floor: float) -> np.ndarray:
+        """Multipliers z of the rows that were active (`was`) for the rows active now; rows
+        activated since start from `floor`."""
+        out = np.full(len(self.active), floor)
+        if len(was):
+            where = np.empty(len(self.rhs), dtype=np.int64)
+            where[self._order(self.active)] = np.arange(len(self.active))
+            out[where[self._order(was)]] = z
+        return out
+
+    def _order(self, idx: np.ndarray) -> np.ndarray:
+        """Row indices in the order `rows` lays them out: one-block rows first."""
+        return np.concatenate([idx[self.t[idx] == 1], idx[self.t[idx] != 1]])
+
+
 class SequenceQP:
     """The QP with the position at chosen steps constrained to chosen polygons, in positions only.
 
@@ -240,6 +316,7 @@ class SequenceQP:
         self.q = 2.0 * (Ep[:, free].T @ rp + Ev[:, free].T @ rv + g * Eu[:, free].T @ ru).ravel()
         self.const = float((rp**2).sum() + (rv**2).sum() + g * (ru**2).sum())
         self._banded = BandedQP(cs.band, self.q, cs.factor)
+        self._rules = LazyRuleRows(problem.rules.rows(N), self._anchor, float(dyn.dt))
         self._box = None
         if problem.u_max is not None:
             # |u| <= u_max on each component: u = Eu_free w + Eu a, per coordinate.
@@ -281,42 +358,75 @@ class SequenceQP:
         return polygons, G, h - np.einsum("ij,ij->i", G, self._anchor[row_step]), row_step, counts
 
     def _solve_banded(self, constraints, steps, cutoff, warm) -> QPSolution | None:
-        """The structured interior-point path (no control box); None if it did not converge."""
+        """The structured interior-point path (no control box); None if it did not converge.
+        Rows: the polygons', then the rules' active rows (`LazyRuleRows`): a solution that breaks
+        a rule row not yet active activates it and is solved again, from where it stopped."""
         polygons, G, h, row_step, counts = self._rows(constraints, steps)
+        m = len(h)
         offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int)
         ids = np.zeros(self.N + 2, dtype=np.int64)  # which polygon each step has (0: none)
         ids[steps] = [id(P) for P in polygons]
         start = None
         if warm is not None and warm.warm is not None:
-            w, z_prev, ids_prev, offsets_prev = warm.warm
+            w, z_prev, ids_prev, offsets_prev, on_prev = warm.warm
             # A step that keeps its polygon keeps its multipliers; a new polygon starts from scratch.
             keep = np.repeat(ids_prev[steps] == ids[steps], counts)
-            src = np.repeat(offsets_prev[steps] - offsets, counts) + np.arange(len(h))
-            z0 = np.where(keep, z_prev[np.where(keep, src, 0)], WARM_FLOOR) if len(h) else z_prev[:0]
-            start = (w, z0)
-        res = self._banded.solve(row_step - 2, G, h, cutoff - self.const, warm=start, floor=WARM_FLOOR,
-                                 offset=self.const)
-        bound = res.bound + self.const
-        if res.status == "cutoff":
-            return QPSolution(True, float("inf"), bound, None, None, "cutoff")
-        if res.status != "solved":
-            return None
+            src = np.repeat(offsets_prev[steps] - offsets, counts) + np.arange(m)
+            z0 = np.where(keep, z_prev[np.where(keep, src, 0)], WARM_FLOOR) if m else z_prev[:0]
+            start = (w, z0, z_prev[len(z_prev) - len(on_prev):], on_prev)
+        while True:
+            on = self._rules.active
+            if start is not None:
+                w, z0, z_rules, on_prev = start
+                start = (w, np.concatenate([z0, self._rules.carry(z_rules, on_prev, WARM_FLOOR)]))
+            rb, rG, rh, pairs = self._rules.rows()
+            try:
+                res = self._banded.solve(np.concatenate([row_step - 2, rb]), np.vstack([G, rG]), np.concatenate([h, rh]),
+                                         cutoff - self.const, warm=start, floor=WARM_FLOOR, offset=self.const,
+                                         pairs=pairs)
+            except np.linalg.LinAlgError:  # an infeasible QP drives the multipliers to overflow: Clarabel decides
+                return None
+            bound = res.bound + self.const
+            if res.status == "cutoff":  # a bound with fewer rows is a bound all the same
+                return QPSolution(True, float("inf"), bound, None, None, "cutoff")
+            if res.status != "solved":
+                return None
+            if not self._rules.activate_broken(res.x):
+                break
+            start = (res.x, res.z[:m], res.z[m:], on)
         x, u = self._trajectory(res.x.reshape(self.N, 2))
         obj = self.problem.objective(x, u)
-        pull = self._per_step(row_step, G, res.z)
+        pull = self._per_step(row_step, G, res.z[:m])
         step_offsets = np.zeros(self.N + 2, dtype=int)
         step_offsets[steps] = offsets
         center = self._anchor[:-1].copy()
         center[2:] += res.center.reshape(self.N, 2)[:-1]
-        return QPSolution(True, obj, min(bound, obj), x, u, "Solved", pull, (res.x, res.z, ids, step_offsets), center)
+        return QPSolution(True, obj, min(bound, obj), x, u, "Solved", pull, (res.x, res.z, ids, step_offsets, on), center)
 
     def _solve_clarabel(self, constraints, steps) -> QPSolution:
+        """Clarabel, with the rules' rows activated as in `_solve_banded`."""
+        while True:
+            sol, w = self._clarabel_once(constraints, steps)
+            if w is None or not self._rules.activate_broken(w):
+                return sol
+
+    def _clarabel_once(self, constraints, steps) -> tuple[QPSolution, np.ndarray | None]:
         _, G, h, row_step, _ = self._rows(constraints, steps)
         m, col = len(h), 2 * (row_step - 2)
         rows, cols, vals, rhs = [np.arange(m), np.arange(m)], [col, col + 1], [G[:, 0], G[:, 1]], [h]
+        rb, rG, rh, pairs = self._rules.rows()
+        at = m
+        for block, F, f in ((rb, rG, rh), (pairs.block, pairs.F, pairs.f)):
+            r = np.arange(at, at + len(f))
+            for k in range(F.shape[1]):
+                rows.append(r)
+                cols.append(2 * block + k)
+                vals.append(F[:, k])
+            rhs.append(f)
+            at += len(f)
         if self._box is not None:
             box, brhs = self._box
-            rows.append(box.row + m)
+            rows.append(box.row + at)
             cols.append(box.col)
             vals.append(box.data)
             rhs.append(brhs)
@@ -326,12 +436,14 @@ class SequenceQP:
         sol = clarabel.DefaultSolver(self.P, self.q, A, b, cones, _SETTINGS).solve()
         status = str(sol.status)
         if status not in ("Solved", "AlmostSolved"):
-            return QPSolution(False, float("inf"), float("inf") if "Infeasible" in status else -float("inf"), None, None, status)
-        x, u = self._trajectory(np.asarray(sol.x).reshape(self.N, 2))
+            return QPSolution(False, float("inf"), float("inf") if "Infeasible" in status else -float("inf"), None, None,
+                              status), None
+        w = np.asarray(sol.x)
+        x, u = self._trajectory(w.reshape(self.N, 2))
         obj = self.problem.objective(x, u)
         bound = min(float(sol.obj_val_dual) + self.const, obj)
         pull = self._per_step(row_step, G, np.maximum(np.asarray(sol.z)[:m], 0.0))
-        return QPSolution(True, obj, bound, x, u, status, pull, center=x[:, [0, 2]])
+        return QPSolution(True, obj, bound, x, u, status, pull, center=x[:, [0, 2]]), w
 
     def _per_step(self, row_step: np.ndarray, G: np.ndarray, z: np.ndarray) -> np.ndarray:
         """(N + 1, 2): G_t' z_t, each step's polygon multipliers summed into one vector."""

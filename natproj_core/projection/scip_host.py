@@ -124,6 +124,7 @@ class ScipModel:
         self.model.hideOutput()
         lines = ["Minimize", " obj: cost", "Subject To"]
         lines += self._dynamics()
+        lines += self._rule_rows()
         self.n_hulls = 0
         if search is not None:
             lines += self._hull_rows(search)
@@ -143,10 +144,11 @@ class ScipModel:
             with open(path, "w") as fh:
                 fh.write("\n".join(lines) + "\n")
             self.model.readProblem(path)
-        # The cost's epigraphs are checked on every solution SCIP is offered (the model stays
-        # exact) but not enforced on the tree's pseudo solutions: the relaxator bounds the cost.
+        # The cost's epigraphs and the rules' rows are checked on every solution SCIP is offered
+        # (the model stays exact) but not enforced on the tree's pseudo solutions: the relaxator
+        # bounds the cost, and every solution it hands SCIP keeps the rules (the node QPs hold them).
         for cons in self.model.getConss(transformed=False):
-            if cons.getConshdlrName() == "nonlinear":
+            if cons.getConshdlrName() == "nonlinear" or cons.name.startswith("rule"):
                 self.model.setEnforced(cons, False)
 
     def _bind(self, by_name: dict) -> None:
@@ -164,6 +166,15 @@ class ScipModel:
                  + [(f"{-B[i, j]:+.17g}", f"u{{t}}_{j}") for j in range(2) if B[i, j]] for i in range(4)]
         rows = [f" d{{t}}_{i}: x{{t1}}_{i} " + " ".join(f"{c} {v}" for c, v in row) + " = 0" for i, row in enumerate(terms)]
         return [row.format(t=t, t1=t + 1) for t in range(N) for row in rows]
+
+    def _rule_rows(self) -> list[str]:
+        """The rules themselves, as SCIP checks them: the speed limit as the disc
+        vx^2 + vy^2 <= v_max^2 at every state (the node QPs keep the polygon inside it)."""
+        speed, N = self.problem.rules.speed, self.problem.n_steps
+        if speed is None:
+            return []
+        return [f" rule{t}: [ x{t}_1^2 + x{t}_3^2 ] <= {_num(speed.limit(t) ** 2)}"
+                for t in range(N + 1) if np.isfinite(speed.limit(t))]
 
     def _hull_rows(self, search: HullSearch) -> list[str]:
         problem, lines, flat = self.problem, [], 0

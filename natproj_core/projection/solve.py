@@ -23,7 +23,7 @@ from typing import Callable
 from natproj_core.projection import defaults
 from natproj_core.projection.banded import GAP_TOL as BANDED_GAP_TOL
 from natproj_core.projection.baseline import solve_paper
-from natproj_core.projection.engine import solve_engine
+from natproj_core.projection.engine import rules_conflict, solve_engine
 from natproj_core.projection.formulation import Formulation, formulation
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.scip_host import solve_scip
@@ -54,6 +54,10 @@ def project(
         result = solver(problem, time_limit=time_limit, gap=gap)
     else:
         result = run_isolated(solver, problem, time_limit, gap, form.value)
+    if result.status is Status.INFEASIBLE and problem.rules:
+        why = rules_conflict(problem)
+        if why:
+            result.message = f"{why}; {result.message}".rstrip("; ")
     return _certified(result, gap)
 
 

@@ -108,6 +108,17 @@ class Monitor:
         zones = tuple((s, unary_union([lmap.lanelets[i].polygon for i in s.lanelets])) for s in limits)
         return cls(zones, rules.stops, config)
 
+    def limit_on(self, polygons: list[np.ndarray]) -> float:
+        """The least speed limit of the zones any of these polygons (vertex arrays) meets: the
+        most a vehicle anywhere in them may drive (inf where no limit's zone meets them)."""
+        area = unary_union([Polygon(v) for v in polygons])
+        return min((s.value for s, zone in self.limits if zone.intersects(area)), default=float("inf"))
+
+    @property
+    def lowest(self) -> float:
+        """The least speed limit of the map (inf without any)."""
+        return min((s.value for s, _ in self.limits), default=float("inf"))
+
     def check(self, traj: Trajectory) -> list[RuleCheck]:
         """Every rule on one trajectory."""
         return ([check_speed(traj, s, zone) for s, zone in self.limits]

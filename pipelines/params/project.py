@@ -10,6 +10,7 @@ from typing import Mapping
 from natproj_core.common import checks
 from natproj_core.projection import defaults
 from natproj_core.projection.formulation import Formulation
+from natproj_core.projection.rules import RuleSet
 from pipelines.params.base import FRAME_RATE, Document, ParamsError, build, keys
 from pipelines.params.experiments import Experiment
 from pipelines.params.select import SelectConfig
@@ -36,6 +37,7 @@ class ProjectConfig:
     mass: float = defaults.MASS
     dt: float = defaults.DT
     steps: int = 150  # Ta of every reference
+    rules: tuple[RuleSet, ...] = (RuleSet.NONE,)  # the grid solves every cell once per rule set
 
 
 NUMBERS = {"time_limit": checks.POSITIVE, "gap": checks.GAP, "gamma": checks.NON_NEGATIVE, "mass": checks.POSITIVE,
@@ -52,12 +54,24 @@ def read(doc: Document, experiments: Mapping[str, Experiment],
     if "formulation" in spec:
         given["formulation"] = doc.text(spec["formulation"], "project.formulation",
                                         tuple(f.value for f in Formulation))
+    if "rules" in spec:
+        given["rules"] = _rule_sets(doc, spec["rules"])
     config = ProjectConfig(**given)
     if abs(config.dt - select.dt) > 1e-9:
         raise ParamsError(f"{doc.path}: project.dt is {config.dt:g} s, but select.rate {select.rate} at "
                           f"{FRAME_RATE:g} Hz makes steps of {select.dt:g} s")
     grid = keys(spec.get("grid") or {}, experiments, doc.where("project.grid"))
     return config, {name: _grid(doc, exp, grid.get(name) or {}) for name, exp in experiments.items()}
+
+
+def _rule_sets(doc: Document, spec) -> tuple[RuleSet, ...]:
+    names = tuple(r.value for r in RuleSet)
+    if not isinstance(spec, list) or not spec:
+        raise ParamsError(f"{doc.where('project.rules')}: a non-empty list of rule sets ({', '.join(names)}) is needed")
+    sets = tuple(RuleSet(doc.text(r, "project.rules", names)) for r in spec)
+    if len(set(sets)) < len(sets):
+        raise ParamsError(f"{doc.where('project.rules')}: {list(spec)} lists a rule set twice")
+    return sets
 
 
 def _grid(doc: Document, exp: Experiment, spec) -> Experiment:

@@ -1,0 +1,137 @@
+"""Rules in the projection: the enumerated optimum with a speed limit, the limit never exceeded,
+SCIP's check with the rule in its model, and a rule that cannot be kept named with its step."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from natproj_core.projection.dynamics import DoubleIntegrator
+from natproj_core.projection.online import Projector
+from natproj_core.projection.problem import ProjectionProblem
+from natproj_core.projection.rules import ProjectionRules, SetRules, SpeedRule
+from natproj_core.projection.solve import project
+from natproj_core.sets.natset import NatSet
+from tests.oracle import brute_force
+from tests.test_projection import TREES, _box
+
+LIMIT = 5.5  # m/s; the references drive at 7
+
+
+def speed_problem(seed: int, n_steps: int = 8, frame_skip: int = 1, limit: float | None = LIMIT,
+                  start_speed: float = 5.0) -> ProjectionProblem:
+    """A reference faster than the limit through a lane box (always reachable at 5 m/s) and a
+    few boxes beside it, so that the limit binds and the optimum depends on it."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n_steps + 1)
+    ref = np.column_stack([0.7 * t, np.full(len(t), 7.0), rng.normal(0, 0.5, len(t)), np.zeros(len(t))])
+    ref[0] = [0.0, start_speed, 0.0, 0.0]
+    steps = []
+    for k in range(n_steps + 1):
+        others = [_box(0.5 * k + rng.normal(0, 0.4), rng.uniform(-1.5, 1.5), rng.uniform(0.2, 0.8), rng.uniform(0.2, 0.8))
+                  for _ in range(rng.integers(0, 3))]
+        steps.append(tuple([_box(0.5 * k, 0.0, 0.5, 0.5)] + others))
+    rules = ProjectionRules(SpeedRule((limit,))) if limit is not None else ProjectionRules()
+    return ProjectionProblem(ref, NatSet(tuple(steps)), frame_skip=frame_skip, gamma=0.1, dynamics=DoubleIntegrator(dt=0.1),
+                             rules=rules)
+
+
+def _speeds(states: np.ndarray) -> np.ndarray:
+    return np.hypot(states[:, 1], states[:, 3])
+
+
+@pytest.mark.parametrize("formulation", TREES)
+@pytest.mark.parametrize("seed", range(10))
+def test_speed_limit_matches_brute_force_and_is_never_exceeded(seed, formulation):
+    p = speed_problem(seed, frame_skip=1 + seed % 2)
+    free = project(replace(p, rules=ProjectionRules()), formulation, gap=1e-9, isolate=False)
+    assert _speeds(free.states).max() > LIMIT + 0.1, "the limit binds: without it the projection is faster"
+    best, _ = brute_force(p)
+    r = project(p, formulation, gap=1e-9, isolate=False)
+    assert r.status == "optimal"
+    assert abs(r.objective - best) <= 1e-5
+    assert r.lower_bound <= best + 1e-9
+    assert _speeds(r.states).max() <= LIMIT
+    assert p.dynamics.residual(r.states, r.controls) <= 1e-8
+    if formulation == "scip":
+        assert r.stats["solution_checked"], "SCIP's check on the model holding the rule"
+
+
+def test_a_rule_row_activated_late_gives_the_qp_with_every_row():
+    """The rule rows join the QP only once a solution breaks them; the answer is the QP's with
+    every row from the start (solved here independently, dense)."""
+    p = speed_problem(4)
+    seq = {t: 0 for t in p.enforced}
+    lazy = p.qp.solve_sequence(seq)
+    # The same QP in states and controls, every speed row explicit.
+    import cvxpy as cp
+
+    N, dyn = p.n_steps, p.dynamics
+    x, u = cp.Variable((N + 1, 4)), cp.Variable((N, 2))
+    rows = p.rules.rows(N)
+    cons = [x[0] == p.reference[0], x[1:] == x[:-1] @ dyn.A.T + u @ dyn.B.T,
+            cp.sum(cp.multiply(rows.vel, x[rows.step][:, [1, 3]]), axis=1) <= rows.rhs]
+    cons += [p.hulls(t)[0].G @ cp.hstack([x[t, 0], x[t, 2]]) <= p.hulls(t)[0].h for t in p.enforced]
+    dense = cp.Problem(cp.Minimize(cp.sum_squares(x - p.reference) + p.gamma * cp.sum_squares(u)), cons)
+    dense.solve(solver=cp.CLARABEL)
+    assert lazy.ok and lazy.objective == pytest.approx(dense.value, rel=1e-6)
+    assert 0 < len(p.qp._rules.active) < len(p.qp._rules), "some rows joined, not all"
+
+
+@pytest.mark.parametrize("formulation", TREES)
+def test_a_start_faster_than_the_limit_is_infeasible_and_says_which_rule_at_which_step(formulation):
+    r = project(speed_problem(0, start_speed=6.0), formulation, isolate=False)
+    assert r.status == "infeasible" and r.states is None
+    assert "speed limit" in r.message and "step 0" in r.message
+
+
+@pytest.mark.parametrize("formulation", TREES)
+def test_a_limit_the_set_cannot_be_reached_within_names_the_step(formulation):
+    p = speed_problem(0)
+    # From step 5 on every hull lies 4 m further on: 9 m/s for the 0.4 s from step 1, more than the limit allows.
+    steps = list(p.natset.steps)
+    for k in range(5, len(steps)):
+        steps[k] = tuple(_box(0.5 * k + 4.0, 0.0, 0.3, 0.3) for _ in range(1))
+    p = replace(p, natset=NatSet(tuple(steps)))
+    assert project(replace(p, rules=ProjectionRules()), formulation, isolate=False).status == "optimal"
+    r = project(p, formulation, isolate=False)
+    assert r.status == "infeasible" and r.states is None
+    assert "speed limit 5.50 m/s cannot be kept" in r.message and "at step 5" in r.message
+
+
+def test_set_rules_give_each_state_its_limit():
+    rules = SetRules((np.inf, 10.0, 8.0, 6.0, np.inf), lowest=5.0)
+    got = rules.for_problem(enforced=(1, 2, 4), n_steps=5, t0=0).speed.limits
+    assert got == (5.0, 10.0, 8.0, 5.0, np.inf, 5.0)  # not enforced, or past the set: the least anywhere
+    shifted = rules.for_problem(enforced=(1, 2), n_steps=2, t0=1).speed.limits
+    assert shifted == (5.0, 8.0, 6.0)  # state t is the set's step t0 + t
+    assert not SetRules((np.inf,), np.inf).for_problem((1,), 1)
+
+
+def test_the_online_projector_keeps_the_limit():
+    p = speed_problem(2, n_steps=12, limit=None)
+    rules = SetRules(tuple([LIMIT] * p.natset.horizon), LIMIT)
+    free = Projector(p.natset, p.dynamics, gamma=p.gamma).project(p.reference, deadline=5.0)
+    ruled = Projector(p.natset, p.dynamics, gamma=p.gamma, rules=rules)
+    first = ruled.project(p.reference, deadline=5.0)
+    assert _speeds(free.states).max() > LIMIT + 0.1
+    assert first.status == "optimal" and _speeds(first.states).max() <= LIMIT
+    later = ruled.project(p.reference[2:], x0=first.states[2], t0=2, deadline=5.0)  # warm, two steps on
+    assert later.status == "optimal" and _speeds(later.states).max() <= LIMIT
+
+
+def test_the_paper_formulation_keeps_the_rows_too():
+    p = speed_problem(1, n_steps=5)
+    best, _ = brute_force(p)
+    r = project(p, "paper", time_limit=60, gap=1e-6, isolate=False)
+    assert r.status == "optimal" and abs(r.objective - best) <= 1e-4 * best
+    assert _speeds(r.states).max() <= LIMIT + 1e-6
+
+
+def test_no_rules_adds_no_rows():
+    p = speed_problem(0, limit=None)
+    assert len(p.rules.rows(p.n_steps)) == 0 and not p.rules
+    assert isinstance(p.qp.P, sp.csc_matrix)
