@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from contextlib import ExitStack
 from dataclasses import replace
@@ -20,7 +21,7 @@ from natproj_core.projection.grid import Cell, distance_to_data, solve_cell, tra
 from natproj_core.data.lanelet import load_map
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.references import feasible_start, polyline_reference, straight_reference
-from natproj_core.projection.rules import RuleSet, SetRules
+from natproj_core.projection.rules import RuleSet, SetRules, StopLine
 from natproj_core.rules.monitor import Monitor, Trajectory
 from natproj_core.rules.road_rules import read_rules
 from natproj_core.sets.natset import NatSet
@@ -83,10 +84,11 @@ def project_file(halfspaces: Path, reference: Path, out: Path, *, frame_skip: in
     if rules is RuleSet.ROAD:
         lmap = load_map(map_path)
         monitor = Monitor.of(read_rules(map_path, lmap), lmap, speed_limit)
-        if not monitor.limits:
-            raise InputError(f"{map_path}: the map sets no speed limit and --speed-limit is not given: "
+        if not monitor.limits and not monitor.stops:
+            raise InputError(f"{map_path}: the map sets no speed limit nor stop sign and --speed-limit is not given: "
                              "--rules road has no rule to keep")
-        problem = replace(problem, rules=set_rules(monitor, natset).for_problem(problem.enforced, problem.n_steps))
+        problem = replace(problem, rules=set_rules(monitor, natset, dt).for_problem(
+            problem.enforced, problem.n_steps, start=problem.reference[0, [0, 2]]))
     result = project(problem, formulation, time_limit, gap)
     if result.states is not None:
         write_table(trajectory_table(problem, result), out, schemas.PROJECTION)
@@ -118,10 +120,14 @@ def road_monitor(exp: Experiment, traj: pd.DataFrame) -> Monitor:
     return Monitor.of(read_rules(exp.map, lmap), lmap, float(traj["speed_limit"].min()))
 
 
-def set_rules(monitor: Monitor, natset: NatSet) -> SetRules:
-    """The map's rules over the set's steps (`SetRules`)."""
+def set_rules(monitor: Monitor, natset: NatSet, dt: float) -> SetRules:
+    """The map's rules over the set's steps (`SetRules`), its stop lines as the monitor judges them."""
+    cfg = monitor.config
+    stops = tuple(StopLine(tuple(r.line[0]), tuple(r.line[1]), tuple(r.direction), math.ceil(cfg.dwell / dt - 1e-9),
+                           cfg.standstill, cfg.stop_distance, f"stop (sign {r.sign}) on lanelet {r.lanelet}")
+                  for r in monitor.stops)
     return SetRules(tuple(monitor.limit_on([h.vertices for h in hulls]) if hulls else monitor.lowest
-                          for hulls in natset.steps), monitor.lowest)
+                          for hulls in natset.steps), monitor.lowest, stops)
 
 
 def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, traj: pd.DataFrame,
@@ -134,7 +140,7 @@ def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, 
     x0 = feasible_start(start, [s.steps[1] for s in sets.values() if s.horizon > 1], cfg.dt)
     dyn = DoubleIntegrator(cfg.dt, cfg.mass)
     rule_sets = cfg.rules if rule_sets is None else rule_sets
-    road = {m: set_rules(road_monitor(exp, traj), s) for m, s in sets.items()} if RuleSet.ROAD in rule_sets else {}
+    road = {m: set_rules(road_monitor(exp, traj), s, cfg.dt) for m, s in sets.items()} if RuleSet.ROAD in rule_sets else {}
     cells = []
     for name, spec in exp.references.items():
         ref = make_reference(spec, x0, cfg.steps, cfg.dt)
@@ -143,7 +149,7 @@ def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, 
                 problem = ProjectionProblem(ref, natset, frame_skip=fs, gamma=cfg.gamma, dynamics=dyn)
                 for rules in rule_sets:
                     ruled = problem if rules is RuleSet.NONE else replace(
-                        problem, rules=road[method].for_problem(problem.enforced, problem.n_steps))
+                        problem, rules=road[method].for_problem(problem.enforced, problem.n_steps, start=x0[[0, 2]]))
                     cells.append(Cell(exp.name, method, fs, name, ruled, cfg.formulation, cfg.time_limit, cfg.gap,
                                       rules))
     return cells

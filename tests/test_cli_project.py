@@ -317,7 +317,7 @@ def test_rules_road_with_a_start_too_fast_exits_3_naming_the_rule_and_step(on_a_
 @pytest.mark.parametrize("extra, message", [
     (("--rules", "road"), "--rules road needs the set's map (--map M.xml)"),
     (("--rules", "road", "--map", str(ROOT / "maps" / "DEU_AachenAseag-1.xml")),
-     "the map sets no speed limit and --speed-limit is not given"),
+     "the map sets no speed limit nor stop sign and --speed-limit is not given"),
     (("--rules", "traffic"), "invalid choice: 'traffic'"),
 ])
 def test_rules_road_without_what_it_needs_is_refused(on_a_road, capsys, extra, message):

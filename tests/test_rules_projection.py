@@ -1,5 +1,6 @@
-"""Rules in the projection: the enumerated optimum with a speed limit, the limit never exceeded,
-SCIP's check with the rule in its model, and a rule that cannot be kept named with its step."""
+"""Rules in the projection: the enumerated optimum with a speed limit and with a stop line, the
+limit never exceeded and the stop made as the monitor sees it, SCIP's check with the rule in its
+model, and a rule that cannot be kept named with its step."""
 
 from __future__ import annotations
 
@@ -12,8 +13,10 @@ import scipy.sparse as sp
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.online import Projector
 from natproj_core.projection.problem import ProjectionProblem
-from natproj_core.projection.rules import ProjectionRules, SetRules, SpeedRule
+from natproj_core.projection.rules import ProjectionRules, SetRules, SpeedRule, StopLine, StopWindow
 from natproj_core.projection.solve import project
+from natproj_core.rules.monitor import MonitorConfig, Trajectory, check_stop
+from natproj_core.rules.road_rules import StopRule
 from natproj_core.sets.natset import NatSet
 from tests.oracle import brute_force
 from tests.test_projection import TREES, _box
@@ -135,3 +138,78 @@ def test_no_rules_adds_no_rows():
     p = speed_problem(0, limit=None)
     assert len(p.rules.rows(p.n_steps)) == 0 and not p.rules
     assert isinstance(p.qp.P, sp.csc_matrix)
+
+
+LINE = 2.0  # m: the stop line x = LINE, crossed towards +x
+DWELL = 3  # states of standstill before the line
+
+
+def stop_problem(seed: int, n_steps: int = 15, frame_skip: int = 5, start_speed: float = 5.0,
+                 u_max: float | None = None) -> ProjectionProblem:
+    """A reference that drives through the stop line at 6 m/s, a lane box that moves on, and a box
+    before the line where the humans who stopped stand: the rule binds."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n_steps + 1)
+    ref = np.column_stack([0.6 * t, np.full(len(t), 6.0), rng.normal(0, 0.3, len(t)), np.zeros(len(t))])
+    ref[0] = [0.0, start_speed, 0.0, 0.0]
+    steps = []
+    for k in range(n_steps + 1):
+        hulls = [_box(0.5 * k, 0.0, 0.5, 0.5)] + ([_box(LINE - 0.6, 0.0, 0.6, 0.5)] if k >= 3 else [])
+        hulls += [_box(0.5 * k + rng.normal(0, 0.6), rng.uniform(-1.5, 1.5), rng.uniform(0.2, 0.8), rng.uniform(0.2, 0.8))
+                  for _ in range(rng.integers(0, 2))]
+        steps.append(tuple(hulls))
+    stop = StopLine((LINE, -2.0), (LINE, 2.0), (1.0, 0.0), DWELL, standstill=0.1, distance=3.0, name="stop (sign 206)")
+    return ProjectionProblem(ref, NatSet(tuple(steps)), frame_skip=frame_skip, gamma=0.1, dynamics=DoubleIntegrator(dt=0.1),
+                             u_max=u_max, rules=ProjectionRules(stop=stop))
+
+
+def stop_oracle(p: ProjectionProblem) -> tuple[float, int]:
+    """Every alternative (standstill start tau, or never crossing) with every hull sequence."""
+    best = (np.inf, -1)
+    for tau in range(p.rules.stop.never(p.n_steps) + 1):
+        q = replace(p, rules=p.rules.within(StopWindow(tau, tau)))
+        if not q.structural_infeasibility():
+            best = min(best, (brute_force(q)[0], tau))
+    return best
+
+
+def _monitor_stop(p: ProjectionProblem, states: np.ndarray):
+    stop = p.rules.stop
+    rule = StopRule(0, np.array([stop.a, stop.b]), 206, False, np.array(stop.direction))
+    config = MonitorConfig(standstill=stop.standstill, dwell=stop.dwell_steps * p.dynamics.dt, stop_distance=stop.distance)
+    return check_stop(Trajectory(states[:, [0, 2]], states[:, [1, 3]], p.dynamics.dt), rule, config)
+
+
+@pytest.mark.parametrize("formulation", TREES)
+@pytest.mark.parametrize("seed", range(4))
+def test_stop_rule_matches_brute_force_and_the_monitor_sees_the_stop(seed, formulation):
+    p = stop_problem(seed)
+    free = project(replace(p, rules=ProjectionRules()), formulation, gap=1e-9, isolate=False)
+    assert not _monitor_stop(p, free.states).passed, "the rule binds: without it the projection rolls through"
+    best, tau = stop_oracle(p)
+    r = project(p, formulation, gap=1e-9, isolate=False)
+    assert r.status == "optimal" and abs(r.objective - best) <= 1e-5 and r.lower_bound <= best + 1e-9
+    assert r.stats["stop_windows"] >= 3, "the search split the alternatives"
+    check = _monitor_stop(p, r.states)
+    assert check.applies and check.passed, check
+    assert p.dynamics.residual(r.states, r.controls) <= 1e-8
+    if formulation == "scip":
+        assert r.stats["solution_checked"], "SCIP's check on the model holding the alternative's rows"
+
+
+def test_a_reference_that_stays_behind_the_line_needs_one_window():
+    p = stop_problem(0)
+    ref = p.reference.copy()
+    ref[1:, 0], ref[1:, 1] = np.minimum(ref[1:, 0], 1.0), np.where(ref[1:, 0] < 1.0, 5.0, 0.0)  # drives up and stops
+    p = replace(p, reference=ref,
+                natset=NatSet(tuple(tuple(h for h in hs if h.vertices[:, 0].max() <= LINE) or hs[:1] for hs in p.natset.steps)))
+    r = project(p, "engine", gap=1e-9, isolate=False)
+    assert r.status == "optimal" and r.stats["stop_windows"] == 1 and p.rules.stop.crossing(r.states) is None
+
+
+@pytest.mark.parametrize("formulation", TREES)
+def test_a_start_too_fast_and_too_close_to_the_stop_line_is_infeasible_and_names_the_step(formulation):
+    p = stop_problem(0, start_speed=12.0, u_max=2.0)  # 12 m/s, 2 m before the line, braking at 2 m/s^2: past it at step 2
+    r = project(p, formulation, isolate=False)
+    assert r.status == "infeasible" and r.states is None
+    assert "stop rule cannot be kept (stop (sign 206))" in r.message and "crosses it by step 2" in r.message, r.message

@@ -88,7 +88,8 @@ class Projector:
         problem = ProjectionProblem(reference, window, self.frame_skip, self.gamma, self.dynamics, enforce_from=FIRST_ENFORCED)
         if self.rules is None:
             return problem
-        return replace(problem, rules=self.rules.for_problem(problem.enforced, problem.n_steps, t0))
+        return replace(problem, rules=self.rules.for_problem(problem.enforced, problem.n_steps, t0,
+                                                              start=problem.reference[0, [0, 2]]))
 
     def project(self, reference: np.ndarray, x0: np.ndarray | None = None, t0: int = 0,
                 deadline: float | None = None, gap: float | None = None) -> ProjectionResult:

@@ -80,6 +80,12 @@ class SpeedRule:
     def limit(self, t: int) -> float:
         return self.limits[min(t, len(self.limits) - 1)]
 
+    @property
+    def label(self) -> str:
+        """The rule in words, with its least limit."""
+        finite = [v for v in self.limits if np.isfinite(v)]
+        return f"{self.name} {min(finite):.2f} m/s" if finite else self.name
+
     def rows(self, n_steps: int) -> StateRows:
         steps = [t for t in range(n_steps + 1) if np.isfinite(self.limit(t))]
         parts = [disc_polygon(self.limit(t) - SPEED_MARGIN, self.sides) for t in steps]
@@ -87,30 +93,147 @@ class SpeedRule:
             return StateRows.concat([])
         F = np.vstack([p[0] for p in parts])
         return StateRows(np.repeat(np.array(steps, dtype=np.int64), self.sides), np.zeros_like(F), F,
-                         np.concatenate([p[1] for p in parts]), np.zeros(len(F), dtype=np.int64), (self.name,))
+                         np.concatenate([p[1] for p in parts]), np.zeros(len(F), dtype=np.int64), (self.label,))
+
+
+STOP_MARGIN = 1e-4  # m the stop rows keep from the line and from the stop zone's edges: the monitor agrees
+
+
+@dataclass(frozen=True)
+class StopWindow:
+    """The stop rule's alternatives a QP holds the common rows of: standing still from state
+    tau for the dwell, then crossing, for every tau in [first, last]; tau = `StopLine.never(n)`
+    is the alternative "the line is not crossed within the horizon"."""
+
+    first: int
+    last: int
+
+    @property
+    def single(self) -> bool:
+        return self.first == self.last
+
+
+@dataclass(frozen=True)
+class StopLine:
+    """A stop sign's line as the projection keeps it: a trajectory that crosses the line (the
+    segment a-b, towards `direction`) must first stand still (speed below `standstill`) for
+    `dwell_steps` states within `distance` before it; one that stays behind the line keeps it.
+
+    The line's half-plane stands for the line: "behind" is n . p <= n . a with n the line's
+    normal on the side the lane's traffic goes to. The rule is a disjunction over the start tau
+    of the standstill (`StopWindow`); each alternative is linear rows on the states."""
+
+    a: tuple[float, float]
+    b: tuple[float, float]
+    direction: tuple[float, float]  # the lane's way across the line
+    dwell_steps: int
+    standstill: float  # m/s
+    distance: float  # m
+    name: str = "stop sign"
+    sides: int = SPEED_SIDES
+
+    @property
+    def normal(self) -> np.ndarray:
+        t = np.subtract(self.b, self.a)
+        n = np.array([t[1], -t[0]]) / np.linalg.norm(t)
+        return n if n @ np.asarray(self.direction) > 0 else -n
+
+    @property
+    def offset(self) -> float:
+        return float(self.normal @ np.asarray(self.a))
+
+    def never(self, n_steps: int) -> int:
+        """The alternative "not crossed within the horizon": one past the last standstill start."""
+        return max(n_steps - self.dwell_steps + 2, 0)
+
+    def ahead_of(self, p: np.ndarray, lateral_slack: float = 2.0) -> bool:
+        """Whether a vehicle at p drives up to the line: behind it and beside the segment."""
+        a, b = np.asarray(self.a), np.asarray(self.b)
+        u = (b - a) / np.linalg.norm(b - a)
+        along = float(u @ (np.asarray(p) - a))
+        return (self.normal @ np.asarray(p) < self.offset - STOP_MARGIN
+                and -lateral_slack <= along <= np.linalg.norm(b - a) + lateral_slack)
+
+    def rows(self, n_steps: int, window: StopWindow) -> StateRows:
+        """The rows every alternative of the window holds: behind the line up to the earliest
+        crossing any of them allows, and standing still at the states all their standstills share."""
+        never = self.never(n_steps)
+        behind_to = n_steps if window.first >= never else window.first + self.dwell_steps - 1
+        still = range(window.last, window.first + self.dwell_steps) if window.last < never else range(0)
+        n, c = self.normal, self.offset
+        a, b = np.asarray(self.a), np.asarray(self.b)
+        u = (b - a) / np.linalg.norm(b - a)
+        F, f = disc_polygon(self.standstill - SPEED_MARGIN, self.sides)
+        step, pos, vel, rhs = [], [], [], []
+        for t in range(min(behind_to, n_steps) + 1):
+            step.append(t), pos.append(n), vel.append(np.zeros(2)), rhs.append(c - STOP_MARGIN)
+        for t in still:
+            # near the line, beside the segment, and standing
+            for g, h in ((-n, -(c - self.distance) - STOP_MARGIN), (u, u @ b - STOP_MARGIN), (-u, -(u @ a) - STOP_MARGIN)):
+                step.append(t), pos.append(g), vel.append(np.zeros(2)), rhs.append(h)
+            step += [t] * len(F)
+            pos += [np.zeros(2)] * len(F)
+            vel += list(F)
+            rhs += list(f)
+        if not step:
+            return StateRows.concat([])
+        return StateRows(np.array(step, dtype=np.int64), np.array(pos, dtype=float), np.array(vel, dtype=float),
+                         np.array(rhs, dtype=float), np.zeros(len(step), dtype=np.int64), (self.name,))
+
+    def crossing(self, states: np.ndarray, tol: float = 1e-7) -> int | None:
+        """The first state past the line, as the rows see it (their margin included; None if
+        the trajectory stays behind it)."""
+        past = np.flatnonzero(states[:, [0, 2]] @ self.normal > self.offset - STOP_MARGIN + tol)
+        return int(past[0]) if len(past) else None
+
+    def kept_by(self, states: np.ndarray, tol: float = 1e-7) -> bool:
+        """Whether the trajectory keeps the rule: some alternative's rows all hold."""
+        n = len(states) - 1
+        k = self.crossing(states, tol)
+        if k is None:
+            return True
+        last = k - self.dwell_steps  # the latest standstill start that ends before state k
+        for tau in range(max(last, -1), -1, -1):
+            if self.rows(n, StopWindow(tau, tau)).violations(states).max() <= tol:
+                return True
+        return False
 
 
 @dataclass(frozen=True)
 class ProjectionRules:
-    """The rules a projection keeps (none by default: the paper's problem)."""
+    """The rules a projection keeps (none by default: the paper's problem). With a stop line,
+    `window` says which of its alternatives the QP holds the common rows of (all by default)."""
 
     speed: SpeedRule | None = None
+    stop: StopLine | None = None
+    window: StopWindow | None = None
     _rows: dict = field(default_factory=dict, compare=False, repr=False)  # per horizon
 
     def __bool__(self) -> bool:
-        return self.speed is not None
+        return self.speed is not None or self.stop is not None
 
     def rows(self, n_steps: int) -> StateRows:
         if n_steps not in self._rows:
             parts = [self.speed.rows(n_steps)] if self.speed is not None else []
+            if self.stop is not None:
+                parts.append(self.stop.rows(n_steps, self.stop_window(n_steps)))
             self._rows[n_steps] = StateRows.concat(parts)
         return self._rows[n_steps]
 
+    def stop_window(self, n_steps: int) -> StopWindow:
+        return self.window or StopWindow(0, self.stop.never(n_steps))
+
+    def within(self, window: StopWindow) -> ProjectionRules:
+        """The same rules with the stop line's alternatives narrowed to `window`."""
+        return ProjectionRules(self.speed, self.stop, window)
+
     def describe(self) -> str:
-        if self.speed is None:
-            return "no rules"
-        finite = [v for v in self.speed.limits if np.isfinite(v)]
-        return f"{self.speed.name} {min(finite):.2f} m/s" if finite else "no rules"
+        parts = []
+        if self.speed is not None:
+            parts.append(self.speed.label)
+        if self.stop is not None:
+            parts.append(self.stop.name)
+        return " and ".join(parts) or "no rules"
 
 
 @dataclass(frozen=True)
@@ -122,13 +245,16 @@ class SetRules:
 
     step_limits: tuple[float, ...]
     lowest: float
+    stops: tuple[StopLine, ...] = ()
 
-    def for_problem(self, enforced: tuple[int, ...], n_steps: int, t0: int = 0) -> ProjectionRules:
-        """The rules of a projection whose state t is the set's step t0 + t."""
+    def for_problem(self, enforced: tuple[int, ...], n_steps: int, t0: int = 0,
+                    start: np.ndarray | None = None) -> ProjectionRules:
+        """The rules of a projection whose state t is the set's step t0 + t, from the position
+        `start`: the stop line nearest ahead of it is the one it keeps (one per projection)."""
         on = set(enforced)
         limits = tuple(self.step_limits[t0 + t] if t in on and t0 + t < len(self.step_limits) else self.lowest
                        for t in range(n_steps + 1))
-        finite = [v for v in limits if np.isfinite(v)]
-        if not finite:
-            return ProjectionRules()
-        return ProjectionRules(SpeedRule(limits, f"speed limit {min(finite):.2f} m/s"))
+        speed = SpeedRule(limits) if any(np.isfinite(v) for v in limits) else None
+        ahead = [s for s in self.stops if start is not None and s.ahead_of(start)]
+        stop = min(ahead, key=lambda s: s.offset - s.normal @ start, default=None)
+        return ProjectionRules(speed, stop)

@@ -169,12 +169,19 @@ class ScipModel:
 
     def _rule_rows(self) -> list[str]:
         """The rules themselves, as SCIP checks them: the speed limit as the disc
-        vx^2 + vy^2 <= v_max^2 at every state (the node QPs keep the polygon inside it)."""
-        speed, N = self.problem.rules.speed, self.problem.n_steps
-        if speed is None:
-            return []
-        return [f" rule{t}: [ x{t}_1^2 + x{t}_3^2 ] <= {_num(speed.limit(t) ** 2)}"
-                for t in range(N + 1) if np.isfinite(speed.limit(t))]
+        vx^2 + vy^2 <= v_max^2 at every state (the node QPs keep the polygon inside it), the stop
+        line's rows as they are (linear: behind the line, near it, standing)."""
+        rules, N = self.problem.rules, self.problem.n_steps
+        lines = []
+        if rules.speed is not None:
+            lines += [f" rule{t}: [ x{t}_1^2 + x{t}_3^2 ] <= {_num(rules.speed.limit(t) ** 2)}"
+                      for t in range(N + 1) if np.isfinite(rules.speed.limit(t))]
+        if rules.stop is not None:
+            rows = rules.stop.rows(N, rules.stop_window(N))
+            for i, (t, pos, vel, rhs) in enumerate(zip(rows.step, rows.pos, rows.vel, rows.rhs)):
+                terms = " ".join(f"{c:+.17g} x{t}_{j}" for j, c in enumerate((pos[0], vel[0], pos[1], vel[1])) if c != 0.0)
+                lines.append(f" rule_stop{i}: {terms} <= {_num(rhs)}")
+        return lines
 
     def _hull_rows(self, search: HullSearch) -> list[str]:
         problem, lines, flat = self.problem, [], 0

@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Callable
 
@@ -28,6 +29,7 @@ from natproj_core.projection.formulation import Formulation, formulation
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.scip_host import solve_scip
 from natproj_core.projection.status import Status
+from natproj_core.projection.stops import STOP_MESSAGE, solve_with_stop
 
 SOLVERS: dict[Formulation, Callable[..., ProjectionResult]] = {
     Formulation.SCIP: solve_scip, Formulation.ENGINE: solve_engine, Formulation.PAPER: solve_paper,
@@ -49,16 +51,30 @@ def project(
     form = formulation(formulation_name)
     if isolate is None:
         isolate = form in ISOLATED
-    solver = SOLVERS[form]
-    if not isolate:
-        result = solver(problem, time_limit=time_limit, gap=gap)
+    solve = _Solve(SOLVERS[form], form, isolate)
+    if problem.rules.stop is not None:
+        result = solve_with_stop(problem, solve, time_limit, gap, form.value)
     else:
-        result = run_isolated(solver, problem, time_limit, gap, form.value)
-    if result.status is Status.INFEASIBLE and problem.rules:
+        result = solve(problem, time_limit=time_limit, gap=gap)
+    if result.status is Status.INFEASIBLE and problem.rules and not result.message.startswith(STOP_MESSAGE):
         why = rules_conflict(problem)
         if why:
             result.message = f"{why}; {result.message}".rstrip("; ")
     return _certified(result, gap)
+
+
+@dataclass(frozen=True)
+class _Solve:
+    """One formulation's solve, in this process or in the solver process."""
+
+    solver: Callable[..., ProjectionResult]
+    form: Formulation
+    isolate: bool
+
+    def __call__(self, problem: ProjectionProblem, time_limit: float, gap: float) -> ProjectionResult:
+        if not self.isolate:
+            return self.solver(problem, time_limit=time_limit, gap=gap)
+        return run_isolated(self.solver, problem, time_limit, gap, self.form.value)
 
 
 def _certified(result: ProjectionResult, gap: float) -> ProjectionResult:

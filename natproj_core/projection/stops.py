@@ -1,0 +1,151 @@
+"""The stop rule's disjunction (docs/rules.md): best bound first over windows of its alternatives.
+
+Alternative tau stands still for the dwell from state tau and crosses after; the last one,
+`StopLine.never`, stays behind the line. A window [first, last] of them is a relaxation: its QPs
+hold only the rows all its alternatives share (`StopLine.rows`), so any formulation's solve of
+the window problem bounds every alternative in it. A window whose optimum keeps the rule is
+closed by it (the optimum of a relaxation that is feasible is optimal); one whose optimum breaks
+it is split where the optimum crossed the line, so that at least one half excludes it. A
+single alternative's rows are the alternative itself, so the search ends; the gap is the best
+kept trajectory against the least bound of the windows still open.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import time
+from dataclasses import replace
+from typing import Callable
+
+import numpy as np
+
+from natproj_core.projection.problem import ProjectionProblem, ProjectionResult, relative_gap
+from natproj_core.projection.rules import StopLine, StopWindow
+from natproj_core.projection.status import Status
+
+STOP_MESSAGE = "the stop rule cannot be kept"  # how the search's own infeasibility messages begin
+Solver = Callable[..., ProjectionResult]  # solver(problem, time_limit=..., gap=...)
+
+
+def solve_with_stop(problem: ProjectionProblem, solver: Solver, time_limit: float, gap: float,
+                    formulation: str) -> ProjectionResult:
+    """`solver` (any formulation) on the window problems, until the gap closes."""
+    return _WindowSearch(problem, solver, gap, time_limit, formulation).run()
+
+
+class _WindowSearch:
+    def __init__(self, problem: ProjectionProblem, solver: Solver, gap: float, time_limit: float, formulation: str):
+        self.problem, self.stop, self.solver, self.gap = problem, problem.rules.stop, solver, gap
+        self.start, self.time_limit, self.formulation = time.perf_counter(), time_limit, formulation
+        self.n = problem.n_steps
+        self.heap: list[tuple[float, int, StopWindow, ProjectionResult]] = []  # open windows by bound
+        self.counter = itertools.count()
+        self.best: ProjectionResult | None = None  # the best trajectory that keeps the rule
+        self.closed = np.inf  # the least bound of the windows closed
+        self.nodes = self.windows = 0
+        self.status = Status.OPTIMAL
+
+    def remaining(self) -> float:
+        return self.time_limit - (time.perf_counter() - self.start)
+
+    def solve(self, window: StopWindow) -> ProjectionResult:
+        """The window's relaxation: kept as the incumbent if its trajectory keeps the rule,
+        queued by its bound if it breaks it."""
+        p = replace(self.problem, rules=self.problem.rules.within(window))
+        r = self.solver(p, time_limit=max(self.remaining(), 0.0), gap=self.gap)
+        self.windows += 1
+        self.nodes += r.nodes
+        if r.status is Status.TIME_LIMIT:
+            self.status = Status.TIME_LIMIT
+        if r.status is Status.ERROR or (r.states is None and r.status is Status.INFEASIBLE):
+            return r
+        if r.states is not None and self.stop.kept_by(r.states):
+            self.closed = min(self.closed, r.lower_bound)
+            if self.best is None or r.objective < self.best.objective:
+                self.best = r
+        else:  # broken, or out of time without a trajectory: open, with its bound
+            heapq.heappush(self.heap, (r.lower_bound, next(self.counter), window, r))
+        return r
+
+    def lower(self) -> float:
+        return min(self.closed, self.heap[0][0] if self.heap else np.inf)
+
+    def run(self) -> ProjectionResult:
+        root = self.solve(StopWindow(0, self.stop.never(self.n)))
+        if root.status is Status.ERROR:
+            return root
+        if root.status is Status.INFEASIBLE:  # even the weakest rows: the stop line's doing only if it cannot stop
+            return root if self.crossed_by() is None else self.empty(Status.INFEASIBLE, np.inf, {}, self.why_not())
+        while self.heap and self.status is Status.OPTIMAL:
+            if self.best is not None and relative_gap(self.best.objective, self.lower()) <= self.gap:
+                break
+            if self.remaining() <= 0:
+                self.status = Status.TIME_LIMIT
+                break
+            bound, _, window, r = heapq.heappop(self.heap)
+            if self.best is not None and bound >= self.best.objective:
+                self.closed = min(self.closed, bound)
+                continue
+            for half in self.split(window, r.states):
+                got = self.solve(half)
+                if got.status is Status.ERROR:
+                    return got
+        return self.result()
+
+    def split(self, window: StopWindow, states: np.ndarray) -> tuple[StopWindow, ...]:
+        """Two halves, cut where the window's optimum crossed the line: the alternatives that
+        stand still after its crossing exclude it (a window's optimum always crosses, or it
+        would have kept the rule)."""
+        if window.single or states is None:  # a single alternative's rows are the alternative: only the QP's
+            return ()  # tolerance gets here; no trajectory: the window ran out of time
+        k = self.stop.crossing(states)
+        cut = k - self.stop.dwell_steps if k is not None else window.first
+        if not window.first <= cut < window.last:
+            cut = (window.first + window.last) // 2
+        return StopWindow(window.first, cut), StopWindow(cut + 1, window.last)
+
+    def result(self) -> ProjectionResult:
+        seconds = time.perf_counter() - self.start
+        stats = {"stop_windows": self.windows}
+        lower = self.lower()
+        if self.best is None:
+            if self.status is Status.TIME_LIMIT:
+                return self.empty(Status.TIME_LIMIT, lower, stats, f"no trajectory keeping the {self.stop.name} found in time")
+            return self.empty(Status.INFEASIBLE, np.inf, stats, self.why_not())
+        best = self.best
+        lower = min(lower, best.objective)
+        stats.update(best.stats, stop_windows=self.windows, stop_crossing=self.stop.crossing(best.states))
+        return replace(best, status=self.status, lower_bound=lower, gap=relative_gap(best.objective, lower),
+                       solve_seconds=seconds, nodes=self.nodes, stats=stats)
+
+    def crossed_by(self) -> int | None:
+        """The step by which the vehicle crosses the line whatever its controls (None if it can
+        stop before it: with no bound on the controls it always can)."""
+        if self.problem.u_max is None:
+            return None
+        never = self.stop.never(self.n)
+        base = replace(self.problem, rules=self.problem.rules.within(StopWindow(never, never)))
+        if base.qp.solve({}).ok:
+            return None
+        lo, hi = 0, self.n  # staying behind up to step lo is possible, up to hi is not
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if replace(base, reference=self.problem.reference[:mid + 1]).qp.solve({}).ok else (lo, mid)
+        return hi
+
+    def why_not(self) -> str:
+        """Every alternative is infeasible: the dynamics alone cross the line (by which step),
+        or the set's hulls are out of reach of every alternative."""
+        k = self.crossed_by()
+        if k is not None:
+            speed = float(np.hypot(self.problem.reference[0, 1], self.problem.reference[0, 3]))
+            gap = self.stop.offset - float(self.stop.normal @ self.problem.reference[0, [0, 2]])
+            return (f"{STOP_MESSAGE} ({self.stop.name}): from x_0 ({speed:.2f} m/s, {gap:.2f} m before the line) "
+                    f"the vehicle cannot stop before the line and crosses it by step {k}")
+        return (f"{STOP_MESSAGE} ({self.stop.name}): no trajectory that stays behind the line, or stands still "
+                "before it for the dwell, reaches the set's hulls at every enforced step")
+
+    def empty(self, status: Status, lower: float, stats: dict, message: str) -> ProjectionResult:
+        return ProjectionResult(status, float("nan"), lower, float("inf"), time.perf_counter() - self.start, self.nodes,
+                                None, None, formulation=self.formulation, message=message, stats=stats)
