@@ -247,6 +247,7 @@ stages:
       - natproj_core/projection/scip_host.py
       - natproj_core/projection/solve.py
       - natproj_core/projection/status.py
+      - natproj_core/projection/stops.py
       - natproj_core/rules/__init__.py
       - natproj_core/rules/monitor.py
       - natproj_core/rules/road_rules.py
@@ -379,6 +380,7 @@ stages:
       - natproj_core/projection/scip_host.py
       - natproj_core/projection/solve.py
       - natproj_core/projection/status.py
+      - natproj_core/projection/stops.py
       - natproj_core/rules/__init__.py
       - natproj_core/rules/monitor.py
       - natproj_core/rules/road_rules.py

@@ -5,6 +5,7 @@ simulate:  # the default data: digital-twin recordings on the shipped maps (maps
     - {dataset: rounD, recording_id: 0, location_id: 1, map: maps/DEU_Kackertstrasse-1.xml, duration: 780, seed: 0}
     - {dataset: inD, recording_id: 1, location_id: 4, map: maps/DEU_AachenAseag-1.xml, duration: 600, seed: 1}
     - {dataset: inD, recording_id: 22, location_id: 2, map: maps/DEU_AachenFrankenburg-1.xml, duration: 900, seed: 22}
+    - {dataset: inD, recording_id: 7, location_id: 1, map: maps/DEU_AachenBendplatz-1.xml, duration: 900, seed: 7}
 
 ingest:
   # A folder holding inD/ and rounD/ subfolders of NN_tracks.csv, NN_tracksMeta.csv,
@@ -28,6 +29,12 @@ experiments:
     map: maps/DEU_AachenFrankenburg-1.xml
     start_set: {circle: {center: [-5.0, -44.2], radius: 4.0}}
     end_set: {circle: {center: [157.9, -13.4], radius: 4.0}}
+  stop_sign:  # inD location 1: from the north-west arm over the stop line of lanelet 5 to the east arm
+    dataset: inD
+    recordings: [7]
+    map: maps/DEU_AachenBendplatz-1.xml
+    start_set: {circle: {center: [-0.7, 26.0], radius: 4.0}}
+    end_set: {circle: {center: [88.5, 1.0], radius: 4.0}}
   roundabout:  # Exp. 3: rounD location 1, entering from the north arm, any exit
     dataset: rounD
     recordings: [0]
@@ -45,6 +52,9 @@ natset:
     intersection:
       unimodal: {strategy: unimodal}
       kmeans3: {strategy: kmeans, k: 3}
+    stop_sign:
+      unimodal: {strategy: unimodal}
+      kmeans3: {strategy: kmeans, k: 3}
     roundabout:
       unimodal: {strategy: unimodal}
       kmeans5: {strategy: kmeans, k: 5}
@@ -53,12 +63,12 @@ natset:
 
 project:
   formulation: scip     # scip (SCIP hosting the engine), engine (its own search) or paper (CVXPY + SCIP, the baseline)
-  time_limit: 20.0      # s per projection
+  time_limit: 60.0      # s per projection (the stop-sign cells with rules take the longest)
   gap: 1.0e-4           # relative optimality gap
   gamma: 0.1            # control effort weight
   mass: 1.0
   dt: 0.08              # s; must match select.rate at 25 Hz
-  steps: 150            # Ta of every reference
+  steps: 150            # Ta of every reference (project.grid.<experiment>.steps overrides it)
   rules: [none, road]   # every cell without rules (the paper's problem) and with the map's speed limits (docs/rules.md)
   grid:  # per experiment: frame skips and references (each starts at the data's mean initial state)
     curved_road:
@@ -69,6 +79,11 @@ project:
       frame_skips: [1]
       references:
         straight: {kind: straight}
+    stop_sign:
+      frame_skips: [1]
+      steps: 240       # the humans reach the line after 13 s or more: a longer horizon than the others
+      references:  # through the junction at 8 m/s, without stopping at the line
+        through: {kind: polyline, speed: 8.0, waypoints: [[29.3, -7.2], [49.6, -28.9], [66.5, -21.6], [80.4, -7.0]]}
     roundabout:
       frame_skips: [1, 2, 4, 8]
       references:  # hand-designed, from the north arm; named by where they leave the picture

@@ -143,7 +143,7 @@ def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, 
     road = {m: set_rules(road_monitor(exp, traj), s, cfg.dt) for m, s in sets.items()} if RuleSet.ROAD in rule_sets else {}
     cells = []
     for name, spec in exp.references.items():
-        ref = make_reference(spec, x0, cfg.steps, cfg.dt)
+        ref = make_reference(spec, x0, exp.steps or cfg.steps, cfg.dt)
         for method, natset in sets.items():
             for fs in exp.frame_skips:
                 problem = ProjectionProblem(ref, natset, frame_skip=fs, gamma=cfg.gamma, dynamics=dyn)
@@ -210,7 +210,8 @@ def run(params: Params) -> None:
                 "projection_to_data": (distance_to_data(result.states[:horizon, [0, 2]], data)
                                        if result.states is not None else np.nan),
             })
-            paths.append(table)
+            if result.states is not None:  # a cell without a trajectory has its status in the solves table only
+                paths.append(table)
             done.append((cell, result))
             _log_cell(logs[cell.experiment], cell, result, table, params.project.dt)
             progress.step(f"{cell.experiment}/{cell.method}/fs{cell.frame_skip}/{cell.reference}: "
@@ -230,7 +231,7 @@ def _log_cell(log, cell: Cell, result, table: pd.DataFrame, dt: float) -> None:
     name = f"{cell.reference}/{cell.method}/fs{cell.frame_skip}" + ("" if cell.rules == RuleSet.NONE else f"/{cell.rules}")
     if result.states is not None:
         log.log_path(f"world/projection/{name}", result.states[:, [0, 2]], RED, f"/projection/{cell.reference}")
-    log.log_series(f"metrics/distance/{name}", table["step"], table["step"] * dt, table["distance"], topic="/metrics")
+        log.log_series(f"metrics/distance/{name}", table["step"], table["step"] * dt, table["distance"], topic="/metrics")
     log.log_figures(f"metrics/solve/{name}", {**result.summary(), **result.stats})
 
 

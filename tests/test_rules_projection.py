@@ -213,3 +213,15 @@ def test_a_start_too_fast_and_too_close_to_the_stop_line_is_infeasible_and_names
     r = project(p, formulation, isolate=False)
     assert r.status == "infeasible" and r.states is None
     assert "stop rule cannot be kept (stop (sign 206))" in r.message and "crosses it by step 2" in r.message, r.message
+
+
+def test_the_online_projector_keeps_the_stop_rule():
+    p = stop_problem(1)
+    rules = SetRules(tuple([np.inf] * p.natset.horizon), np.inf, stops=(p.rules.stop,))
+    projector = Projector(p.natset, p.dynamics, gamma=p.gamma, rules=rules)
+    first = projector.project(p.reference, deadline=5.0)
+    assert first.status == "optimal" and first.stats["stop_windows"] >= 3
+    assert _monitor_stop(p, first.states).passed
+    past = Projector(p.natset, p.dynamics, gamma=p.gamma, rules=rules).project(
+        p.reference, x0=[LINE + 0.5, 5.0, 0.0, 0.0], deadline=5.0)
+    assert "stop_windows" not in past.stats, "a vehicle past the line is no longer under the rule"

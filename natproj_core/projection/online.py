@@ -30,6 +30,7 @@ from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.engine import solve_engine
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.rules import SetRules
+from natproj_core.projection.stops import solve_with_stop
 from natproj_core.sets.natset import NatSet
 
 NO_DEADLINE = 60.0  # s: what a call without a deadline may take at most
@@ -44,6 +45,18 @@ class Plan:
 
     t0: int
     result: ProjectionResult
+
+
+@dataclass(frozen=True)
+class _Engine:
+    """The engine with a call's warm sequences and the projector's region cache."""
+
+    warm: list
+    regions: dict | None
+
+    def __call__(self, problem: ProjectionProblem, time_limit: float, gap: float,
+                 started: float | None = None) -> ProjectionResult:
+        return solve_engine(problem, time_limit, gap, warm=self.warm, started=started, regions=self.regions)
 
 
 class Projector:
@@ -108,8 +121,12 @@ class Projector:
         seq = self.shifted(problem, t0) if self.warm and self.last is not None else None
         warm = [seq] if seq else []
         limit = NO_DEADLINE if deadline is None else float(deadline)
-        result = solve_engine(problem, limit, self.gap if gap is None else gap, warm=warm, started=started,
-                              regions=self.regions if self.warm else None)
+        engine = _Engine(warm, self.regions if self.warm else None)
+        gap = self.gap if gap is None else gap
+        if problem.rules.stop is not None:  # the stop rule's windows, each solved warm, on the call's clock
+            result = solve_with_stop(problem, engine, limit - (time.perf_counter() - started), gap, "engine")
+        else:
+            result = engine(problem, limit, gap, started)
         result.stats.update(t0=t0, warm=bool(warm))
         if result.states is not None:  # an answer without a trajectory leaves the last one to be warm from
             self.last = Plan(t0, result)

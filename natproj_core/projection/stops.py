@@ -35,11 +35,15 @@ def solve_with_stop(problem: ProjectionProblem, solver: Solver, time_limit: floa
 
 
 class _WindowSearch:
+    FIRST_BUDGET = 0.25  # s a window may take at first, at least (more each time it comes back)
+    GROWTH = 4.0  # the budget's factor each time a window comes back
+
     def __init__(self, problem: ProjectionProblem, solver: Solver, gap: float, time_limit: float, formulation: str):
         self.problem, self.stop, self.solver, self.gap = problem, problem.rules.stop, solver, gap
         self.start, self.time_limit, self.formulation = time.perf_counter(), time_limit, formulation
         self.n = problem.n_steps
-        self.heap: list[tuple[float, int, StopWindow, ProjectionResult]] = []  # open windows by bound
+        # Open windows by bound: (bound, tie, window, its relaxation's result if solved, time budget).
+        self.heap: list[tuple[float, int, StopWindow, ProjectionResult | None, float]] = []
         self.counter = itertools.count()
         self.best: ProjectionResult | None = None  # the best trajectory that keeps the rule
         self.closed = np.inf  # the least bound of the windows closed
@@ -49,24 +53,33 @@ class _WindowSearch:
     def remaining(self) -> float:
         return self.time_limit - (time.perf_counter() - self.start)
 
-    def solve(self, window: StopWindow) -> ProjectionResult:
-        """The window's relaxation: kept as the incumbent if its trajectory keeps the rule,
-        queued by its bound if it breaks it."""
+    def solve(self, window: StopWindow, budget: float = np.inf) -> ProjectionResult:
+        """The window's relaxation, within `budget` seconds: the incumbent if its trajectory
+        keeps the rule, queued by its bound if it breaks it; back in the queue with its bound so
+        far and a larger budget if the budget ran out (a window that costs much is often one
+        whose bound, once known, needs no more work)."""
         p = replace(self.problem, rules=self.problem.rules.within(window))
-        r = self.solver(p, time_limit=max(self.remaining(), 0.0), gap=self.gap)
+        left = max(self.remaining(), 0.0)
+        r = self.solver(p, time_limit=min(budget, left), gap=self.gap)
         self.windows += 1
         self.nodes += r.nodes
-        if r.status is Status.TIME_LIMIT:
-            self.status = Status.TIME_LIMIT
         if r.status is Status.ERROR or (r.states is None and r.status is Status.INFEASIBLE):
             return r
-        if r.states is not None and self.stop.kept_by(r.states):
+        kept = r.states is not None and self.stop.kept_by(r.states)
+        if kept and (self.best is None or r.objective < self.best.objective):
+            self.best = r
+        if r.status is Status.TIME_LIMIT:
+            if budget >= left:  # the search's own time is up
+                self.status = Status.TIME_LIMIT
+            self.push(r.lower_bound, window, None, budget * self.GROWTH)
+        elif kept:
             self.closed = min(self.closed, r.lower_bound)
-            if self.best is None or r.objective < self.best.objective:
-                self.best = r
-        else:  # broken, or out of time without a trajectory: open, with its bound
-            heapq.heappush(self.heap, (r.lower_bound, next(self.counter), window, r))
+        else:
+            self.push(r.lower_bound, window, r, budget)
         return r
+
+    def push(self, bound: float, window: StopWindow, result: ProjectionResult | None, budget: float) -> None:
+        heapq.heappush(self.heap, (bound, next(self.counter), window, result, budget))
 
     def lower(self) -> float:
         return min(self.closed, self.heap[0][0] if self.heap else np.inf)
@@ -77,33 +90,47 @@ class _WindowSearch:
             return root
         if root.status is Status.INFEASIBLE:  # even the weakest rows: the stop line's doing only if it cannot stop
             return root if self.crossed_by() is None else self.empty(Status.INFEASIBLE, np.inf, {}, self.why_not())
+        budget = max(self.FIRST_BUDGET, 4 * root.solve_seconds)
         while self.heap and self.status is Status.OPTIMAL:
             if self.best is not None and relative_gap(self.best.objective, self.lower()) <= self.gap:
                 break
             if self.remaining() <= 0:
                 self.status = Status.TIME_LIMIT
                 break
-            bound, _, window, r = heapq.heappop(self.heap)
+            bound, _, window, r, window_budget = heapq.heappop(self.heap)
             if self.best is not None and bound >= self.best.objective:
                 self.closed = min(self.closed, bound)
                 continue
-            for half in self.split(window, r.states):
-                got = self.solve(half)
+            if r is None:  # queued with a bound only: solved now that it is the most promising
+                got = self.solve(window, window_budget)
                 if got.status is Status.ERROR:
                     return got
+                continue
+            for part, now in self.split(window, r.states):
+                if now:
+                    got = self.solve(part, budget)
+                    if got.status is Status.ERROR:
+                        return got
+                else:
+                    self.push(bound, part, None, budget)
         return self.result()
 
-    def split(self, window: StopWindow, states: np.ndarray) -> tuple[StopWindow, ...]:
-        """Two halves, cut where the window's optimum crossed the line: the alternatives that
-        stand still after its crossing exclude it (a window's optimum always crosses, or it
-        would have kept the rule)."""
+    def split(self, window: StopWindow, states: np.ndarray | None) -> list[tuple[StopWindow, bool]]:
+        """The window's parts, each with whether to solve it now: the alternative that stands
+        still just before the window's optimum crossed the line (now: the likely optimum, an
+        incumbent early), and the rest in pieces no wider than the dwell, so that every piece's
+        QPs hold a standstill (wider windows share none)."""
         if window.single or states is None:  # a single alternative's rows are the alternative: only the QP's
-            return ()  # tolerance gets here; no trajectory: the window ran out of time
+            return []  # tolerance gets here; no trajectory: the window ran out of time
         k = self.stop.crossing(states)
-        cut = k - self.stop.dwell_steps if k is not None else window.first
-        if not window.first <= cut < window.last:
-            cut = (window.first + window.last) // 2
-        return StopWindow(window.first, cut), StopWindow(cut + 1, window.last)
+        guess = min(max(k - self.stop.dwell_steps if k is not None else window.first, window.first), window.last)
+        parts = [(StopWindow(guess, guess), True)]
+        dwell = self.stop.dwell_steps
+        for lo, hi in ((window.first, guess - 1), (guess + 1, window.last)):
+            if lo <= hi:
+                width = dwell if hi - lo + 1 > dwell else max((hi - lo + 2) // 2, 1)
+                parts += [(StopWindow(a, min(a + width - 1, hi)), False) for a in range(lo, hi + 1, width)]
+        return parts
 
     def result(self) -> ProjectionResult:
         seconds = time.perf_counter() - self.start

@@ -36,6 +36,7 @@ class MonitorConfig:
     standstill: float = 0.1  # m/s; below this a vehicle stands (above the tracks' noise, below a rolling stop)
     dwell: float = 1.0  # s of standing still that makes a full stop
     stop_distance: float = 12.0  # m from the stop line to the vehicle's centre within which the stop counts
+    line_slack: float = 1.0  # m past each end of a stop line that still crosses it (drawn lines stop short of the lane)
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,7 @@ def check_speed(traj: Trajectory, limit: SpeedLimit, zone: Polygon) -> RuleCheck
 
 def check_stop(traj: Trajectory, rule: StopRule, config: MonitorConfig = MonitorConfig()) -> RuleCheck:
     name = f"stop (sign {rule.sign}) on lanelet {rule.lanelet}"
-    k = _first_crossing(traj.xy, rule)
+    k = _first_crossing(traj.xy, rule, config.line_slack)
     if k is None:
         return RuleCheck(RuleKind.STOP, name, False, True, float("nan"))
     a, b = rule.line
@@ -141,9 +142,12 @@ class Monitor:
                 for rule, (kind, n, v) in sorted(counts.items())}
 
 
-def _first_crossing(xy: np.ndarray, rule: StopRule) -> int | None:
-    """The last step before the trajectory first crosses the line the lane's way, if it does."""
+def _first_crossing(xy: np.ndarray, rule: StopRule, slack: float = 0.0) -> int | None:
+    """The last step before the trajectory first crosses the line (`slack` longer at each end)
+    the lane's way, if it does."""
     a, b = rule.line
+    u = (b - a) / np.linalg.norm(b - a)
+    a, b = a - slack * u, b + slack * u
     side = _cross(b - a, xy - a)  # sign: which side of the line each position is on
     ahead = _cross(b - a, rule.direction)  # the sign of the side the lane's traffic goes to
     before, after = side[:-1] * ahead < 0, side[1:] * ahead >= 0

@@ -29,6 +29,7 @@ class Experiment:
     methods: Mapping[str, Method] = field(default_factory=dict)  # natset.methods.<name>
     frame_skips: tuple[int, ...] = (1,)  # project.grid.<name>
     references: Mapping[str, ReferenceSpec] = field(default_factory=dict)  # project.grid.<name>
+    steps: int | None = None  # project.grid.<name>.steps: Ta of its references, if not project.steps
 
     def task(self, rate: int, min_travel: float) -> TaskFilter:
         return TaskFilter(Region.from_params(self.start_set), Region.from_params(self.end_set), rate=rate,

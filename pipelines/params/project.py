@@ -36,13 +36,13 @@ class ProjectConfig:
     gamma: float = defaults.GAMMA
     mass: float = defaults.MASS
     dt: float = defaults.DT
-    steps: int = 150  # Ta of every reference
+    steps: int = 150  # Ta of every reference (an experiment's own `steps` in its grid overrides it)
     rules: tuple[RuleSet, ...] = (RuleSet.NONE,)  # the grid solves every cell once per rule set
 
 
 NUMBERS = {"time_limit": checks.POSITIVE, "gap": checks.GAP, "gamma": checks.NON_NEGATIVE, "mass": checks.POSITIVE,
            "dt": checks.POSITIVE, "steps": checks.COUNT}
-GRID = frozenset({"frame_skips", "references"})
+GRID = frozenset({"frame_skips", "references", "steps"})
 
 
 def read(doc: Document, experiments: Mapping[str, Experiment],
@@ -84,7 +84,8 @@ def _grid(doc: Document, exp: Experiment, spec) -> Experiment:
     if len(set(skips)) < len(skips):
         raise ParamsError(f"{doc.where(f'{key}.frame_skips')}: {list(skips)} lists a frame skip twice")
     refs = keys(spec.get("references") or {}, spec.get("references") or {}, doc.where(f"{key}.references"))
-    return replace(exp, frame_skips=skips,
+    steps = doc.number(spec["steps"], f"{key}.steps", checks.COUNT) if "steps" in spec else None
+    return replace(exp, frame_skips=skips, steps=steps,
                    references={str(r): _reference(doc, f"{key}.references.{r}", s) for r, s in refs.items()})
 
 
