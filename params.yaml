@@ -5,7 +5,7 @@ simulate:  # the default data: digital-twin recordings on the shipped maps (maps
     - {dataset: rounD, recording_id: 0, location_id: 1, map: maps/DEU_Kackertstrasse-1.xml, duration: 780, seed: 0}
     - {dataset: inD, recording_id: 1, location_id: 4, map: maps/DEU_AachenAseag-1.xml, duration: 600, seed: 1}
     - {dataset: inD, recording_id: 22, location_id: 2, map: maps/DEU_AachenFrankenburg-1.xml, duration: 900, seed: 22}
-    - {dataset: inD, recording_id: 7, location_id: 1, map: maps/DEU_AachenBendplatz-1.xml, duration: 900, seed: 7}
+    - {dataset: inD, recording_id: 7, location_id: 1, map: maps/DEU_AachenBendplatz-1.xml, duration: 1500, seed: 7}
 
 ingest:
   # A folder holding inD/ and rounD/ subfolders of NN_tracks.csv, NN_tracksMeta.csv,

@@ -25,7 +25,7 @@ def _load(tmp_path, monkeypatch, change):
 
 def test_the_shipped_params_load(tmp_path, monkeypatch):
     p = _load(tmp_path, monkeypatch, lambda p: None)
-    assert set(p.experiments) == {"curved_road", "intersection", "roundabout"}
+    assert set(p.experiments) == {"curved_road", "intersection", "roundabout", "stop_sign"}
     assert p.project.formulation == "scip" and p.select.rate == 2
     assert p.closed_loop.method == "kmeans7" and p.closed_loop.loop.steps == p.project.steps
 
@@ -194,4 +194,4 @@ def test_a_stage_reads_only_its_own_sections(tmp_path, monkeypatch):
     monkeypatch.chdir(ROOT)
     loaded = select.load(tmp_path / "params.yaml")
     assert loaded.select.rate == 2 and loaded.natset is None and loaded.project is None
-    assert set(loaded.experiments) == {"curved_road", "intersection", "roundabout"}
+    assert set(loaded.experiments) == {"curved_road", "intersection", "roundabout", "stop_sign"}

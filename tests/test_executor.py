@@ -68,7 +68,7 @@ def test_grid_on_a_dask_cluster_gives_the_same_results_table(project, tmp_path, 
         t = t[(t["experiment"] != "roundabout") | (t["frame_skip"] == 8)]
         return t[cols].sort_values(cols[:5]).reset_index(drop=True)
 
-    assert len(table(work)) == (4 + 12) * 2  # rule sets none and road
+    assert len(table(work)) == (4 + 2 + 12) * 2  # curved road, intersection, stop sign, roundabout; rules none and road
     pd.testing.assert_frame_equal(table(work), table(project))
 
 

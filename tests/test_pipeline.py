@@ -35,9 +35,11 @@ def test_roundabout_selection(project):
 
 def test_the_humans_rule_violations_are_a_metric(project):
     rates = json.loads((project / "reports" / "rules.json").read_text())
-    assert set(rates) == {"rounD-00", "inD-01", "inD-22"}
+    assert set(rates) == {"rounD-00", "inD-01", "inD-22", "inD-07"}
     north = next(r for name, r in rates["rounD-00"].items() if "106" in name)  # the north arm's 50 km/h
     assert north["vehicles"] > 0 and 0.0 <= north["rate"] <= 1.0
+    stop = rates["inD-07"]["stop (sign 28) on lanelet 5"]  # Bendplatz: some roll through, most stand
+    assert stop["kind"] == "stop" and stop["vehicles"] >= 5 and 0.0 < stop["rate"] < 0.7, stop
     assert "rules.json" in _dvc(project, "metrics", "show")
 
 

@@ -236,6 +236,8 @@ class LazyRuleRows:
         keep = rows.step >= 1
         t, a, b = rows.step[keep], rows.pos[keep] - rows.vel[keep] / dt, rows.vel[keep] / dt
         self.t, self.a, self.b = t, a, b
+        # A row joins with the rest of its rule's rows at its state (a speed polygon, a stop line's rows).
+        self.group = t * (int(rows.rule.max(initial=0)) + 1) + rows.rule[keep]
         self.rhs = rows.rhs[keep] - np.einsum("ij,ij->i", a, anchor[t]) - np.einsum("ij,ij->i", b, anchor[t + 1])
         self.active = np.zeros(0, dtype=np.int64)  # sorted indices of the active rows
         self._built: tuple | None = None
@@ -263,9 +265,9 @@ class LazyRuleRows:
         broken = np.flatnonzero(viol > self.TOL)
         if not len(broken):
             return False
-        # The whole polygon of each step with a broken row: its neighbours are next.
-        steps = np.unique(self.t[broken])
-        self.active = np.union1d(self.active, np.flatnonzero(np.isin(self.t, steps)))
+        # The whole polygon of each broken row's rule and state: its neighbours are next.
+        groups = np.unique(self.group[broken])
+        self.active = np.union1d(self.active, np.flatnonzero(np.isin(self.group, groups)))
         self._built = None
         return True
 
