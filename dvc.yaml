@@ -310,6 +310,8 @@ stages:
       - natproj_core/projection/__init__.py
       - natproj_core/projection/rules.py
       - natproj_core/projection/status.py
+      - natproj_core/rules/__init__.py
+      - natproj_core/rules/road_rules.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
       - natproj_core/sets/hulls.py
@@ -320,10 +322,12 @@ stages:
       - pipelines/params/base.py
       - pipelines/params/experiments.py
       - pipelines/params/natset.py
+      - pipelines/params/select.py
       - pipelines/report.py
       - schemas/__init__.py
       - schemas/tables.py
     params:
+      - select
       - experiments
       - natset
     outs:

@@ -29,6 +29,7 @@ from natproj_core.projection.rules import RuleSet
 from pipelines.project import experiment_cells, make_reference
 
 EXPERIMENT = "roundabout"
+STOP_EXPERIMENT = "stop_sign"  # its cells join the rules table, if params.yaml has it
 
 
 def _fmt_time(seconds: float, status: str, limit: float) -> str:
@@ -46,17 +47,21 @@ def run_bench(params: Params, baseline_limit: float = defaults.BENCH_BASELINE_TI
                              rule_sets=tuple(RuleSet))
     if frame_skips:
         cells = [c for c in cells if c.frame_skip in frame_skips]
+    if STOP_EXPERIMENT in params.experiments:
+        stop = params.experiments[STOP_EXPERIMENT]
+        cells += experiment_cells(stop, params, hs[hs["experiment"] == STOP_EXPERIMENT],
+                                  traj[traj["experiment"] == STOP_EXPERIMENT], rule_sets=tuple(RuleSet))
     rows, floors = [], {}
     start = time.perf_counter()
     for i, cell in enumerate(cells):
         # The paper formulation on the rule-free cells only: its times are the paper's table.
         results = run_side_by_side(cell.problem, baseline_limit, cfg.time_limit, cfg.gap,
-                                   baseline and cell.rules == RuleSet.NONE, repeats)
+                                   baseline and cell.rules == RuleSet.NONE and cell.experiment == EXPERIMENT, repeats)
         got = [BenchRow.of(cell.key, f, r) for f, r in results.items()]
         rows += got
         if results["engine"].status is Status.OPTIMAL:
             floors[got[0].cell] = sequence_qp_floor(cell.problem, results["engine"].hulls)
-        print(f"bench: {i + 1}/{len(cells)} {cell.method} fs{cell.frame_skip} {cell.reference} rules {cell.rules}: "
+        print(f"bench: {i + 1}/{len(cells)} {cell.experiment} {cell.method} fs{cell.frame_skip} {cell.reference} rules {cell.rules}: "
               + ", ".join(f"{r.formulation} {r.status} {r.seconds:.2f} s" for r in got), flush=True)
     result = {
         "experiment": EXPERIMENT, "baseline_time_limit": baseline_limit, "engine_time_limit": cfg.time_limit,
@@ -64,11 +69,11 @@ def run_bench(params: Params, baseline_limit: float = defaults.BENCH_BASELINE_TI
         "rows": [asdict(r) for r in rows],
         "sequence_qp_floor": {_floor_key(*cell): s for cell, s in floors.items()},
     }
+    paper_grid = [r for r in rows if r.rules == RuleSet.NONE and r.experiment == EXPERIMENT]
     for formulation in ("engine", "scip"):
-        result[formulation] = _totals([r for r in rows if r.formulation == formulation and r.rules == RuleSet.NONE],
-                                      cfg.gap)
+        result[formulation] = _totals([r for r in paper_grid if r.formulation == formulation], cfg.gap)
     engine = {r.cell: r for r in rows if r.formulation == "engine"}
-    checks = [scip_checks(engine[r.cell], r, cfg.gap) for r in rows if r.formulation == "scip" and r.rules == RuleSet.NONE]
+    checks = [scip_checks(engine[r.cell], r, cfg.gap) for r in paper_grid if r.formulation == "scip"]
     result["scip"]["cells_meeting"] = {k: sum(c[k] for c in checks) for k in (checks[0] if checks else {})}
     result["rules"] = _rules_summary(rows, cfg.gap)
     if with_scaling:
@@ -76,8 +81,9 @@ def run_bench(params: Params, baseline_limit: float = defaults.BENCH_BASELINE_TI
     return result
 
 
-def _floor_key(method: str, frame_skip: int, reference: str, rules: str) -> str:
-    return f"{method}/fs{frame_skip}/{reference}" + ("" if rules == RuleSet.NONE else f"/{rules}")
+def _floor_key(experiment: str, method: str, frame_skip: int, reference: str, rules: str) -> str:
+    return (("" if experiment == EXPERIMENT else f"{experiment}/") + f"{method}/fs{frame_skip}/{reference}"
+            + ("" if rules == RuleSet.NONE else f"/{rules}"))
 
 
 # What a cell with the road's rules may cost beside the same cell without them (issue 25).
@@ -91,9 +97,9 @@ def _rules_summary(rows: list[BenchRow], gap: float) -> dict:
     ratios: dict[str, list[float]] = {"engine": [], "scip": []}
     checks = []
     for (formulation, cell), r in by.items():
-        if cell[3] == RuleSet.NONE or formulation not in ratios:
+        if cell[4] == RuleSet.NONE or formulation not in ratios:
             continue
-        free = by[(formulation, cell[:3] + (RuleSet.NONE.value,))]
+        free = by[(formulation, cell[:4] + (RuleSet.NONE.value,))]
         ratios[formulation].append(r.seconds / max(free.seconds, 1e-9))
         if formulation == "scip":
             checks.append(scip_checks(by[("engine", cell)], r, gap))
@@ -179,7 +185,7 @@ def markdown(result: dict) -> str:
     limit = result["baseline_time_limit"]
     by_cell: dict[tuple, dict] = {}
     for r in result["rows"]:
-        if r["rules"] == RuleSet.NONE:
+        if r["rules"] == RuleSet.NONE and r["experiment"] == result["experiment"]:
             by_cell.setdefault((r["method"], r["frame_skip"], r["reference"]), {})[r["formulation"]] = r
     lines = [
         f"# Projection runtimes: {result['experiment']}",
@@ -237,23 +243,25 @@ def markdown(result: dict) -> str:
 
 
 def _rules_markdown(result: dict) -> list[str]:
-    by = {(r["formulation"], r["method"], r["frame_skip"], r["reference"], r["rules"]): r for r in result["rows"]}
-    ruled = sorted({k[1:] for k in by if k[4] != RuleSet.NONE})
+    by = {(r["formulation"], r["experiment"], r["method"], r["frame_skip"], r["reference"], r["rules"]): r
+          for r in result["rows"]}
+    ruled = sorted({k[1:] for k in by if k[5] != RuleSet.NONE})
     if not ruled:
         return []
     lines = ["", "## With the road's rules", "",
-             "The same cells with the map's speed limits kept at every state (`project.rules: road`), beside "
-             "the rule-free cell: times in seconds, fastest of the same repeats.", "",
-             "| method | frame skip | reference | rules | engine [s] | / no rules | scip [s] | / no rules | "
+             "The same cells keeping the map's speed limits and stop lines (`project.rules: road`), beside the "
+             "rule-free cell: times in seconds, fastest of the same repeats.", "",
+             "| experiment | method | frame skip | reference | rules | engine [s] | / no rules | scip [s] | / no rules | "
              "scip / engine | status | objective | objective without rules |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for m, fs, ref, rules in ruled:
-        e, s = by[("engine", m, fs, ref, rules)], by[("scip", m, fs, ref, rules)]
-        e0, s0 = by[("engine", m, fs, ref, RuleSet.NONE.value)], by[("scip", m, fs, ref, RuleSet.NONE.value)]
-        lines.append(f"| {m} | {fs} | {ref} | {rules} | {e['seconds']:.3f} | {e['seconds'] / max(e0['seconds'], 1e-9):.2f} | "
-                     f"{s['seconds']:.3f} | {s['seconds'] / max(s0['seconds'], 1e-9):.2f} | "
-                     f"{s['seconds'] / max(e['seconds'], 1e-9):.2f} | {e['status']} | {e['objective']:.2f} | "
-                     f"{e0['objective']:.2f} |")
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for cell in ruled:
+        e, s = by[("engine", *cell)], by[("scip", *cell)]
+        free = (*cell[:4], RuleSet.NONE.value)
+        e0, s0 = by[("engine", *free)], by[("scip", *free)]
+        lines.append(f"| {' | '.join(map(str, cell))} | {e['seconds']:.3f} | "
+                     f"{e['seconds'] / max(e0['seconds'], 1e-9):.2f} | {s['seconds']:.3f} | "
+                     f"{s['seconds'] / max(s0['seconds'], 1e-9):.2f} | {s['seconds'] / max(e['seconds'], 1e-9):.2f} | "
+                     f"{e['status']} | {e['objective']:.2f} | {e0['objective']:.2f} |")
     r = result["rules"]
     n = r["cells"]
     meeting = r["scip_cells_meeting"]

@@ -19,9 +19,10 @@ from natproj_core.data.lanelet import load_map  # noqa: E402
 from natproj_core.data.tableio import atomic_path, atomic_write_text, read_table  # noqa: E402
 from natproj_core.projection.status import Status  # noqa: E402
 from pipelines import layout  # noqa: E402
-from pipelines.params import experiments, natset  # noqa: E402
+from pipelines.params import experiments, natset, select  # noqa: E402
 from pipelines.params.base import Document, Params  # noqa: E402
 from natproj_core.projection.rules import RuleSet  # noqa: E402
+from natproj_core.rules.road_rules import read_rules  # noqa: E402
 
 FRAME_FRACTIONS = (0.25, 0.5, 0.75)  # frames of the set pictures, as fractions of the horizon
 OVERVIEW = "overview.png"  # the small picture of docs/overview.png (README)
@@ -158,6 +159,39 @@ def natset_metrics(steps: pd.DataFrame) -> None:
     _save(fig, "natset_metrics.png")
 
 
+def stop_speeds(params: Params, proj: pd.DataFrame) -> None:
+    """Speed over the distance to each stop line its experiment's projections drive up to: the
+    reference, and each projection without rules and with them (`stop_speed.png`)."""
+    panels = []
+    for exp in params.experiments.values():
+        for rule in read_rules(exp.map).stops:
+            a, b = rule.line
+            n = np.array([b[1] - a[1], a[0] - b[0]]) / np.linalg.norm(b - a)
+            n = n if n @ rule.direction > 0 else -n
+            g = proj[proj["experiment"] == exp.name]
+            if len(g) and ((g[["x", "y"]].to_numpy() - a) @ n > 0).any():
+                panels.append((exp.name, rule, n, g))
+    if not panels:
+        return
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 3.6), squeeze=False)
+    for ax, (name, rule, n, g) in zip(axes[0], panels):
+        a = rule.line[0]
+        for (method, ref, rules), c in g.groupby(["method", "reference", "rules"]):
+            c = c.sort_values("step")
+            along = (c[["x", "y"]].to_numpy() - a) @ n
+            ax.plot(along, np.hypot(c["vx"], c["vy"]), lw=0.9, ls="-" if rules == RuleSet.ROAD else "--",
+                    label=f"{method}/{ref}, rules {rules}")
+        ref = g[(g["method"] == g["method"].iloc[0]) & (g["rules"] == RuleSet.NONE)].sort_values("step")
+        ref_along = (ref[["ref_x", "ref_y"]].to_numpy() - a) @ n
+        ref_speed = np.hypot(np.gradient(ref["ref_x"].to_numpy()), np.gradient(ref["ref_y"].to_numpy())) / params.select.dt
+        ax.plot(ref_along, ref_speed, color="c", lw=0.8, label="reference")
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.set(title=f"{name}: stop (sign {rule.sign}) on lanelet {rule.lanelet}", xlabel="distance past the stop line [m]",
+               ylabel="speed [m/s]", xlim=(-40, 20))
+        ax.legend(fontsize=6)
+    _save(fig, "stop_speed.png")
+
+
 def distances(proj: pd.DataFrame) -> pd.DataFrame:
     base = proj[proj["frame_skip"] == proj.groupby("experiment")["frame_skip"].transform("min")]
     exps = sorted(base["experiment"].unique())
@@ -230,7 +264,7 @@ def rules_table(checks: pd.DataFrame) -> str:
 def load(path: Path) -> Params:
     doc = Document.read(path)
     config, exps = natset.read(doc, experiments.read(doc))
-    return Params(doc.path, experiments=exps, natset=config)
+    return Params(doc.path, select=select.read(doc), experiments=exps, natset=config)
 
 
 def run(params: Params) -> None:
@@ -244,6 +278,7 @@ def run(params: Params) -> None:
     atomic_write_text(layout.REPORTS / "rules.md", "# Rules of the road\n\nThe rule monitor (docs/rules.md) on the grid.\n\n"
                       + rules_table(checks))
     atomic_write_text(layout.REPORTS / "runtime.md", "# Projection runtimes\n\n" + runtime_table(solves))
+    stop_speeds(params, proj)
     # The pictures and metrics are the paper's: the cells without rules.
     proj, solves = proj[proj["rules"] == RuleSet.NONE], solves[solves["rules"] == RuleSet.NONE]
 

@@ -39,20 +39,21 @@ def test_bench_on_the_pipeline_data(project):
     result = json.loads((project / "reports" / "bench.json").read_text())
     rows = result["rows"]
     assert result["repeats"] == 2
-    free = [r for r in rows if r["rules"] == "none"]
+    free = [r for r in rows if r["rules"] == "none" and r["experiment"] == "roundabout"]
     engine = [r for r in free if r["formulation"] == "engine"]
     paper = [r for r in free if r["formulation"] == "paper"]
     hosted = [r for r in free if r["formulation"] == "scip"]
     assert len(engine) == len(paper) == len(hosted) == 12  # 4 methods x 3 references
     ruled = [r for r in rows if r["rules"] == "road"]
-    assert sorted(r["formulation"] for r in ruled) == ["engine"] * 12 + ["scip"] * 12  # no paper run with rules
+    # the roundabout's 12 cells and the stop-sign experiment's 2, with no paper run
+    assert sorted(r["formulation"] for r in ruled) == ["engine"] * 14 + ["scip"] * 14
     assert all(r["status"] == "optimal" and r["gap"] <= 1e-4 for r in ruled)
-    # The references keep the limit, so its rows never bind: the same optimum with or without them.
-    for r in ruled:
+    # The roundabout's references keep the limit, so its rows never bind: the same optimum with or without them.
+    for r in (r for r in ruled if r["experiment"] == "roundabout"):
         twin = next(f for f in free if (f["formulation"], f["method"], f["reference"]) ==
                     (r["formulation"], r["method"], r["reference"]))
         assert abs(r["objective"] - twin["objective"]) <= 2e-4 * twin["objective"]
-    assert result["rules"]["cells"] == 12 and result["rules"]["all_within_gap"]
+    assert result["rules"]["cells"] == 14 and result["rules"]["all_within_gap"]
     assert all(r["status"] == "optimal" and r["gap"] <= 1e-4 and r["frame_skip"] == 8 for r in engine + hosted)
     for e, s in zip(engine, hosted):  # both certified within 1e-4: the same optimum
         assert (e["method"], e["reference"]) == (s["method"], s["reference"])
@@ -63,8 +64,8 @@ def test_bench_on_the_pipeline_data(project):
         if p["status"] == "optimal":  # both certified: the same optimum, within the two gaps
             assert abs(p["objective"] - e["objective"]) <= 2e-4 * e["objective"] + 1e-6
         assert p["status"] in ("optimal", "time_limit", "error")
-    assert len(result["sequence_qp_floor"]) == 24
+    assert len(result["sequence_qp_floor"]) == 24 + 4
     md = (project / "reports" / "bench.md").read_text()
     assert "| method | frame skip | reference | engine [s] | nodes | scip [s] |" in md
     assert md.count("\n| ") >= 13 + 13 and "paper / engine" in md and "cells meeting each target" in md
-    assert "## With the road's rules" in md and "| kmeans7 | 8 | left | road |" in md
+    assert "## With the road's rules" in md and "| roundabout | kmeans7 | 8 | left | road |" in md and "| stop_sign | kmeans3 | 1 | through | road |" in md

@@ -15,6 +15,7 @@ from natproj_core.projection.status import Status
 
 @dataclass(frozen=True)
 class BenchRow:
+    experiment: str
     method: str
     frame_skip: int
     reference: str
@@ -29,12 +30,12 @@ class BenchRow:
 
     @classmethod
     def of(cls, keys: dict, formulation: str, r: ProjectionResult) -> "BenchRow":
-        return cls(keys["method"], keys["frame_skip"], keys["reference"], formulation, r.status,
+        return cls(keys["experiment"], keys["method"], keys["frame_skip"], keys["reference"], formulation, r.status,
                    r.solve_seconds, r.objective, r.lower_bound, r.gap, r.nodes, keys["rules"])
 
     @property
-    def cell(self) -> tuple[str, int, str, str]:
-        return self.method, self.frame_skip, self.reference, self.rules
+    def cell(self) -> tuple[str, str, int, str, str]:
+        return self.experiment, self.method, self.frame_skip, self.reference, self.rules
 
 
 def run_side_by_side(problem: ProjectionProblem, baseline_limit: float, engine_limit: float,
