@@ -163,7 +163,7 @@ def rule_checks(exp: Experiment, monitor: Monitor, traj: pd.DataFrame, cells: li
     def add(subject: str, name: str, states: np.ndarray) -> None:
         for c in monitor.check(Trajectory(states[:, [0, 2]], states[:, [1, 3]], dt)):
             if c.applies:
-                rows.append((exp.name, subject, name, c.rule, c.kind.value, c.passed, c.margin))
+                rows.append((exp.name, subject, name, c.rule, c.kind.value, c.passed, c.margin, c.at, *states[c.at, [0, 2]]))
 
     for (dataset, rec, track), g in traj.groupby(["dataset", "recording_id", "track_id"]):
         add("human", f"{dataset}/{rec}/{track}", g.sort_values("step")[["x", "vx", "y", "vy"]].to_numpy())
@@ -216,15 +216,31 @@ def run(params: Params) -> None:
             _log_cell(logs[cell.experiment], cell, result, table, params.project.dt)
             progress.step(f"{cell.experiment}/{cell.method}/fs{cell.frame_skip}/{cell.reference}: "
                           f"{result.status}, gap {result.gap:.1e}, {result.solve_seconds:.2f} s")
+        checks = []
+        for exp in params.experiments.values():
+            monitor = road_monitor(exp, traj[traj["experiment"] == exp.name])
+            checks.append(rule_checks(exp, monitor, traj[traj["experiment"] == exp.name],
+                                      [d for d in done if d[0].experiment == exp.name], params.project.dt))
+            _log_rules(logs[exp.name], monitor, checks[-1], params.project.dt)
     solves_df = pd.DataFrame(solves)
-    checks = [rule_checks(exp, road_monitor(exp, traj[traj["experiment"] == exp.name]),
-                          traj[traj["experiment"] == exp.name], [d for d in done if d[0].experiment == exp.name],
-                          params.project.dt) for exp in params.experiments.values()]
     write_tables([Output(pd.concat(paths, ignore_index=True), layout.PROJECTIONS, schemas.PROJECTIONS, KEY_COLUMNS),
                   Output(solves_df, layout.SOLVES, schemas.SOLVES),
                   Output(pd.concat(checks, ignore_index=True), layout.RULE_CHECKS, schemas.RULE_CHECKS)],
                  texts={layout.PROJECT_SUMMARY: json.dumps(_summary(solves_df, time.perf_counter() - start), indent=2) + "\n"})
     progress.done()
+
+
+def _log_rules(log, monitor: Monitor, checks: pd.DataFrame, dt: float) -> None:
+    """The map's stop lines and speed-limit zones, and a mark where each check was broken."""
+    zones = {}  # entity names without spaces; one per polygon of each limit's area
+    for i, (limit, zone) in enumerate(monitor.limits):
+        for k, part in enumerate(getattr(zone, "geoms", [zone])):
+            zones[f"{limit.value:.2f}_mps_{i}_{k}"] = np.asarray(part.exterior.coords)
+    log.log_rules({f"lanelet_{r.lanelet}": r.line for r in monitor.stops}, zones)
+    broken = checks[~checks["passed"]]
+    log.log_events("violations", broken["step"].to_numpy(), broken["step"].to_numpy() * dt, broken[["x", "y"]].to_numpy(),
+                   [f"{s} {n}: {r} broken by {-m:.2f}" for s, n, r, m in
+                    zip(broken["subject"], broken["name"], broken["rule"], broken["margin"])])
 
 
 def _log_cell(log, cell: Cell, result, table: pd.DataFrame, dt: float) -> None:

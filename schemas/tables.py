@@ -207,6 +207,9 @@ RULE_CHECKS = _schema(
     _f("kind", pa.string(), doc="speed_limit or stop"),
     _f("passed", pa.bool_()),
     _f("margin", pa.float64(), "m/s or s", "m/s below the limit, or s standing beyond the dwell; negative: broken by that much"),
+    _f("step", pa.int32(), doc="the step that decides it: the top speed in the zone, or the last before the stop line"),
+    _f("x", pa.float64(), "m", "the position at that step"),
+    _f("y", pa.float64(), "m"),
 )
 
 STOPS = _schema(

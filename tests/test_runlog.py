@@ -60,7 +60,10 @@ def test_rrd_files_verify_and_hold_the_expected_entities(project):
         "closed_loop-roundabout.rrd": ["/world/map", "/world/left/reference", "/world/left/projection",
                                        "/world/left/driven", "/world/left/vehicle", "/metrics/left/latency_ms"],
         "project-roundabout.rrd": ["/world/projection/left/reference", "/world/projection/left/kmeans7/fs8",
-                                   "/metrics/distance/left/kmeans7/fs8", "/metrics/solve/left/kmeans7/fs8"],
+                                   "/metrics/distance/left/kmeans7/fs8", "/metrics/solve/left/kmeans7/fs8",
+                                   "/world/rules/speed/13.89_mps_0_0"],
+        # the stop line, and the reference's run through it marked as broken
+        "project-stop_sign.rrd": ["/world/rules/stop/lanelet_5", "/world/violations"],
     }
     assert set(expected) <= {p.name for p in rrds}
     for rrd in rrds:

@@ -225,6 +225,21 @@ class RunLog:
             self.rec.log(f"world/regions/{name}", rr.LineStrips2D([ring], colors=[[0, 160, 0]], radii=0.15), static=True)
         self._scene("/regions", 0.0, [_entity(n, 0.0, lines=[_line(r, np.array([0, 160, 0]), 0.3)]) for n, r in regions.items()])
 
+    def log_rules(self, stop_lines: dict[str, np.ndarray], zones: dict[str, np.ndarray]) -> None:
+        """The rules of the road on the map: stop lines (red) and speed-limit zones (orange outlines)."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        red, orange = np.array([214, 39, 40]), np.array([255, 127, 14])
+        for name, line in stop_lines.items():
+            self.rec.log(f"world/rules/stop/{name}", rr.LineStrips2D([line], colors=[red], radii=0.3,
+                                                                      labels=[f"stop line, {name}"]), static=True)
+        for name, ring in zones.items():
+            self.rec.log(f"world/rules/speed/{name}", rr.LineStrips2D([ring], colors=[orange], radii=0.1), static=True)
+        self._scene("/rules", 0.0, [_entity(n, 0.0, lines=[_line(p, red, 0.6)]) for n, p in stop_lines.items()]
+                    + [_entity(n, 0.0, lines=[_line(r, orange, 0.2, closed=True)]) for n, r in zones.items()])
+
     def log_natset_step(self, method: str, step: int, seconds: float, points: np.ndarray, labels: np.ndarray,
                         polygons: list[np.ndarray]) -> None:
         if not self.enabled:

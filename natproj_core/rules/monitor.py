@@ -47,6 +47,7 @@ class RuleCheck:
     passed: bool
     margin: float  # m/s below the limit, or s of standing beyond the dwell; negative: broken by that much
     time_over: float = 0.0  # s over the speed limit
+    at: int = -1  # the sample that decides it: the top speed in the zone, or the last before the line (-1: none)
 
 
 @dataclass(frozen=True)
@@ -71,7 +72,8 @@ def check_speed(traj: Trajectory, limit: SpeedLimit, zone: Polygon) -> RuleCheck
         return RuleCheck(RuleKind.SPEED_LIMIT, name, False, True, float("nan"))
     excess = traj.speed[inside] - limit.value
     worst = float(excess.max())
-    return RuleCheck(RuleKind.SPEED_LIMIT, name, True, worst <= 1e-9, -worst, float((excess > 1e-9).sum() * traj.dt))
+    return RuleCheck(RuleKind.SPEED_LIMIT, name, True, worst <= 1e-9, -worst, float((excess > 1e-9).sum() * traj.dt),
+                     int(np.flatnonzero(inside)[np.argmax(excess)]))
 
 
 def check_stop(traj: Trajectory, rule: StopRule, config: MonitorConfig = MonitorConfig()) -> RuleCheck:
@@ -84,7 +86,7 @@ def check_stop(traj: Trajectory, rule: StopRule, config: MonitorConfig = Monitor
     standing = (traj.speed[:k + 1] < config.standstill) & near
     longest = _longest_run(standing) * traj.dt
     margin = longest - config.dwell
-    return RuleCheck(RuleKind.STOP, name, True, margin >= -1e-9, float(margin))
+    return RuleCheck(RuleKind.STOP, name, True, margin >= -1e-9, float(margin), at=int(k))
 
 
 @dataclass(frozen=True)
