@@ -5,9 +5,9 @@ Alternative tau stands still for the dwell from state tau and crosses after; the
 hold only the rows all its alternatives share (`StopLine.rows`), so any formulation's solve of
 the window problem bounds every alternative in it. A window whose optimum keeps the rule is
 closed by it (the optimum of a relaxation that is feasible is optimal); one whose optimum breaks
-it is split where the optimum crossed the line, so that at least one half excludes it. A
-single alternative's rows are the alternative itself, so the search ends; the gap is the best
-kept trajectory against the least bound of the windows still open.
+it is split around where the optimum crossed the line (`_WindowSearch.split`). A single
+alternative's rows are the alternative itself, so the search ends; the gap is the best kept
+trajectory against the least bound of the windows still open.
 """
 
 from __future__ import annotations
