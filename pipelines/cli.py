@@ -228,8 +228,8 @@ def _data_commands(sub) -> None:
                    help=f"scip: SCIP's tree hosting the engine; engine: the engine's own search; paper: CVXPY + SCIP, "
                         f"big-M 1000 (default {defaults.FORMULATION.value})")
     s.add_argument("--rules", choices=[r.value for r in RuleSet], default=RuleSet.NONE.value,
-                   help="none: wherever the humans were (the paper's problem); road: keep the speed limits of --map "
-                        "(docs/rules.md) (default none)")
+                   help="none: wherever the humans were (the paper's problem); road: keep the speed limits and the "
+                        "stop line of --map (docs/rules.md) (default none)")
     s.add_argument("--map", type=Path, default=None, help="the set's lanelet map (CommonRoad XML), for --rules road")
     s.add_argument("--speed-limit", type=POSITIVE, default=None,
                    help="m/s wherever no sign of --map sets a limit (the recording's speedLimit); default: only the signs")
