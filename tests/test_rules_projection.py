@@ -225,3 +225,11 @@ def test_the_online_projector_keeps_the_stop_rule():
     past = Projector(p.natset, p.dynamics, gamma=p.gamma, rules=rules).project(
         p.reference, x0=[LINE + 0.5, 5.0, 0.0, 0.0], deadline=5.0)
     assert "stop_windows" not in past.stats, "a vehicle past the line is no longer under the rule"
+
+
+def test_the_paper_formulation_keeps_the_stop_rule_too():
+    p = stop_problem(2, n_steps=9, frame_skip=3)
+    best, _ = stop_oracle(p)
+    r = project(p, "paper", time_limit=60, gap=1e-6, isolate=False)
+    assert r.status == "optimal" and abs(r.objective - best) <= 1e-4 * best
+    assert p.rules.stop.kept_by(r.states, tol=1e-6)
