@@ -140,7 +140,10 @@ def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, 
     x0 = feasible_start(start, [s.steps[1] for s in sets.values() if s.horizon > 1], cfg.dt)
     dyn = DoubleIntegrator(cfg.dt, cfg.mass)
     rule_sets = cfg.rules if rule_sets is None else rule_sets
-    road = {m: set_rules(road_monitor(exp, traj), s, cfg.dt) for m, s in sets.items()} if RuleSet.ROAD in rule_sets else {}
+    road = {}
+    if RuleSet.ROAD in rule_sets:
+        monitor = road_monitor(exp, traj)  # the map read once, for every set
+        road = {m: set_rules(monitor, s, cfg.dt) for m, s in sets.items()}
     cells = []
     for name, spec in exp.references.items():
         ref = make_reference(spec, x0, exp.steps or cfg.steps, cfg.dt)

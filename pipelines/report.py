@@ -165,12 +165,9 @@ def stop_speeds(params: Params, proj: pd.DataFrame) -> None:
     panels = []
     for exp in params.experiments.values():
         for rule in read_rules(exp.map).stops:
-            a, b = rule.line
-            n = np.array([b[1] - a[1], a[0] - b[0]]) / np.linalg.norm(b - a)
-            n = n if n @ rule.direction > 0 else -n
             g = proj[proj["experiment"] == exp.name]
-            if len(g) and ((g[["x", "y"]].to_numpy() - a) @ n > 0).any():
-                panels.append((exp.name, rule, n, g))
+            if len(g) and ((g[["x", "y"]].to_numpy() - rule.line[0]) @ rule.normal > 0).any():
+                panels.append((exp.name, rule, rule.normal, g))
     if not panels:
         return
     fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 3.6), squeeze=False)

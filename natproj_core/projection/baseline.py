@@ -36,8 +36,7 @@ def solve_paper(problem: ProjectionProblem, time_limit: float = defaults.TIME_LI
     rules = problem.rules.rows(N)
     if len(rules):
         xs = x[rules.step]
-        cons.append(cp.sum(cp.multiply(np.column_stack([rules.pos[:, 0], rules.vel[:, 0], rules.pos[:, 1], rules.vel[:, 1]]),
-                                       xs), axis=1) <= rules.rhs)
+        cons.append(cp.sum(cp.multiply(rules.coefficients, xs), axis=1) <= rules.rhs)
     for t in problem.enforced:
         hulls = problem.hulls(t)
         s = cp.Variable(len(hulls), boolean=True)

@@ -62,11 +62,14 @@ class StateRows:
                          np.vstack([p.vel for p in parts]), np.concatenate([p.rhs for p in parts]),
                          np.concatenate(rule), tuple(names))
 
+    @property
+    def coefficients(self) -> np.ndarray:
+        """(m, 4): each row's coefficients on its state [px, vx, py, vy]."""
+        return np.column_stack([self.pos[:, 0], self.vel[:, 0], self.pos[:, 1], self.vel[:, 1]])
+
     def violations(self, states: np.ndarray) -> np.ndarray:
         """pos . p_t + vel . v_t - rhs per row, for states (N + 1, 4) [px, vx, py, vy]: <= 0 kept."""
-        x = states[self.step]
-        return (np.einsum("ij,ij->i", self.pos, x[:, [0, 2]]) + np.einsum("ij,ij->i", self.vel, x[:, [1, 3]])
-                - self.rhs)
+        return np.einsum("ij,ij->i", self.coefficients, states[self.step]) - self.rhs
 
 
 @dataclass(frozen=True)
@@ -133,9 +136,14 @@ class StopLine:
     sides: int = SPEED_SIDES
 
     @property
-    def normal(self) -> np.ndarray:
+    def tangent(self) -> np.ndarray:
         t = np.subtract(self.b, self.a)
-        n = np.array([t[1], -t[0]]) / np.linalg.norm(t)
+        return t / np.linalg.norm(t)
+
+    @property
+    def normal(self) -> np.ndarray:
+        t = self.tangent
+        n = np.array([t[1], -t[0]])
         return n if n @ np.asarray(self.direction) > 0 else -n
 
     @property
@@ -148,37 +156,36 @@ class StopLine:
 
     def ahead_of(self, p: np.ndarray, lateral_slack: float = 2.0) -> bool:
         """Whether a vehicle at p drives up to the line: behind it and beside the segment."""
-        a, b = np.asarray(self.a), np.asarray(self.b)
-        u = (b - a) / np.linalg.norm(b - a)
-        along = float(u @ (np.asarray(p) - a))
+        along = float(self.tangent @ (np.asarray(p) - np.asarray(self.a)))
+        length = float(np.linalg.norm(np.subtract(self.b, self.a)))
         return (self.normal @ np.asarray(p) < self.offset - STOP_MARGIN
-                and -lateral_slack <= along <= np.linalg.norm(b - a) + lateral_slack)
+                and -lateral_slack <= along <= length + lateral_slack)
 
     def rows(self, n_steps: int, window: StopWindow) -> StateRows:
         """The rows every alternative of the window holds: behind the line up to the earliest
         crossing any of them allows, and standing still at the states all their standstills share."""
         never = self.never(n_steps)
         behind_to = n_steps if window.first >= never else window.first + self.dwell_steps - 1
-        still = range(window.last, window.first + self.dwell_steps) if window.last < never else range(0)
-        n, c = self.normal, self.offset
+        still = np.arange(window.last, window.first + self.dwell_steps) if window.last < never else np.arange(0)
+        return self._rows(np.arange(behind_to + 1), still)
+
+    def _rows(self, behind: np.ndarray, still: np.ndarray) -> StateRows:
+        """Behind the line at the states `behind`; near it, beside the segment and standing at
+        each state of `still` (the same rows at each, in that order)."""
+        n, c, u = self.normal, self.offset, self.tangent
         a, b = np.asarray(self.a), np.asarray(self.b)
-        u = (b - a) / np.linalg.norm(b - a)
         F, f = disc_polygon(self.standstill - SPEED_MARGIN, self.sides)
-        step, pos, vel, rhs = [], [], [], []
-        for t in range(min(behind_to, n_steps) + 1):
-            step.append(t), pos.append(n), vel.append(np.zeros(2)), rhs.append(c - STOP_MARGIN)
-        for t in still:
-            # near the line, beside the segment, and standing
-            for g, h in ((-n, -(c - self.distance) - STOP_MARGIN), (u, u @ b - STOP_MARGIN), (-u, -(u @ a) - STOP_MARGIN)):
-                step.append(t), pos.append(g), vel.append(np.zeros(2)), rhs.append(h)
-            step += [t] * len(F)
-            pos += [np.zeros(2)] * len(F)
-            vel += list(F)
-            rhs += list(f)
-        if not step:
-            return StateRows.concat([])
-        return StateRows(np.array(step, dtype=np.int64), np.array(pos, dtype=float), np.array(vel, dtype=float),
-                         np.array(rhs, dtype=float), np.zeros(len(step), dtype=np.int64), (self.name,))
+        zero = np.zeros((1, 2))
+        # per standing state: near the line, beside the segment, then the standstill polygon on v
+        pos = np.vstack([-n, u, -u, np.zeros_like(F)])
+        vel = np.vstack([zero, zero, zero, F])
+        rhs = np.concatenate([np.array([-(c - self.distance), u @ b, -(u @ a)]) - STOP_MARGIN, f])
+        k = len(rhs)
+        return StateRows(np.concatenate([behind, np.repeat(still, k)]).astype(np.int64),
+                         np.vstack([np.tile(n, (len(behind), 1)), np.tile(pos, (len(still), 1))]),
+                         np.vstack([np.zeros((len(behind), 2)), np.tile(vel, (len(still), 1))]),
+                         np.concatenate([np.full(len(behind), c - STOP_MARGIN), np.tile(rhs, len(still))]),
+                         np.zeros(len(behind) + k * len(still), dtype=np.int64), (self.name,))
 
     def crossing(self, states: np.ndarray, tol: float = 1e-7) -> int | None:
         """The first state past the line, as the rows see it (their margin included; None if
@@ -187,16 +194,17 @@ class StopLine:
         return int(past[0]) if len(past) else None
 
     def kept_by(self, states: np.ndarray, tol: float = 1e-7) -> bool:
-        """Whether the trajectory keeps the rule: some alternative's rows all hold."""
-        n = len(states) - 1
+        """Whether the trajectory keeps the rule: some alternative's rows all hold, i.e. it
+        stays behind the line, or stands still for the dwell before it first crosses."""
         k = self.crossing(states, tol)
         if k is None:
             return True
-        last = k - self.dwell_steps  # the latest standstill start that ends before state k
-        for tau in range(max(last, -1), -1, -1):
-            if self.rows(n, StopWindow(tau, tau)).violations(states).max() <= tol:
-                return True
-        return False
+        rows = self._rows(np.arange(0), np.arange(len(states)))
+        standing = rows.violations(states).reshape(len(states), -1).max(axis=1) <= tol
+        dwell = self.dwell_steps
+        # a standstill run tau .. tau + dwell - 1 that ends before state k
+        runs = np.convolve(standing[:k].astype(int), np.ones(dwell, dtype=int), mode="valid") if k >= dwell else []
+        return bool(np.any(np.asarray(runs) == dwell))
 
 
 @dataclass(frozen=True)

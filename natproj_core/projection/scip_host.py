@@ -178,8 +178,8 @@ class ScipModel:
                       for t in range(N + 1) if np.isfinite(rules.speed.limit(t))]
         if rules.stop is not None:
             rows = rules.stop.rows(N, rules.stop_window(N))
-            for i, (t, pos, vel, rhs) in enumerate(zip(rows.step, rows.pos, rows.vel, rows.rhs)):
-                terms = " ".join(f"{c:+.17g} x{t}_{j}" for j, c in enumerate((pos[0], vel[0], pos[1], vel[1])) if c != 0.0)
+            for i, (t, coef, rhs) in enumerate(zip(rows.step, rows.coefficients, rows.rhs)):
+                terms = " ".join(f"{c:+.17g} x{t}_{j}" for j, c in enumerate(coef) if c != 0.0)
                 lines.append(f" rule_stop{i}: {terms} <= {_num(rhs)}")
         return lines
 

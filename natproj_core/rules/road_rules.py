@@ -39,6 +39,13 @@ class StopRule:
     def middle(self) -> np.ndarray:
         return self.line.mean(axis=0)
 
+    @property
+    def normal(self) -> np.ndarray:
+        """The line's unit normal on the side the lane's traffic crosses to."""
+        t = self.line[1] - self.line[0]
+        n = np.array([t[1], -t[0]]) / np.linalg.norm(t)
+        return n if n @ self.direction > 0 else -n
+
 
 @dataclass(frozen=True)
 class RoadRules:
