@@ -107,3 +107,5 @@ closed_loop:  # stage closed_loop: the online Projector in a planning loop (READ
   disturbance: 0.2    # m/s^2: std of the seeded acceleration disturbance, per axis and step
   seed: 0
   compare_cold: false # also drive each loop with warm starts off
+  also:  # more loops, with the settings above unless they say otherwise (steps: their experiment's)
+    - {experiment: stop_sign, method: unimodal, references: [through], rules: road}  # the plans keep the stop line

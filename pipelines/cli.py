@@ -110,24 +110,29 @@ def _cmd_closed_loop(a: argparse.Namespace) -> None:
     from natproj_core.common.runlog import RunLog
     from natproj_core.data.tableio import check_output
     from pipelines import layout
-    from pipelines.closed_loop import OUTPUT, drive_loops, load
+    from natproj_core.data.tableio import atomic_write_text, json_text
+    from natproj_core.projection.rules import RuleSet
+    from pipelines.closed_loop import OUTPUT, drive, load
     from pipelines.params.closed_loop import ClosedLoopSpec
 
     check_output(a.out, OUTPUT, inputs=(a.params, layout.NATSET, layout.TRAJECTORIES), force=a.force)
     params = load(a.params)
     spec = params.closed_loop or ClosedLoopSpec(loop=replace(ClosedLoopSpec().loop, steps=params.project.steps))
-    given = {k: getattr(a, k) for k in ("experiment", "method", "frame_skip", "compare_cold")
+    given = {k: getattr(a, k) for k in ("experiment", "method", "frame_skip", "compare_cold", "rules")
              if getattr(a, k) not in (None, False)}
     if a.references:
         given["references"] = tuple(a.references)
     loop = replace(spec.loop, **{k: getattr(a, k) for k in ("rate", "horizon", "steps", "disturbance", "seed")
                                  if getattr(a, k) is not None})
-    spec = replace(spec, **given, loop=loop)
+    if "rules" in given:
+        given["rules"] = RuleSet(given["rules"])
+    spec = replace(spec, **given, loop=loop, also=())
     if "experiment" in given and "references" not in given:
         spec = replace(spec, references=())  # the given experiment's own
-    log = RunLog(a.out, f"closed_loop-{spec.experiment}-{spec.method}", {"experiment": spec.experiment},
-                 enabled=params.logs.enabled)
-    result = drive_loops(params, spec, a.out / "closed_loop.json", lambda: log)
+    log = RunLog(a.out, f"closed_loop-{spec.name}", {"experiment": spec.experiment}, enabled=params.logs.enabled)
+    result = drive(params, spec, lambda: log)
+    a.out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(a.out / "closed_loop.json", json_text(result))
     for name, r in result["runs"].items():
         d = r["distance_to_humans_m"]
         offline = "none" if d["offline_projection"] is None else f"{d['offline_projection']:.2f} m"
@@ -135,6 +140,8 @@ def _cmd_closed_loop(a: argparse.Namespace) -> None:
               f"{r['latency_ms']['p50']:.1f}/{r['latency_ms']['p99']:.1f}/{r['latency_ms']['max']:.1f} ms, gap p50/p95 "
               f"{r['gap']['p50']:.1e}/{r['gap']['p95']:.1e}, {r['status_counts']}; distance to humans: driven "
               f"{d['driven']:.2f} m, offline projection {offline}, reference {d['reference']:.2f} m")
+        for c in r.get("rule_checks", []):
+            print(f"  {c['rule']}: {'kept' if c['passed'] else 'broken'} (margin {c['margin']:.2f})")
     print(f"wrote {a.out / 'closed_loop.json'}")
 
 
@@ -240,6 +247,7 @@ def _data_commands(sub) -> None:
 def _run_commands(sub) -> None:
     """The commands that run or inspect the pipeline: view, refresh, bench, closed-loop."""
     from natproj_core.projection import defaults
+    from natproj_core.projection.rules import RuleSet
 
     s = sub.add_parser("view", help="open the run logs in the Rerun viewer")
     s.add_argument("paths", nargs="*", type=Path, help=".rrd files (default: logs/*/*.rrd)")
@@ -277,6 +285,8 @@ def _run_commands(sub) -> None:
     s.add_argument("--disturbance", type=NON_NEGATIVE, help="m/s^2, std of the acceleration disturbance")
     s.add_argument("--seed", type=int)
     s.add_argument("--compare-cold", action="store_true", help="also drive each loop with warm starts off")
+    s.add_argument("--rules", choices=[r.value for r in RuleSet],
+                   help="none: the paper's problem; road: every plan keeps the map's speed limits and stop signs")
     s.add_argument("--out", type=Path, default=Path("reports/closed_loop"), help="folder for closed_loop.json and the run log")
     s.add_argument("--force", action="store_true", help="write into --out even if it holds other files")
     s.add_argument("--params", type=Path, default=Path("params.yaml"))

@@ -16,12 +16,15 @@ import schemas
 from natproj_core.common.errors import InputError
 from natproj_core.common.runlog import RunLog
 from natproj_core.data.tableio import FolderOutput, atomic_write_text, json_text, read_table
-from natproj_core.projection.closed_loop import LoopConfig, LoopRun, drive, summary
+from natproj_core.projection.closed_loop import LoopConfig, LoopRun, summary
+from natproj_core.projection.closed_loop import drive as drive_loop
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.grid import distance_to_data
 from natproj_core.projection.online import Projector
 from natproj_core.projection.problem import ProjectionProblem
+from natproj_core.projection.rules import RuleSet, SetRules
 from natproj_core.projection.references import Planner, PolylinePlanner, StraightPlanner
+from natproj_core.rules.monitor import Monitor, Trajectory
 from natproj_core.projection.solve import project
 from natproj_core.sets.natset import NatSet
 from pipelines import layout
@@ -32,7 +35,7 @@ from pipelines.params.base import Document, Params
 from pipelines.params.closed_loop import ClosedLoopSpec
 from pipelines.params.project import ProjectConfig, ReferenceKind, ReferenceSpec
 from pipelines.progress import Progress
-from pipelines.project import CYAN, RED, experiment_cells, reference_speed
+from pipelines.project import CYAN, RED, experiment_cells, reference_speed, road_monitor, set_rules
 
 OUT = layout.REPORTS / "closed_loop"
 OUTPUT = FolderOutput("closed-loop report folder", ("closed_loop.json", "closed_loop-*.rrd", "closed_loop-*.mcap",
@@ -43,15 +46,18 @@ GREEN = (40, 200, 60)  # the driven trajectory
 @dataclass(frozen=True)
 class LoopSetup:
     """What one closed loop needs from the pipeline: the set, the start state, the grid's
-    reference (offline) and the human trajectories to measure against."""
+    references (each with its offline problem), the human trajectories to measure against and,
+    under rules, the map's rules over the set and their monitor."""
 
     natset: NatSet
     x0: np.ndarray
-    references: dict[str, tuple[ReferenceSpec, np.ndarray]]
+    references: dict[str, tuple[ReferenceSpec, ProjectionProblem]]
     humans: pd.DataFrame
+    rules: SetRules | None = None
+    monitor: Monitor | None = None
 
 
-def setup(params: Params, experiment: str, method: str) -> LoopSetup:
+def setup(params: Params, experiment: str, method: str, rules: RuleSet = RuleSet.NONE) -> LoopSetup:
     if experiment not in params.experiments:
         raise InputError(f"unknown experiment {experiment!r} (params.yaml has: {', '.join(params.experiments)})")
     exp = params.experiments[experiment]
@@ -65,10 +71,14 @@ def setup(params: Params, experiment: str, method: str) -> LoopSetup:
     hs, traj = hs[hs["experiment"] == experiment], traj[traj["experiment"] == experiment]
     if hs.empty or not (hs["method"] == method).any():
         raise InputError(f"{layout.NATSET / 'halfspaces'}: no set for {experiment}/{method}; run `dvc repro` first")
-    cells = [c for c in experiment_cells(exp, params, hs, traj) if c.method == method]
+    cells = [c for c in experiment_cells(exp, params, hs, traj, (rules,)) if c.method == method]
     natset = cells[0].problem.natset
-    refs = {c.reference: (exp.references[c.reference], c.problem.reference) for c in cells}
-    return LoopSetup(natset, cells[0].problem.reference[0].copy(), refs, traj)
+    refs = {c.reference: (exp.references[c.reference], c.problem) for c in cells}
+    if rules is RuleSet.NONE:
+        return LoopSetup(natset, cells[0].problem.reference[0].copy(), refs, traj)
+    monitor = road_monitor(exp, traj)
+    return LoopSetup(natset, cells[0].problem.reference[0].copy(), refs, traj, set_rules(monitor, natset, params.project.dt),
+                     monitor)
 
 
 def planner_for(spec: ReferenceSpec, x0: np.ndarray, dt: float) -> Planner:
@@ -85,18 +95,22 @@ def load(path: Path) -> Params:
 
 
 def run(params: Params) -> None:
-    """Stage closed_loop: params.yaml's closed_loop section."""
+    """Stage closed_loop: params.yaml's closed_loop section, its loop and then those it lists
+    under `also`, in one report."""
     if params.closed_loop is None:
         raise InputError("params.yaml has no closed_loop section (README: \"Online projection for planners\")")
-    drive_loops(params, params.closed_loop, OUT / "closed_loop.json",
-                partial(stage_log, params, "closed_loop", params.closed_loop.experiment))
+    main = params.closed_loop
+    result = drive(params, main, partial(stage_log, params, "closed_loop", main.name))
+    result["also"] = [drive(params, spec, partial(stage_log, params, "closed_loop", spec.name)) for spec in main.also]
+    OUT.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(OUT / "closed_loop.json", json_text(result))
 
 
-def drive_loops(params: Params, spec: ClosedLoopSpec, out: Path, open_log: Callable[[], RunLog]) -> dict:
-    """Every reference of `spec` through the loop, beside its offline projection; writes `out`
-    and the run log `open_log()` opens (once the inputs are known to be good)."""
+def drive(params: Params, spec: ClosedLoopSpec, open_log: Callable[[], RunLog]) -> dict:
+    """Every reference of `spec` through the loop, beside its offline projection; the run log
+    `open_log()` opens (once the inputs are known to be good) gets each run."""
     cfg, loop = params.project, spec.loop
-    s = setup(params, spec.experiment, spec.method)
+    s = setup(params, spec.experiment, spec.method, spec.rules)
     names = list(spec.references) or list(s.references)
     unknown = [n for n in names if n not in s.references]
     if unknown:
@@ -112,7 +126,7 @@ def drive_loops(params: Params, spec: ClosedLoopSpec, out: Path, open_log: Calla
               f"(asked for {loop.steps})", file=sys.stderr)
         loop = replace(loop, steps=last)
     result = {"experiment": spec.experiment, "method": spec.method, "frame_skip": spec.frame_skip,
-              "rate_hz": loop.rate, "horizon_steps": loop.horizon, "steps": loop.steps,
+              "rules": spec.rules.value, "rate_hz": loop.rate, "horizon_steps": loop.horizon, "steps": loop.steps,
               "disturbance": loop.disturbance, "seed": loop.seed, "gap_target": cfg.gap, "runs": {}}
     progress = Progress("closed-loop", len(names))
     with open_log() as log:
@@ -122,22 +136,29 @@ def drive_loops(params: Params, spec: ClosedLoopSpec, out: Path, open_log: Calla
             r = result["runs"][name]
             progress.step(f"{name}: latency p99 {r['latency_ms']['p99']:.1f} ms, gap p50 {r['gap']['p50']:.1e}")
     progress.done()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out, json_text(result))
     return result
 
 
 def _drive_one(s: LoopSetup, spec: ClosedLoopSpec, name: str, dyn: DoubleIntegrator, loop: LoopConfig,
                cfg: ProjectConfig, log: RunLog) -> dict:
     """One reference through the loop (and, with compare_cold, without warm starts), and offline."""
-    options = dict(frame_skip=spec.frame_skip, gamma=cfg.gamma, gap=cfg.gap)
-    ref_spec, reference = s.references[name]
+    options = dict(frame_skip=spec.frame_skip, gamma=cfg.gamma, gap=cfg.gap, rules=s.rules)
+    ref_spec, problem = s.references[name]
+    reference = problem.reference
     planner = planner_for(ref_spec, s.x0, cfg.dt)
-    driven = drive(Projector(s.natset, dyn, **options), planner, s.x0, loop)
+    driven = drive_loop(Projector(s.natset, dyn, **options), planner, s.x0, loop)
     offline_problem = ProjectionProblem(reference[: loop.steps + 1], s.natset, frame_skip=spec.frame_skip,
                                         gamma=cfg.gamma, dynamics=dyn)
+    if s.rules is not None:
+        offline_problem = replace(offline_problem, rules=s.rules.for_problem(
+            offline_problem.enforced, offline_problem.n_steps, start=reference[0, [0, 2]]))
     offline = project(offline_problem, cfg.formulation, cfg.time_limit, cfg.gap)
     figures = summary(driven)
+    if s.monitor is not None:
+        path = driven.path
+        figures["rule_checks"] = [{"rule": c.rule, "kind": c.kind.value, "passed": c.passed, "margin": c.margin,
+                                   "step": c.at} for c in s.monitor.check(Trajectory(path[:, [0, 2]], path[:, [1, 3]], cfg.dt))
+                                  if c.applies]
     figures["distance_to_humans_m"] = {
         "driven": distance_to_data(driven.path[:, [0, 2]], s.humans),
         "reference": distance_to_data(reference[: loop.steps + 1, [0, 2]], s.humans),
@@ -146,7 +167,7 @@ def _drive_one(s: LoopSetup, spec: ClosedLoopSpec, name: str, dyn: DoubleIntegra
     }
     figures["offline"] = offline.summary()
     if spec.compare_cold:
-        figures["cold"] = summary(drive(Projector(s.natset, dyn, warm=False, **options), planner, s.x0, loop))
+        figures["cold"] = summary(drive_loop(Projector(s.natset, dyn, warm=False, **options), planner, s.x0, loop))
     _log_run(log, name, driven, cfg.dt)
     return figures
 

@@ -28,6 +28,9 @@ def test_the_shipped_params_load(tmp_path, monkeypatch):
     assert set(p.experiments) == {"curved_road", "intersection", "roundabout", "stop_sign"}
     assert p.project.formulation == "scip" and p.select.rate == 2
     assert p.closed_loop.method == "kmeans7" and p.closed_loop.loop.steps == p.project.steps
+    (stop,) = p.closed_loop.also
+    assert stop.experiment == "stop_sign" and stop.rules == "road" and stop.loop.steps == p.experiments["stop_sign"].steps
+    assert stop.loop.rate == p.closed_loop.loop.rate and stop.name == "stop_sign-unimodal-road"
 
 
 def test_a_closed_loop_section_is_optional(tmp_path, monkeypatch):
@@ -69,6 +72,11 @@ def _drop(path: str):
     (_set("closed_loop.experiment", "highway"), "closed_loop.experiment: 'highway' is not an experiment"),
     (_set("closed_loop.references", ["up"]), "closed_loop.references: 'up' is not a reference of roundabout"),
     (_set("closed_loop.compare_cold", "yes"), "closed_loop.compare_cold: 'yes' is not true or false"),
+    (_set("closed_loop.rules", "strict"), "closed_loop.rules: 'strict' is not one of none, road"),
+    (_set("closed_loop.also", {"experiment": "stop_sign"}), "closed_loop.also: {'experiment': 'stop_sign'} is not a list"),
+    (_set("closed_loop.also", [{"experiment": "stop_sign", "seeds": 2}]), "closed_loop.also[0]: unknown key(s) seeds"),
+    (_set("closed_loop.also", [{"experiment": "stop_sign", "method": "kmeans7"}]),
+     "closed_loop.also[0].method: 'kmeans7' is not a method of stop_sign"),
     (_set("select.rate", 2.7), "select.rate: 2.7 is not an integer >= 1"),
     (_set("select.rate", "two"), "select.rate: 'two' is not an integer >= 1"),
     (_set("select.rate", "2"), "select.rate: '2' is not an integer >= 1"),  # a YAML string, not a number

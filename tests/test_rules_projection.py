@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from natproj_core.projection.closed_loop import LoopConfig, drive, summary
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.online import Projector
 from natproj_core.projection.problem import ProjectionProblem
+from natproj_core.projection.references import PolylinePlanner
 from natproj_core.projection.rules import ProjectionRules, SetRules, SpeedRule, StopLine, StopWindow
 from natproj_core.projection.solve import project
 from natproj_core.rules.monitor import MonitorConfig, Trajectory, check_stop
@@ -233,3 +235,32 @@ def test_the_paper_formulation_keeps_the_stop_rule_too():
     r = project(p, "paper", time_limit=60, gap=1e-6, isolate=False)
     assert r.status == "optimal" and abs(r.objective - best) <= 1e-4 * best
     assert p.rules.stop.kept_by(r.states, tol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_closed_loop_stands_before_the_stop_line_for_the_dwell(seed):
+    """Disturbed, call after call: the plans stand before the line, with room for the
+    disturbance, until the vehicle has stood for the dwell; then the line is let go of."""
+    p = stop_problem(seed, n_steps=60)
+    rules = SetRules(tuple([np.inf] * p.natset.horizon), np.inf, stops=(p.rules.stop,))
+    projector = Projector(p.natset, p.dynamics, gamma=p.gamma, rules=rules)
+    planner = PolylinePlanner.along(p.reference[0, [0, 2]], np.array([[30.0, 0.0]]), 6.0, p.dynamics.dt)
+    run = drive(projector, planner, p.reference[0], LoopConfig(rate=10.0, horizon=10, steps=30, disturbance=0.2, seed=seed))
+    assert projector.stopped == {p.rules.stop}
+    stood = _monitor_stop(p, run.path[: max(projector.standing.values()) + p.rules.stop.dwell_steps + 1])
+    assert stood.applies is False and stood.passed, "behind the line while it was kept"
+    assert np.hypot(run.path[:, 1], run.path[:, 3]).min() < 0.1 * p.rules.stop.standstill + 0.1, "a real standstill"
+    crossing = np.vstack([run.path, run.path[-1] + [LINE, 0.0, 0.0, 0.0]])  # driven on past the line from there
+    assert _monitor_stop(p, crossing).passed, "the monitor sees the dwell before the line"
+
+
+def test_where_the_set_and_the_stop_rule_conflict_the_plan_keeps_the_rule_and_leaves_the_set():
+    p = stop_problem(0)
+    through = NatSet(tuple(hs[:1] for hs in p.natset.steps))  # only the lane box, which drives on at 5 m/s
+    rules = SetRules(tuple([np.inf] * through.horizon), np.inf, stops=(p.rules.stop,))
+    alone = Projector(through, p.dynamics, gamma=p.gamma)
+    r = Projector(through, p.dynamics, gamma=p.gamma, rules=rules).project(p.reference, deadline=5.0)
+    assert alone.project(p.reference, deadline=5.0).status == "optimal", "the set alone is feasible"
+    assert r.status == "optimal" and r.stats["set_left"] and "leaves the set" in r.message, r.message
+    assert p.rules.stop.crossing(r.states) is None or p.rules.stop.kept_by(r.states)
+    assert _monitor_stop(p, r.states).passed

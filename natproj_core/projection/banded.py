@@ -113,6 +113,13 @@ class BandedQP:
             x = warm[0]
             s = np.maximum(h - Gx(x), floor)
             z = np.maximum(warm[1], floor / s)  # s z >= floor: the start is centred, not just inside
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return self._iterate(x, s, z, rows, h, q, m, cutoff, max_iter, offset)
+
+    def _iterate(self, x, s, z, rows, h, q, m, cutoff, max_iter, offset) -> BandedResult:
+        """The iterations. On an infeasible QP the multipliers run off to infinity (the bound's
+        growth is the certificate) and may overflow: that ends in "max_iter", not in a warning."""
+        Gx, Gtv, factor = rows.times, rows.transpose_times, rows.factor
         g, center = -np.inf, x
         for it in range(1, max_iter + 1):
             qz = q + Gtv(z)

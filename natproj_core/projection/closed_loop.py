@@ -119,5 +119,6 @@ def summary(run: LoopRun) -> dict:
         "calls_over_deadline_10ms": sum(t > deadline_ms + 10 for t in latency),
         "status_counts": statuses,
         "warm_calls": sum(bool(c.result.stats.get("warm")) for c in run.cycles),
+        "calls_set_left": sum(bool(c.result.stats.get("set_left")) for c in run.cycles),
         "nodes": percentiles([c.result.nodes for c in run.cycles], (50, 95)),
     }

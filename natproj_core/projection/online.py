@@ -29,7 +29,7 @@ from natproj_core.projection import defaults
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.engine import solve_engine
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
-from natproj_core.projection.rules import SetRules
+from natproj_core.projection.rules import STOP_MARGIN, ProjectionRules, SetRules, StopLine
 from natproj_core.projection.stops import solve_with_stop
 from natproj_core.sets.natset import NatSet
 
@@ -37,6 +37,10 @@ NO_DEADLINE = 60.0  # s: what a call without a deadline may take at most
 # The position at step 1 is fixed by the current state: enforcing it would only make a call
 # infeasible whenever a disturbance moved the vehicle off the plan's boundary point.
 FIRST_ENFORCED = 2
+# A plan keeps a stop line with room for the errors of its execution (the vehicle's disturbance):
+PLAN_SETBACK = 0.2  # m before the line
+PLAN_STANDSTILL = 0.1  # of the line's standstill speed, the most a plan stands at
+RULES_RESERVE = 0.25  # share of a call's time kept for the rules alone, should the set and the rules conflict
 
 
 @dataclass(frozen=True)
@@ -77,6 +81,8 @@ class Projector:
         self.frame_skip, self.gamma, self.gap, self.warm, self.rules = frame_skip, gamma, gap, warm, rules
         self.last: Plan | None = None
         self.regions: dict = {}  # the relaxed regions of the set's steps, shared by every call (engine.HullSearch)
+        self.standing: dict[StopLine, int] = {}  # stop line -> the call's step from which the vehicle stood before it
+        self.stopped: set[StopLine] = set()  # the stop lines the vehicle has stood before for the dwell
 
     @classmethod
     def from_table(cls, halfspaces: pd.DataFrame, dynamics: DoubleIntegrator = DoubleIntegrator(),
@@ -90,19 +96,47 @@ class Projector:
         return cls(NatSet.from_tables(halfspaces), dynamics, **options)
 
     def reset(self) -> None:
-        """Forget the previous answer (a new drive)."""
+        """Forget the previous answer and the stops made (a new drive)."""
         self.last = None
+        self.standing, self.stopped = {}, set()
 
-    def problem(self, reference: np.ndarray, t0: int) -> ProjectionProblem:
-        """The projection of `reference` (its row 0 at step t0) into the window of the set from t0."""
+    def observe(self, state: np.ndarray, t0: int) -> StopLine | None:
+        """The stop line ahead that this call keeps (None once the vehicle has stood before it),
+        and the standstill before it so far: a line is kept once the vehicle has stood before
+        it at calls at least the dwell apart (each call alone would ask for a whole dwell again)."""
+        line = self.rules.stop_ahead(state[[0, 2]], self.stopped) if self.rules is not None else None
+        if line is None:
+            return None
+        if not line.stands(state):
+            self.standing.pop(line, None)
+            return line
+        since = self.standing.setdefault(line, t0)
+        if t0 - since < line.dwell_steps:
+            return line
+        self.stopped.add(line)
+        return self.rules.stop_ahead(state[[0, 2]], self.stopped)
+
+    def problem(self, reference: np.ndarray, t0: int, stop: StopLine | None = None) -> ProjectionProblem:
+        """The projection of `reference` (its row 0 at step t0) into the window of the set from
+        t0, keeping the rules' speed limits and the stop line `stop`."""
         if not 0 <= t0 < self.natset.horizon - 1:
             raise InputError(f"t0 = {t0} is outside the set's steps 0..{self.natset.horizon - 2} that have a next step")
         window = NatSet(self.natset.steps[t0:t0 + len(reference)])
         problem = ProjectionProblem(reference, window, self.frame_skip, self.gamma, self.dynamics, enforce_from=FIRST_ENFORCED)
         if self.rules is None:
             return problem
-        return replace(problem, rules=self.rules.for_problem(problem.enforced, problem.n_steps, t0,
-                                                              start=problem.reference[0, [0, 2]]))
+        speed = self.rules.for_problem(problem.enforced, problem.n_steps, t0).speed
+        planned = self.planned(stop, problem.reference[0]) if stop is not None else None
+        return replace(problem, rules=ProjectionRules(speed, planned))
+
+    def planned(self, line: StopLine, x0: np.ndarray) -> StopLine:
+        """The stop line as this call's plan keeps it: PLAN_SETBACK before the line, or less when
+        the positions at steps 0 and 1 (fixed by x0) are nearer to it, and standing still well below the
+        line's threshold, so that the executed plan, disturbed, still keeps the line itself."""
+        p0 = x0[[0, 2]]
+        nearest = max(line.normal @ p0, line.normal @ (p0 + self.dynamics.dt * x0[[1, 3]]))
+        room = line.offset - float(nearest) - 2 * STOP_MARGIN
+        return line.planned(min(PLAN_SETBACK, max(room, 0.0)), PLAN_STANDSTILL * line.standstill)
 
     def project(self, reference: np.ndarray, x0: np.ndarray | None = None, t0: int = 0,
                 deadline: float | None = None, gap: float | None = None) -> ProjectionResult:
@@ -117,19 +151,41 @@ class Projector:
             if ref.ndim != 2 or ref.shape[1] != 4:
                 raise InputError(f"reference must be (Ta + 1, 4), got shape {ref.shape}")
             ref[0] = np.asarray(x0, dtype=float)
-        problem = self.problem(ref, t0)
+        problem = self.problem(ref, t0, self.observe(ref[0], t0))
         seq = self.shifted(problem, t0) if self.warm and self.last is not None else None
         warm = [seq] if seq else []
         limit = NO_DEADLINE if deadline is None else float(deadline)
         engine = _Engine(warm, self.regions if self.warm else None)
         gap = self.gap if gap is None else gap
-        if problem.rules.stop is not None:  # the stop rule's windows, each solved warm, on the call's clock
-            result = solve_with_stop(problem, engine, limit - (time.perf_counter() - started), gap, "engine")
-        else:
-            result = engine(problem, limit, gap, started)
+        # With rules, a share of the call's time stays for the rules alone (`keep_rules`).
+        own = limit * (1.0 - RULES_RESERVE) if problem.rules else limit
+        result = self._solve(problem, engine, own, gap, started)
+        if result.states is None and problem.rules:
+            result = self.keep_rules(problem, result, limit, gap, started)
         result.stats.update(t0=t0, warm=bool(warm))
         if result.states is not None:  # an answer without a trajectory leaves the last one to be warm from
             self.last = Plan(t0, result)
+        return result
+
+    @staticmethod
+    def _solve(problem: ProjectionProblem, engine: _Engine, limit: float, gap: float, started: float) -> ProjectionResult:
+        if problem.rules.stop is not None:  # the stop rule's windows, each solved warm, on the call's clock
+            return solve_with_stop(problem, engine, limit - (time.perf_counter() - started), gap, "engine")
+        return engine(problem, limit, gap, started)
+
+    def keep_rules(self, problem: ProjectionProblem, failed: ProjectionResult, limit: float, gap: float,
+                   started: float) -> ProjectionResult:
+        """The rules first: when no trajectory keeps both the set and the rules (or none was found
+        in the call's share of time), the closest one that keeps the rules alone, marked
+        `set_left` in its stats (the set's search's status and message in its message)."""
+        free = replace(problem, enforce_from=problem.n_steps + 1)  # no step enforced: the rules only
+        result = self._solve(free, _Engine([], None), limit, gap, started)
+        if result.states is None:
+            return failed
+        result.message = (f"no trajectory keeping both the set and the {problem.rules.describe()} "
+                          f"({failed.status}: {failed.message or 'no trajectory in time'}): this one keeps the rules "
+                          "and leaves the set")
+        result.stats["set_left"] = True
         return result
 
     def shifted(self, problem: ProjectionProblem, t0: int) -> dict[int, int]:

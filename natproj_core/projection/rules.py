@@ -10,7 +10,8 @@ positions and the QP stays banded.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Collection
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -187,6 +188,16 @@ class StopLine:
                          np.concatenate([np.full(len(behind), c - STOP_MARGIN), np.tile(rhs, len(still))]),
                          np.zeros(len(behind) + k * len(still), dtype=np.int64), (self.name,))
 
+    def planned(self, setback: float, standstill: float) -> StopLine:
+        """The line as a plan keeps it: `setback` m before the line itself, standing below
+        `standstill` m/s, so that a plan executed with errors still keeps the line itself."""
+        shift = -setback * self.normal
+        return replace(self, a=tuple(np.add(self.a, shift)), b=tuple(np.add(self.b, shift)), standstill=standstill)
+
+    def stands(self, state: np.ndarray, tol: float = 1e-7) -> bool:
+        """Whether a state [px, vx, py, vy] stands still where a stop counts."""
+        return bool(self._rows(np.arange(0), np.arange(1)).violations(np.asarray(state)[None]).max() <= tol)
+
     def crossing(self, states: np.ndarray, tol: float = 1e-7) -> int | None:
         """The first state past the line, as the rows see it (their margin included; None if
         the trajectory stays behind it)."""
@@ -263,6 +274,9 @@ class SetRules:
         limits = tuple(self.step_limits[t0 + t] if t in on and t0 + t < len(self.step_limits) else self.lowest
                        for t in range(n_steps + 1))
         speed = SpeedRule(limits) if any(np.isfinite(v) for v in limits) else None
-        ahead = [s for s in self.stops if start is not None and s.ahead_of(start)]
-        stop = min(ahead, key=lambda s: s.offset - s.normal @ start, default=None)
-        return ProjectionRules(speed, stop)
+        return ProjectionRules(speed, self.stop_ahead(start) if start is not None else None)
+
+    def stop_ahead(self, position: np.ndarray, kept: Collection[StopLine] = ()) -> StopLine | None:
+        """The nearest stop line the vehicle at `position` drives up to, of those not in `kept`."""
+        ahead = [s for s in self.stops if s not in kept and s.ahead_of(position)]
+        return min(ahead, key=lambda s: s.offset - s.normal @ position, default=None)

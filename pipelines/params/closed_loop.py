@@ -1,13 +1,15 @@
 """Section `closed_loop`: which set the online Projector drives the grid's references through,
-and the planning loop's settings."""
+under which rules, and the planning loop's settings; `also` lists more loops, each with the
+section's settings unless it says otherwise."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import Mapping
+from dataclasses import dataclass, fields, replace
+from typing import Any, Mapping
 
 from natproj_core.common import checks
 from natproj_core.projection.closed_loop import LoopConfig
+from natproj_core.projection.rules import RuleSet
 from pipelines.params.base import Document, ParamsError, keys
 from pipelines.params.experiments import Experiment
 from pipelines.params.project import ProjectConfig
@@ -21,41 +23,67 @@ class ClosedLoopSpec:
     references: tuple[str, ...] = ()  # the grid's references to drive; () is all of the experiment's
     loop: LoopConfig = LoopConfig()
     compare_cold: bool = False  # also drive each loop with warm starts off
+    rules: RuleSet = RuleSet.NONE  # the rules of the road every plan keeps (road: the map's, as project.rules)
+    also: tuple[ClosedLoopSpec, ...] = ()  # more loops the stage drives after this one
+
+    @property
+    def name(self) -> str:
+        return f"{self.experiment}-{self.method}" + ("" if self.rules is RuleSet.NONE else f"-{self.rules}")
 
 
 LOOP_NUMBERS = {"rate": checks.POSITIVE, "horizon": checks.COUNT, "steps": checks.COUNT,
                 "disturbance": checks.NON_NEGATIVE, "seed": checks.ANY_INT}
-KEYS = frozenset({f.name for f in fields(ClosedLoopSpec)} - {"loop"} | set(LOOP_NUMBERS))
+LOOP_KEYS = frozenset({f.name for f in fields(ClosedLoopSpec)} - {"loop", "also"} | set(LOOP_NUMBERS))
+KEYS = LOOP_KEYS | {"also"}
 
 
 def read(doc: Document, experiments: Mapping[str, Experiment], project: ProjectConfig) -> ClosedLoopSpec | None:
-    """The section (None when params.yaml has none); the loop drives project.steps steps unless it
-    says otherwise."""
+    """The section (None when params.yaml has none). A loop drives the experiment's steps
+    (project.steps unless project.grid.<experiment>.steps says otherwise) unless it says otherwise."""
     spec = keys(doc.section("closed_loop"), KEYS, doc.where("closed_loop"))
     if not spec:
         return None
-    loop = LoopConfig(**{"steps": project.steps, **{
-        k: doc.number(v, f"closed_loop.{k}", LOOP_NUMBERS[k]) for k, v in spec.items() if k in LOOP_NUMBERS}})
-    default = ClosedLoopSpec()
-    experiment = doc.text(spec.get("experiment", default.experiment), "closed_loop.experiment")
+    main = _loop(doc, spec, "closed_loop", ClosedLoopSpec(), experiments, project)
+    also = spec.get("also") or []
+    if not isinstance(also, list):
+        raise ParamsError(f"{doc.where('closed_loop.also')}: {also!r} is not a list of loops")
+    more = []
+    for i, entry in enumerate(also):
+        where = f"closed_loop.also[{i}]"
+        entry = keys(entry, LOOP_KEYS, doc.where(where))
+        # the section's settings, but the loop's own experiment's set, references and steps
+        inherited = replace(main, method=ClosedLoopSpec.method, references=(), rules=RuleSet.NONE)
+        more.append(_loop(doc, entry, where, inherited, experiments, project,
+                          inherit_steps="steps" in spec))
+    return replace(main, also=tuple(more))
+
+
+def _loop(doc: Document, spec: Mapping[str, Any], where: str, default: ClosedLoopSpec,
+          experiments: Mapping[str, Experiment], project: ProjectConfig, inherit_steps: bool = False) -> ClosedLoopSpec:
+    experiment = doc.text(spec.get("experiment", default.experiment), f"{where}.experiment")
     if experiment not in experiments:
-        raise ParamsError(f"{doc.where('closed_loop.experiment')}: {experiment!r} is not an experiment "
+        raise ParamsError(f"{doc.where(f'{where}.experiment')}: {experiment!r} is not an experiment "
                           f"(experiments: {', '.join(experiments)})")
     exp = experiments[experiment]
-    method = doc.text(spec.get("method", default.method), "closed_loop.method")
+    steps = default.loop.steps if inherit_steps else (exp.steps or project.steps)
+    loop = replace(default.loop, **{"steps": steps, **{
+        k: doc.number(v, f"{where}.{k}", LOOP_NUMBERS[k]) for k, v in spec.items() if k in LOOP_NUMBERS}})
+    method = doc.text(spec.get("method", default.method), f"{where}.method")
     if method not in exp.methods:
-        raise ParamsError(f"{doc.where('closed_loop.method')}: {method!r} is not a method of {experiment} "
+        raise ParamsError(f"{doc.where(f'{where}.method')}: {method!r} is not a method of {experiment} "
                           f"(natset.methods.{experiment}: {', '.join(exp.methods)})")
     refs = spec.get("references") or []
     if not isinstance(refs, list):
-        raise ParamsError(f"{doc.where('closed_loop.references')}: {refs!r} is not a list of reference names")
-    refs = tuple(doc.text(r, "closed_loop.references") for r in refs)
+        raise ParamsError(f"{doc.where(f'{where}.references')}: {refs!r} is not a list of reference names")
+    refs = tuple(doc.text(r, f"{where}.references") for r in refs)
     unknown = [r for r in refs if r not in exp.references]
     if unknown:
-        raise ParamsError(f"{doc.where('closed_loop.references')}: {unknown[0]!r} is not a reference of {experiment} "
+        raise ParamsError(f"{doc.where(f'{where}.references')}: {unknown[0]!r} is not a reference of {experiment} "
                           f"(project.grid.{experiment}.references: {', '.join(exp.references) or 'none'})")
     if not exp.references:
-        raise ParamsError(f"{doc.where('closed_loop')}: experiment {experiment} has no references to drive")
+        raise ParamsError(f"{doc.where(where)}: experiment {experiment} has no references to drive")
+    rules = RuleSet(doc.text(spec.get("rules", default.rules.value), f"{where}.rules", tuple(r.value for r in RuleSet)))
     return ClosedLoopSpec(experiment, method,
-                          doc.number(spec.get("frame_skip", default.frame_skip), "closed_loop.frame_skip", checks.COUNT),
-                          refs, loop, doc.flag(spec.get("compare_cold", default.compare_cold), "closed_loop.compare_cold"))
+                          doc.number(spec.get("frame_skip", default.frame_skip), f"{where}.frame_skip", checks.COUNT),
+                          refs, loop, doc.flag(spec.get("compare_cold", default.compare_cold), f"{where}.compare_cold"),
+                          rules)
