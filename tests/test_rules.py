@@ -7,8 +7,10 @@ import sys
 
 import numpy as np
 import pytest
-from shapely.geometry import box
+from commonroad.scenario.lanelet import StopLine as DrawnLine
+from shapely.geometry import LineString, box
 
+from natproj_core.data.lanelet import load_map, read_network
 from natproj_core.rules.monitor import Monitor, MonitorConfig, RuleKind, Trajectory, check_speed, check_stop
 from natproj_core.rules.road_rules import SpeedLimit, StopRule, read_rules
 from tests.conftest import MAP_FILES, MAPS
@@ -23,6 +25,20 @@ def test_bendplatz_has_its_stop_sign_at_its_lines_and_its_defects_as_warnings():
     assert "4000" in text, "stop lines naming a sign the map does not hold"
     assert "lanelet 4 carries a stop sign" in text, "the stop sign on lanes whose own line names another"
     assert "lanelet 22" in text, "a stop sign on a lane that leads out of the map"
+
+
+def test_a_stop_line_drawn_short_of_its_lane_spans_the_lane():
+    path = MAPS / "DEU_AachenBendplatz-1.xml"
+    drawn = next(ll.stop_line for ll in read_network(path).lanelets if ll.lanelet_id == 5)
+    assert isinstance(drawn, DrawnLine)
+    (stop,) = read_rules(path).stops
+    lane = load_map(path).lanelets[5].polygon
+    length = float(np.linalg.norm(np.subtract(drawn.end, drawn.start)))
+    assert np.linalg.norm(stop.line[1] - stop.line[0]) > length + 0.3, "longer than drawn"
+    u = (stop.line[1] - stop.line[0]) / np.linalg.norm(stop.line[1] - stop.line[0])
+    assert abs(u @ np.subtract(drawn.end, drawn.start)) == pytest.approx(length), "in the drawn line's direction"
+    for end in stop.line:  # each end on the lane's bounds, not inside it
+        assert lane.exterior.distance(LineString([end, end + 1e-9])) < 1e-6
 
 
 def test_kackertstrasse_has_its_speed_limit_and_a_no_entry_sign_is_no_rule():

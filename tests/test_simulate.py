@@ -23,7 +23,7 @@ from natproj_core.twin.interaction import (
     waiting_by_approach,
 )
 from natproj_core.twin.parking import LANE_MARGIN, PASSING_GAP
-from natproj_core.twin.simulate import SimConfig, read_fcd, run_simulation, simulate
+from natproj_core.twin.simulate import STOP_SIGN_WAIT, RollingQuota, SimConfig, read_fcd, run_simulation, simulate
 from natproj_core.twin.sumo_net import build_network
 from tests.conftest import MAP_FILES, MAPS
 from tests.map_variants import VARIANTS
@@ -456,3 +456,13 @@ def test_a_queue_creeping_forward_stops_once_until_it_drives_again():
     assert _stop_starts(track, speed) == [1, 7]
     assert _stop_starts(track, speed, min_rows=2) == [1], "one row at zero speed is no full stop"
     assert _stop_starts(track, speed, min_rows=3) == [], "nor are two"
+
+
+@pytest.mark.parametrize("share", [0.0, 0.1, 0.3, 0.5])
+def test_the_rolling_quota_gives_every_route_the_configured_share(share):
+    quota = RollingQuota(share, np.random.default_rng(0))
+    waits = {route: [quota.wait(route) for _ in range(n)] for route, n in (((1, 5, 9), 7), ((2, 5), 13), ((3,), 40))}
+    for route, w in waits.items():
+        rolled = sum(x == 0.0 for x in w)
+        assert abs(rolled - share * len(w)) < 1.0, (route, rolled)
+        assert all(STOP_SIGN_WAIT[0] <= x <= STOP_SIGN_WAIT[1] for x in w if x > 0)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from shapely.geometry import LineString, Point, Polygon
 from commonroad.scenario.traffic_sign import TrafficSignIDGermany as SignId
 
 from natproj_core.data.lanelet import LaneletMap, load_map, read_network
@@ -140,7 +141,7 @@ def _stop_rule(ll, signs, kinds, lmap: LaneletMap, warnings: list[str]) -> StopR
         return None
     own = lmap.lanelets[i]
     if line is not None and line.start is not None:
-        ends = np.array([line.start, line.end], float)
+        ends = _across(own.polygon, np.array([line.start, line.end], float))
         return StopRule(i, ends, stop_signs[0], False, _direction_at(own.center, ends.mean(axis=0)))
     if not lmap.lanelets[i].successors:
         warnings.append(f"stop sign {stop_signs[0]} sits on lanelet {i}, which leads out of the map with no "
@@ -148,6 +149,23 @@ def _stop_rule(ll, signs, kinds, lmap: LaneletMap, warnings: list[str]) -> StopR
         return None
     return StopRule(i, np.array([own.left[-1], own.right[-1]], float), stop_signs[0], True,
                     _direction_at(own.center, own.center[-1]))
+
+
+def _across(lane: Polygon, ends: np.ndarray) -> np.ndarray:
+    """The stop line across its whole lane: a drawn line may stop short of the lane's bounds
+    (Bendplatz's by a metre), and a vehicle driving up beside its end still stops at it. The
+    line keeps its direction; its ends move out to where it meets the lane's bounds."""
+    a, b = ends
+    u = (b - a) / np.linalg.norm(b - a)
+    reach = float(np.sqrt(lane.area)) + float(np.linalg.norm(b - a)) + 1.0
+    chord = LineString([a - reach * u, b + reach * u]).intersection(lane)
+    pieces = [g for g in getattr(chord, "geoms", [chord]) if isinstance(g, LineString) and not g.is_empty]
+    middle = Point(ends.mean(axis=0))
+    if not pieces:
+        return ends
+    piece = min(pieces, key=middle.distance)  # the lane's part that the drawn line lies on
+    along = np.concatenate([np.asarray(piece.coords) - a, ends - a]) @ u
+    return np.array([a + along.min() * u, a + along.max() * u])
 
 
 def _direction_at(center: np.ndarray, point: np.ndarray) -> np.ndarray:

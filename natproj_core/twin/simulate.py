@@ -50,7 +50,9 @@ JUNCTION_TIME_GAP = 1.0  # s a driver on a minor link leaves before a vehicle wi
 # braking, up to this share of its deceleration (drawn per driver). At 0 they wait for gaps no
 # one has to brake for, far longer than the critical gaps people accept (docs/twin.md).
 IMPATIENCE = (0.5, 1.0)
-STOP_SIGN_WAIT = (1.0, 2.5)  # s a lawful driver stands at a stop sign
+# s a lawful driver stands at a stop sign: at least half a second past the monitor's dwell (1 s),
+# which a wait of exactly the dwell misses by the time spent braking to and pulling away from it
+STOP_SIGN_WAIT = (1.5, 3.0)
 SPEEDING = (1.03, 1.1)  # desired speed / limit of the drivers who speed
 SWERVE_SMOOTHING = 0.4  # s; how gently a driver moves out round a parked car
 
@@ -250,8 +252,32 @@ def _draw_driver(rng: np.random.Generator, config: SimConfig, dataset: str) -> D
         accel=rng.uniform(1.0, 2.2), decel=rng.uniform(2.0, 3.0), tau=rng.uniform(1.0, 1.8),
         min_gap=rng.uniform(1.5, 3.0), impatience=rng.uniform(*IMPATIENCE), offset=float(rng.normal(0.0, 0.25)),
         hug=rng.uniform(0.2, 1.0), trailer=trailer,
+        # Drawn as always so that every later draw stays the recording's; `RollingQuota` decides
+        # for the drivers whose route has a stop sign.
         stop_sign_wait=0.0 if rng.random() < config.rolling_stop_share else float(rng.uniform(*STOP_SIGN_WAIT)),
     )
+
+
+class RollingQuota:
+    """Who of the drivers over a stop sign rolls through: on each route, the k-th driver rolls
+    when floor(k share + phase) steps up, so that on every route, however few drive it, the
+    share that rolls is the configured one to within one driver (a coin per driver would miss
+    it by 15 points on a route of ten), and so on any lane a monitor watches, a union of routes.
+    The phase per route and the stoppers' waits come from a stream of their own, apart from the
+    recording's."""
+
+    def __init__(self, share: float, rng: np.random.Generator):
+        self.share, self.rng = share, rng
+        self.count: dict[tuple, int] = {}
+        self.phase: dict[tuple, float] = {}
+
+    def wait(self, route: tuple) -> float:
+        """The next driver's wait at the stop sign of `route` (its lanelets): 0 rolls through."""
+        k = self.count.get(route, 0)
+        phase = self.phase.setdefault(route, float(self.rng.random()))
+        self.count[route] = k + 1
+        rolls = np.floor((k + 1) * self.share + phase) > np.floor(k * self.share + phase)
+        return 0.0 if rolls else float(self.rng.uniform(*STOP_SIGN_WAIT))
 
 
 def _bicycle(rng: np.random.Generator) -> Driver:
@@ -262,6 +288,7 @@ def _bicycle(rng: np.random.Generator) -> Driver:
 def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config: SimConfig, dataset: str,
             rng: np.random.Generator) -> Demand:
     demand = Demand()
+    quota = RollingQuota(config.rolling_stop_share, rng.spawn(1)[0])
     entries = [e for e in lmap.entries() if lmap.routes_from(e) and e in net.edges_of]
     junction_approach = _junction_approaches(lmap, net)
     for entry in entries:
@@ -280,6 +307,8 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
             # would brush oncoming traffic, so nobody is wider than the narrowest lane they use.
             fit = 2.0 * float(route.half_width.min()) - 2 * LANE_MARGIN
             driver = replace(driver, width=min(driver.width, max(fit, MIN_WIDTH)))
+            if any(f"{e}_0" in net.stop_sign_lanes for e in edges):
+                driver = replace(driver, stop_sign_wait=quota.wait(route.lanelets))
             stops: list[Stop | Waypoint] = []
             if rng.random() < config.cautious_share:
                 approach = [e for e in edges if e in junction_approach]
