@@ -17,6 +17,8 @@ from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.references import PolylinePlanner
 from natproj_core.projection.rules import ProjectionRules, SetRules, SpeedRule, StopLine, StopWindow
 from natproj_core.projection.solve import project
+from natproj_core.projection import stops
+from natproj_core.projection.stops import possible_alternatives
 from natproj_core.rules.monitor import MonitorConfig, Trajectory, check_stop
 from natproj_core.rules.road_rules import StopRule
 from natproj_core.sets.natset import NatSet
@@ -264,3 +266,20 @@ def test_where_the_set_and_the_stop_rule_conflict_the_plan_keeps_the_rule_and_le
     assert r.status == "optimal" and r.stats["set_left"] and "leaves the set" in r.message, r.message
     assert p.rules.stop.crossing(r.states) is None or p.rules.stop.kept_by(r.states)
     assert _monitor_stop(p, r.states).passed
+
+
+def test_alternatives_the_hulls_leave_no_room_for_are_dropped_before_any_qp(monkeypatch):
+    p = stop_problem(0, frame_skip=1)
+    past = _box(LINE + 4.0, 0.0, 0.5, 0.5)  # at steps 6 .. 8 every human was well past the line
+    steps = tuple((past,) if 6 <= k <= 8 else hs for k, hs in enumerate(p.natset.steps))
+    p = replace(p, natset=NatSet(steps))
+    possible = possible_alternatives(p)
+    never = p.rules.stop.never(p.n_steps)
+    assert len(possible) == never + 1 and not possible[never], "behind the line is no option at steps 6 .. 8"
+    assert not possible[6 - DWELL + 1:9].any(), "no standstill over steps 6 .. 8"
+    assert possible[:6 - DWELL + 1].all() and possible[9:never].all()
+    r = project(p, "engine", gap=1e-9, isolate=False)
+    monkeypatch.setattr(stops, "possible_alternatives", lambda q: np.ones(never + 1, dtype=bool))
+    every = project(p, "engine", gap=1e-9, isolate=False)
+    assert r.status == every.status == "optimal" and abs(r.objective - every.objective) <= 1e-6
+    assert r.stats["stop_windows"] < every.stats["stop_windows"], "fewer windows solved"

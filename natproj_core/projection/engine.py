@@ -57,7 +57,9 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 from enum import Enum
 from typing import Callable, Sequence
@@ -85,6 +87,30 @@ def union_hull(hulls: tuple[Hull, ...]) -> Hull:
         return hulls[0]
     pts = np.vstack([h.vertices for h in hulls])
     return from_vertices(pts[ConvexHull(pts).vertices])
+
+
+METRICS_KEPT = 8  # the metrics of the latest problems kept: a stop rule's windows share one
+_metrics: OrderedDict = OrderedDict()
+_metrics_lock = threading.Lock()
+
+
+def metric_of(problem: ProjectionProblem) -> _Metric:
+    """The problem's `_Metric`, shared with every problem of the same cost, enforced steps and
+    hulls (the stop rule's windows, which differ in their rule rows only). The key holds the
+    hulls themselves, so their ids stay theirs while the metric is kept."""
+    steps = problem.enforced
+    hulls = tuple(problem.hulls(t) for t in steps)
+    key = (id(problem.qp.structure), steps, tuple(map(id, hulls)))
+    with _metrics_lock:
+        if key in _metrics:
+            _metrics.move_to_end(key)
+            return _metrics[key][0]
+    metric = _Metric(problem)
+    with _metrics_lock:
+        _metrics[key] = (metric, hulls, problem.qp.structure)
+        while len(_metrics) > METRICS_KEPT:
+            _metrics.popitem(last=False)
+    return metric
 
 
 class _Metric:
@@ -298,7 +324,7 @@ class HullSearch:
         self.problem, self.gap = problem, gap
         self.admit = admit or (lambda sol, seq: True)
         self.steps = problem.enforced
-        self.metric = _Metric(problem)
+        self.metric = metric_of(problem)
         self.chain = _Chain(problem, self.metric)
         self.first = self.metric.step_start  # flat index of each enforced step's first hull
         self.of_step = self.metric.step_pos  # for each flat hull, the position of its step in `steps`

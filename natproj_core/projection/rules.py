@@ -194,6 +194,12 @@ class StopLine:
         shift = -setback * self.normal
         return replace(self, a=tuple(np.add(self.a, shift)), b=tuple(np.add(self.b, shift)), standstill=standstill)
 
+    def zone(self) -> np.ndarray:
+        """Where a standstill counts: behind the line, within `distance` of it and beside the
+        segment; (4, 2) corners, counter-clockwise or not."""
+        shift = self.distance * self.normal
+        return np.array([self.a, self.b, np.subtract(self.b, shift), np.subtract(self.a, shift)])
+
     def stands(self, state: np.ndarray, tol: float = 1e-7) -> bool:
         """Whether a state [px, vx, py, vy] stands still where a stop counts."""
         return bool(self._rows(np.arange(0), np.arange(1)).violations(np.asarray(state)[None]).max() <= tol)

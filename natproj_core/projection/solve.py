@@ -17,7 +17,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from typing import Callable
 
@@ -70,11 +70,16 @@ class _Solve:
     solver: Callable[..., ProjectionResult]
     form: Formulation
     isolate: bool
+    # The engine's relaxed regions of the set's steps, shared by the solves of one projection
+    # (the stop rule's windows search the same set again and again).
+    regions: dict = field(default_factory=dict, compare=False)
 
     def __call__(self, problem: ProjectionProblem, time_limit: float, gap: float) -> ProjectionResult:
-        if not self.isolate:
-            return self.solver(problem, time_limit=time_limit, gap=gap)
-        return run_isolated(self.solver, problem, time_limit, gap, self.form.value)
+        if self.isolate:
+            return run_isolated(self.solver, problem, time_limit, gap, self.form.value)
+        if self.form is Formulation.ENGINE:
+            return self.solver(problem, time_limit=time_limit, gap=gap, regions=self.regions)
+        return self.solver(problem, time_limit=time_limit, gap=gap)
 
 
 def _certified(result: ProjectionResult, gap: float) -> ProjectionResult:

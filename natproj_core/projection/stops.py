@@ -19,6 +19,8 @@ from dataclasses import replace
 from typing import Callable
 
 import numpy as np
+import shapely
+from shapely.geometry import Polygon
 
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult, relative_gap
 from natproj_core.projection.rules import StopLine, StopWindow
@@ -49,6 +51,7 @@ class _WindowSearch:
         self.closed = np.inf  # the least bound of the windows closed
         self.nodes = self.windows = 0
         self.status = Status.OPTIMAL
+        self.possible = possible_alternatives(problem)
 
     def remaining(self) -> float:
         return self.time_limit - (time.perf_counter() - self.start)
@@ -84,8 +87,18 @@ class _WindowSearch:
     def lower(self) -> float:
         return min(self.closed, self.heap[0][0] if self.heap else np.inf)
 
+    def trim(self, window: StopWindow) -> StopWindow | None:
+        """The window narrowed to its possible alternatives (None if it has none): a narrower
+        window shares more rows, so its bound is at least as strong, and it holds every
+        alternative the set's hulls leave."""
+        inside = np.flatnonzero(self.possible[window.first:window.last + 1])
+        return StopWindow(window.first + int(inside[0]), window.first + int(inside[-1])) if len(inside) else None
+
     def run(self) -> ProjectionResult:
-        root = self.solve(StopWindow(0, self.stop.never(self.n)))
+        window = self.trim(StopWindow(0, self.stop.never(self.n)))
+        if window is None:  # no alternative meets the set's hulls
+            return self.empty(Status.INFEASIBLE, np.inf, {"stop_windows": 0}, self.why_not())
+        root = self.solve(window)
         if root.status is Status.ERROR:
             return root
         if root.status is Status.INFEASIBLE:  # even the weakest rows: the stop line's doing only if it cannot stop
@@ -124,12 +137,15 @@ class _WindowSearch:
             return []  # tolerance gets here; no trajectory: the window ran out of time
         k = self.stop.crossing(states)
         guess = min(max(k - self.stop.dwell_steps if k is not None else window.first, window.first), window.last)
+        options = window.first + np.flatnonzero(self.possible[window.first:window.last + 1])
+        guess = int(options[np.argmin(np.abs(options - guess))])  # the nearest possible one
         parts = [(StopWindow(guess, guess), True)]
         dwell = self.stop.dwell_steps
         for lo, hi in ((window.first, guess - 1), (guess + 1, window.last)):
             if lo <= hi:
                 width = dwell if hi - lo + 1 > dwell else max((hi - lo + 2) // 2, 1)
-                parts += [(StopWindow(a, min(a + width - 1, hi)), False) for a in range(lo, hi + 1, width)]
+                pieces = (self.trim(StopWindow(a, min(a + width - 1, hi))) for a in range(lo, hi + 1, width))
+                parts += [(piece, False) for piece in pieces if piece is not None]
         return parts
 
     def result(self) -> ProjectionResult:
@@ -176,3 +192,25 @@ class _WindowSearch:
     def empty(self, status: Status, lower: float, stats: dict, message: str) -> ProjectionResult:
         return ProjectionResult(status, float("nan"), lower, float("inf"), time.perf_counter() - self.start, self.nodes,
                                 None, None, formulation=self.formulation, message=message, stats=stats)
+
+
+def possible_alternatives(problem: ProjectionProblem) -> np.ndarray:
+    """For each alternative tau (0 .. never), whether the set's hulls leave it possible at all:
+    standing still for the dwell from tau needs, at every enforced state of the standstill, a
+    hull that meets the stop zone; staying behind the line needs a hull behind it at every
+    enforced state. A necessary condition only (no QP, a few polygon tests per step): an
+    impossible alternative's bound is infinite, so dropping it keeps every gap a certificate."""
+    stop, n = problem.rules.stop, problem.n_steps
+    never, dwell = stop.never(n), stop.dwell_steps
+    tol = 1e-6  # m: the QPs' tolerance on hull and zone rows, and more
+    zone = Polygon(stop.zone())
+    far, a, u, v = 1e5, np.asarray(stop.a), stop.tangent, stop.normal
+    behind = Polygon([a - far * u, a + far * u, a + far * (u - v), a - far * (u + v)])  # the half-plane behind the line
+    enforced = problem.enforced
+    hulls = {t: shapely.union_all([Polygon(h.vertices) for h in problem.hulls(t)]).buffer(tol) for t in enforced}
+    blocked = np.zeros(n + 1, dtype=bool)  # enforced states where no hull meets the stop zone
+    blocked[list(enforced)] = [not hulls[t].intersects(zone) for t in enforced]
+    # tau is possible when no blocked state lies in tau .. tau + dwell - 1
+    runs = np.convolve(blocked.astype(int), np.ones(dwell, dtype=int))[dwell - 1:]
+    possible = np.append(runs[:never] == 0, all(hulls[t].intersects(behind) for t in enforced))
+    return possible
