@@ -199,6 +199,7 @@ def test_stop_rule_matches_brute_force_and_the_monitor_sees_the_stop(seed, formu
     assert p.dynamics.residual(r.states, r.controls) <= 1e-8
     if formulation == "scip":
         assert r.stats["solution_checked"], "SCIP's check on the model holding the alternative's rows"
+        assert r.stats["confirmed"] and r.stats["windows_by"] == "engine", r.stats
 
 
 def test_a_reference_that_stays_behind_the_line_needs_one_window():

@@ -213,15 +213,21 @@ class StopLine:
     def kept_by(self, states: np.ndarray, tol: float = 1e-7) -> bool:
         """Whether the trajectory keeps the rule: some alternative's rows all hold, i.e. it
         stays behind the line, or stands still for the dwell before it first crosses."""
+        return self.kept_as(states, tol) is not None
+
+    def kept_as(self, states: np.ndarray, tol: float = 1e-7) -> int | None:
+        """The alternative whose rows the trajectory keeps (`never` if it stays behind the line,
+        else the latest standstill start before it first crosses), None if it keeps none."""
         k = self.crossing(states, tol)
         if k is None:
-            return True
+            return self.never(len(states) - 1)
         rows = self._rows(np.arange(0), np.arange(len(states)))
         standing = rows.violations(states).reshape(len(states), -1).max(axis=1) <= tol
         dwell = self.dwell_steps
         # a standstill run tau .. tau + dwell - 1 that ends before state k
         runs = np.convolve(standing[:k].astype(int), np.ones(dwell, dtype=int), mode="valid") if k >= dwell else []
-        return bool(np.any(np.asarray(runs) == dwell))
+        starts = np.flatnonzero(np.asarray(runs) == dwell)
+        return int(starts[-1]) if len(starts) else None
 
 
 @dataclass(frozen=True)

@@ -52,7 +52,12 @@ def project(
     if isolate is None:
         isolate = form in ISOLATED
     solve = _Solve(SOLVERS[form], form, isolate)
-    if problem.rules.stop is not None:
+    if problem.rules.stop is not None and form is Formulation.SCIP:
+        # The stop rule's windows by the engine's own search here; SCIP solves the alternative
+        # the best of them keeps, so its model holds that alternative's rows (docs/rules.md).
+        explore = _Solve(solve_engine, Formulation.ENGINE, False)
+        result = solve_with_stop(problem, explore, time_limit, gap, form.value, final=solve)
+    elif problem.rules.stop is not None:
         result = solve_with_stop(problem, solve, time_limit, gap, form.value)
     else:
         result = solve(problem, time_limit=time_limit, gap=gap)

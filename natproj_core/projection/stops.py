@@ -31,9 +31,13 @@ Solver = Callable[..., ProjectionResult]  # solver(problem, time_limit=..., gap=
 
 
 def solve_with_stop(problem: ProjectionProblem, solver: Solver, time_limit: float, gap: float,
-                    formulation: str) -> ProjectionResult:
-    """`solver` (any formulation) on the window problems, until the gap closes."""
-    return _WindowSearch(problem, solver, gap, time_limit, formulation).run()
+                    formulation: str, final: Solver | None = None) -> ProjectionResult:
+    """`solver` (any formulation) on the window problems, until the gap closes; then, with
+    `final`, the alternative the best trajectory keeps solved again by `final`, whose answer
+    (and its own checks: SCIP's on its model with the alternative's rows) is the result."""
+    search = _WindowSearch(problem, solver, gap, time_limit, formulation)
+    result = search.run()
+    return result if final is None else search.confirm(result, final)
 
 
 class _WindowSearch:
@@ -161,6 +165,28 @@ class _WindowSearch:
         stats.update(best.stats, stop_windows=self.windows, stop_crossing=self.stop.crossing(best.states))
         return replace(best, status=self.status, lower_bound=lower, gap=relative_gap(best.objective, lower),
                        solve_seconds=seconds, nodes=self.nodes, stats=stats)
+
+    def confirm(self, result: ProjectionResult, final: Solver) -> ProjectionResult:
+        """The best trajectory's alternative (a single one: its rows are the alternative itself)
+        solved by `final`; the bound is the least of the search's and `final`'s, each a proven
+        bound of what it covers. Without a trajectory, or should `final` find none in the time
+        left, the search's own result stands, marked as not confirmed."""
+        if result.states is None or result.status is Status.ERROR:
+            return result
+        tau = self.stop.kept_as(result.states)
+        alone = replace(self.problem, rules=self.problem.rules.within(StopWindow(tau, tau)))
+        again = final(alone, time_limit=max(self.remaining(), self.FIRST_BUDGET), gap=self.gap)
+        if again.states is None or not self.stop.kept_by(again.states):
+            result.stats["confirmed"] = False
+            return result
+        lower = min(result.lower_bound, again.lower_bound)
+        stats = {**again.stats, "stop_windows": result.stats.get("stop_windows"), "stop_crossing":
+                 self.stop.crossing(again.states), "confirmed": True,
+                 "windows_by": getattr(getattr(self.solver, "form", None), "value", self.formulation)}
+        status = result.status if again.status is Status.OPTIMAL else again.status
+        return replace(again, status=status, lower_bound=lower, gap=relative_gap(again.objective, lower),
+                       solve_seconds=time.perf_counter() - self.start, nodes=self.nodes + again.nodes,
+                       formulation=self.formulation, stats=stats)
 
     def crossed_by(self) -> int | None:
         """The step by which the vehicle crosses the line whatever its controls (None if it can
