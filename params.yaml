@@ -109,3 +109,4 @@ closed_loop:  # stage closed_loop: the online Projector in a planning loop (READ
   compare_cold: false # also drive each loop with warm starts off
   also:  # more loops, with the settings above unless they say otherwise (steps: their experiment's)
     - {experiment: stop_sign, method: unimodal, references: [through], rules: road}  # the plans keep the stop line
+    - {experiment: stop_sign, method: kmeans3, references: [through], rules: road}

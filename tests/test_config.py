@@ -28,7 +28,7 @@ def test_the_shipped_params_load(tmp_path, monkeypatch):
     assert set(p.experiments) == {"curved_road", "intersection", "roundabout", "stop_sign"}
     assert p.project.formulation == "scip" and p.select.rate == 2
     assert p.closed_loop.method == "kmeans7" and p.closed_loop.loop.steps == p.project.steps
-    (stop,) = p.closed_loop.also
+    stop, _ = p.closed_loop.also
     assert stop.experiment == "stop_sign" and stop.rules == "road" and stop.loop.steps == p.experiments["stop_sign"].steps
     assert stop.loop.rate == p.closed_loop.loop.rate and stop.name == "stop_sign-unimodal-road"
 

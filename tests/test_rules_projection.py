@@ -284,3 +284,19 @@ def test_alternatives_the_hulls_leave_no_room_for_are_dropped_before_any_qp(monk
     every = project(p, "engine", gap=1e-9, isolate=False)
     assert r.status == every.status == "optimal" and abs(r.objective - every.objective) <= 1e-6
     assert r.stats["stop_windows"] < every.stats["stop_windows"], "fewer windows solved"
+
+
+def test_at_the_line_a_plan_must_stand_and_cannot_slide_along_it():
+    """A plan from inside the stop zone keeps no "stay behind" alternative: sliding along the
+    line call after call would take the vehicle round its end without a stop."""
+    p = stop_problem(0)
+    rules = SetRules(tuple([np.inf] * p.natset.horizon), np.inf, stops=(p.rules.stop,))
+    projector = Projector(p.natset, p.dynamics, gamma=p.gamma, rules=rules)
+    far, near = np.array([LINE - 5.0, 5.0, 0.0, 0.0]), np.array([LINE - 1.5, 2.0, 0.0, 0.0])
+    assert not projector.planned(p.rules.stop, far).must_stand
+    line = projector.planned(p.rules.stop, near)
+    assert line.must_stand and line.offset == pytest.approx(LINE - 0.2)
+    planned = replace(p, reference=np.vstack([near, p.reference[1:]]), rules=ProjectionRules(stop=line))
+    assert not possible_alternatives(planned)[line.never(p.n_steps)]
+    r = projector.project(p.reference, x0=near, deadline=5.0)
+    assert r.status == "optimal" and p.rules.stop.kept_as(r.states) < line.never(p.n_steps), "it stands"

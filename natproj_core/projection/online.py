@@ -136,7 +136,10 @@ class Projector:
         p0 = x0[[0, 2]]
         nearest = max(line.normal @ p0, line.normal @ (p0 + self.dynamics.dt * x0[[1, 3]]))
         room = line.offset - float(nearest) - 2 * STOP_MARGIN
-        return line.planned(min(PLAN_SETBACK, max(room, 0.0)), PLAN_STANDSTILL * line.standstill)
+        plan = line.planned(min(PLAN_SETBACK, max(room, 0.0)), PLAN_STANDSTILL * line.standstill)
+        # Within the stop zone the plan must stand: staying behind alone, call after call, would
+        # let it slide along the line and round its end.
+        return replace(plan, must_stand=line.in_zone(p0))
 
     def project(self, reference: np.ndarray, x0: np.ndarray | None = None, t0: int = 0,
                 deadline: float | None = None, gap: float | None = None) -> ProjectionResult:

@@ -135,6 +135,9 @@ class StopLine:
     distance: float  # m
     name: str = "stop sign"
     sides: int = SPEED_SIDES
+    # The vehicle is at the line already: staying behind it without a standstill is no option
+    # (a plan would slide along the line to its end instead of stopping at it).
+    must_stand: bool = False
 
     @property
     def tangent(self) -> np.ndarray:
@@ -199,6 +202,13 @@ class StopLine:
         segment; (4, 2) corners, counter-clockwise or not."""
         shift = self.distance * self.normal
         return np.array([self.a, self.b, np.subtract(self.b, shift), np.subtract(self.a, shift)])
+
+    def in_zone(self, p: np.ndarray) -> bool:
+        """Whether the position p is where a standstill counts (`zone`)."""
+        p = np.asarray(p)
+        along = float(self.tangent @ (p - np.asarray(self.a)))
+        behind = self.offset - float(self.normal @ p)
+        return 0.0 <= behind <= self.distance and 0.0 <= along <= float(np.linalg.norm(np.subtract(self.b, self.a)))
 
     def stands(self, state: np.ndarray, tol: float = 1e-7) -> bool:
         """Whether a state [px, vx, py, vy] stands still where a stop counts."""

@@ -226,7 +226,7 @@ def possible_alternatives(problem: ProjectionProblem) -> np.ndarray:
     hull that meets the stop zone; staying behind the line needs a hull behind it at every
     enforced state. A necessary condition only (no QP, a few polygon tests per step): an
     impossible alternative's bound is infinite, so dropping it keeps every gap a certificate."""
-    stop, n = problem.rules.stop, problem.n_steps
+    stop, n = problem.rules.stop, problem.n_steps  # a line the vehicle is at rules out staying behind (`must_stand`)
     never, dwell = stop.never(n), stop.dwell_steps
     tol = 1e-6  # m: the QPs' tolerance on hull and zone rows, and more
     zone = Polygon(stop.zone())
@@ -238,5 +238,5 @@ def possible_alternatives(problem: ProjectionProblem) -> np.ndarray:
     blocked[list(enforced)] = [not hulls[t].intersects(zone) for t in enforced]
     # tau is possible when no blocked state lies in tau .. tau + dwell - 1
     runs = np.convolve(blocked.astype(int), np.ones(dwell, dtype=int))[dwell - 1:]
-    possible = np.append(runs[:never] == 0, all(hulls[t].intersects(behind) for t in enforced))
+    possible = np.append(runs[:never] == 0, not stop.must_stand and all(hulls[t].intersects(behind) for t in enforced))
     return possible
