@@ -22,10 +22,10 @@ from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.grid import distance_to_data
 from natproj_core.projection.online import Projector
 from natproj_core.projection.problem import ProjectionProblem
-from natproj_core.projection.rules import RuleSet, SetRules
 from natproj_core.projection.references import Planner, PolylinePlanner, StraightPlanner
-from natproj_core.rules.monitor import Monitor, Trajectory
+from natproj_core.projection.rules import RuleSet, SetRules
 from natproj_core.projection.solve import project
+from natproj_core.rules.monitor import Monitor, Trajectory
 from natproj_core.sets.natset import NatSet
 from pipelines import layout
 from pipelines.logs import lane_lines, stage_log

@@ -75,6 +75,7 @@ def _drop(path: str):
     (_set("closed_loop.rules", "strict"), "closed_loop.rules: 'strict' is not one of none, road"),
     (_set("closed_loop.also", {"experiment": "stop_sign"}), "closed_loop.also: {'experiment': 'stop_sign'} is not a list"),
     (_set("closed_loop.also", [{"experiment": "stop_sign", "seeds": 2}]), "closed_loop.also[0]: unknown key(s) seeds"),
+    (_set("closed_loop.also", [{"experiment": "roundabout"}]), "closed_loop.also[0]: drives roundabout-kmeans7 again"),
     (_set("closed_loop.also", [{"experiment": "stop_sign", "method": "kmeans7"}]),
      "closed_loop.also[0].method: 'kmeans7' is not a method of stop_sign"),
     (_set("select.rate", 2.7), "select.rate: 2.7 is not an integer >= 1"),

@@ -110,7 +110,7 @@ def test_natset_tables_do_not_depend_on_the_number_of_workers(project, tmp_path,
     for section in (params["experiments"], params["natset"]["methods"], params["project"]["grid"]):
         for name in set(section) - set(kept):
             del section[name]
-    params["closed_loop"].update(experiment="intersection", method="kmeans3", references=["straight"])
+    params["closed_loop"].update(experiment="intersection", method="kmeans3", references=["straight"], also=[])
     params["logs"]["enabled"] = False
     (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     monkeypatch.chdir(work)
@@ -227,7 +227,7 @@ def test_a_stage_killed_mid_write_leaves_consistent_outputs_and_the_next_run_no_
     params = yaml.safe_load((scratch / "params.yaml").read_text())
     # natset and project must run again; with one convex hull per step each is over in seconds.
     params["natset"]["methods"] = {e: {"unimodal": {"strategy": "unimodal"}} for e in params["natset"]["methods"]}
-    params["closed_loop"]["method"] = "unimodal"  # a method the set still has
+    params["closed_loop"].update(method="unimodal", also=[])  # a method the set still has
     params["project"]["gap"] = 2e-4
     (scratch / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     for stage, point in (("natset", "wrote-halfspaces"), ("project", "wrote-projections")):

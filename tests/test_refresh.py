@@ -52,7 +52,8 @@ def proj(tmp_path, frankenburg):
                                               "end_set": None}}
     params["natset"]["methods"] = {"intersection": params["natset"]["methods"]["intersection"]}
     params["project"]["grid"] = {"intersection": params["project"]["grid"]["intersection"]}
-    params["closed_loop"] = {**params["closed_loop"], "experiment": "intersection", "method": "kmeans3", "references": []}
+    params["closed_loop"] = {**params["closed_loop"], "experiment": "intersection", "method": "kmeans3", "references": [],
+                            "also": []}
     (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     full = yaml.safe_load((ROOT / "dvc.yaml").read_text())
     (work / "dvc.yaml").write_text(yaml.safe_dump({"stages": {s: full["stages"][s] for s in STAGES}}, sort_keys=False))

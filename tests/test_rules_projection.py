@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from natproj_core.projection import stops
 from natproj_core.projection.closed_loop import LoopConfig, drive, summary
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.online import Projector
@@ -17,7 +18,6 @@ from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.references import PolylinePlanner
 from natproj_core.projection.rules import ProjectionRules, SetRules, SpeedRule, StopLine, StopWindow
 from natproj_core.projection.solve import project
-from natproj_core.projection import stops
 from natproj_core.projection.stops import possible_alternatives
 from natproj_core.rules.monitor import MonitorConfig, Trajectory, check_stop
 from natproj_core.rules.road_rules import StopRule

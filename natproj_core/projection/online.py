@@ -14,6 +14,9 @@ and near optimal when the reference changed little. Steps the previous plan did 
 the hull nearest to where it was heading (its last state, driven on at constant velocity): a
 jump to another hull at the plan's end would cost more than all the rest. What does not change between calls is shared: the cost's Hessian, its
 factor and covariance (`projection.cost_structure`, one per horizon) and the set's hulls.
+
+With rules (docs/rules.md, "In the planning loop") the projector also remembers the stops made:
+the standstill before the stop line ahead, across calls, until it has lasted the dwell.
 """
 
 from __future__ import annotations
@@ -131,8 +134,8 @@ class Projector:
 
     def planned(self, line: StopLine, x0: np.ndarray) -> StopLine:
         """The stop line as this call's plan keeps it: PLAN_SETBACK before the line, or less when
-        the positions at steps 0 and 1 (fixed by x0) are nearer to it, and standing still well below the
-        line's threshold, so that the executed plan, disturbed, still keeps the line itself."""
+        the positions at steps 0 and 1 (fixed by x0) are nearer to it, and standing still well
+        below the line's threshold, so that the executed plan, disturbed, still keeps the line."""
         p0 = x0[[0, 2]]
         nearest = max(line.normal @ p0, line.normal @ (p0 + self.dynamics.dt * x0[[1, 3]]))
         room = line.offset - float(nearest) - 2 * STOP_MARGIN

@@ -224,9 +224,10 @@ def possible_alternatives(problem: ProjectionProblem) -> np.ndarray:
     """For each alternative tau (0 .. never), whether the set's hulls leave it possible at all:
     standing still for the dwell from tau needs, at every enforced state of the standstill, a
     hull that meets the stop zone; staying behind the line needs a hull behind it at every
-    enforced state. A necessary condition only (no QP, a few polygon tests per step): an
-    impossible alternative's bound is infinite, so dropping it keeps every gap a certificate."""
-    stop, n = problem.rules.stop, problem.n_steps  # a line the vehicle is at rules out staying behind (`must_stand`)
+    enforced state, and a line the vehicle is at already rules it out (`StopLine.must_stand`).
+    A necessary condition only (no QP, a few polygon tests per step): an impossible
+    alternative's bound is infinite, so dropping it keeps every gap a certificate."""
+    stop, n = problem.rules.stop, problem.n_steps
     never, dwell = stop.never(n), stop.dwell_steps
     tol = 1e-6  # m: the QPs' tolerance on hull and zone rows, and more
     zone = Polygon(stop.zone())

@@ -55,6 +55,10 @@ def read(doc: Document, experiments: Mapping[str, Experiment], project: ProjectC
         inherited = replace(main, method=ClosedLoopSpec.method, references=(), rules=RuleSet.NONE)
         more.append(_loop(doc, entry, where, inherited, experiments, project,
                           inherit_steps="steps" in spec))
+    names = [main.name] + [m.name for m in more]
+    for i, name in enumerate(names[1:]):
+        if name in names[:i + 1]:
+            raise ParamsError(f"{doc.where(f'closed_loop.also[{i}]')}: drives {name} again (each loop once)")
     return replace(main, also=tuple(more))
 
 
