@@ -115,8 +115,14 @@ def _rules_summary(rows: list[BenchRow], gap: float) -> dict:
     }
 
 
+# The cells whose SCIP time per node is told apart: below this, the fixed cost of a solve dominates.
+MANY_NODES = 20
+
+
 def _totals(rows: list[BenchRow], gap: float) -> dict:
     fs1 = [r.seconds for r in rows if r.frame_skip == 1]
+    model = [r.model_seconds for r in rows if r.model_seconds is not None]
+    per_node = [r.scip_own_seconds / r.nodes for r in rows if r.scip_own_seconds is not None and r.nodes > MANY_NODES]
     return {
         "cells": len(rows), "total_seconds": round(sum(r.seconds for r in rows), 3),
         "all_within_gap": all(r.status is Status.OPTIMAL and r.gap <= gap for r in rows),
@@ -124,6 +130,12 @@ def _totals(rows: list[BenchRow], gap: float) -> dict:
         "fs1_median_seconds": statistics.median(fs1) if fs1 else None,
         "fs1_max_seconds": max(fs1) if fs1 else None,
         "nodes": sum(r.nodes for r in rows),
+        "model_seconds_median": statistics.median(model) if model else None,
+        "model_seconds_max": max(model, default=None),
+        "scip_own_seconds": round(sum(r.scip_own_seconds for r in rows if r.scip_own_seconds is not None), 3) if model else None,
+        "many_node_cells": len(per_node),
+        "scip_own_ms_per_node_median": 1e3 * statistics.median(per_node) if per_node else None,
+        "scip_own_ms_per_node_max": 1e3 * max(per_node) if per_node else None,
     }
 
 
@@ -196,8 +208,9 @@ def markdown(result: dict) -> str:
         f"{result.get('repeats', 1)} alternating runs of each. Floor: one fixed-hull-sequence QP of the instance.",
         "",
         "| method | frame skip | reference | engine [s] | nodes | scip [s] | nodes | scip / engine | scip status | "
-        "scip gap | objective | lower bound | paper [s] | paper status | paper gap | paper / engine | floor [s] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "scip gap | objective | lower bound | paper [s] | paper status | paper gap | paper / engine | floor [s] | "
+        "engine / floor | scip model [ms] | SCIP own [ms / node] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for (m, fs, ref), f in sorted(by_cell.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2])):
         e, s, p = f["engine"], f.get("scip"), f.get("paper")
@@ -205,19 +218,27 @@ def markdown(result: dict) -> str:
         ratio = "-"
         if p is not None:
             ratio = (">= " if p["status"] == Status.TIME_LIMIT else "") + f"{p['seconds'] / max(e['seconds'], 1e-9):.0f}x"
+        floors = "-" if floor is None else f"{e['seconds'] / floor:.0f}"
         hosted = (f"{s['seconds']:.3f} | {s['nodes']} | {s['seconds'] / max(e['seconds'], 1e-9):.2f} | {s['status']} | "
                   f"{s['gap']:.1e} | " if s else "- | - | - | - | - | ")
         lines.append(
             f"| {m} | {fs} | {ref} | {e['seconds']:.3f} | {e['nodes']} | {hosted}"
             f"{e['objective']:.2f} | {e['lower_bound']:.2f} | "
             + (f"{_fmt_time(p['seconds'], p['status'], limit)} | {p['status']} | {p['gap']:.1e} | " if p else "- | - | - | ")
-            + f"{ratio} | {'-' if floor is None else f'{floor:.4f}'} |")
+            + f"{ratio} | {'-' if floor is None else f'{floor:.4f}'} | {floors} | {_scip_split(s)} |")
     for name in ("engine", "scip"):
         e = result[name]
         fs1 = (f"frame skip 1 median {e['fs1_median_seconds']:.3f} s, worst {e['fs1_max_seconds']:.3f} s"
                if e["fs1_median_seconds"] is not None else "no frame skip 1 cells")
         lines += ["", f"{name}: {e['cells']} cells in {e['total_seconds']:.1f} s, {e['nodes']} nodes; every cell within "
                   f"the gap: {e['all_within_gap']}; {fs1}."]
+    sc = result["scip"]
+    if sc.get("model_seconds_median") is not None:
+        per_node = (f"median {sc['scip_own_ms_per_node_median']:.2f} ms, worst {sc['scip_own_ms_per_node_max']:.2f} ms"
+                    if sc["many_node_cells"] else "none")
+        lines += ["", f"scip's own time: model build median {1e3 * sc['model_seconds_median']:.1f} ms (worst "
+                  f"{1e3 * sc['model_seconds_max']:.1f} ms); SCIP's solve less the plugins {sc['scip_own_seconds']:.2f} s in "
+                  f"all; per node on the {sc['many_node_cells']} cells with more than {MANY_NODES} nodes: {per_node}."]
     meeting = result["scip"].get("cells_meeting", {})
     if meeting:
         n = result["scip"]["cells"]
@@ -240,6 +261,14 @@ def markdown(result: dict) -> str:
             lines += ["", f"Reference {name}: engine time grows as steps^{slope:.2f} over the solved rows of the "
                       f"horizon table; {unsolved} of its {len(rows)} rows hit the time limit."]
     return "\n".join(lines) + "\n"
+
+
+def _scip_split(row: dict | None) -> str:
+    """scip's model build and its own time per node (SCIP's solve less the plugins'), in ms."""
+    if row is None or row.get("model_seconds") is None:
+        return "- | -"
+    own = row["scip_own_seconds"] / max(row["nodes"], 1)
+    return f"{1e3 * row['model_seconds']:.1f} | {1e3 * own:.2f}"
 
 
 def _rules_markdown(result: dict) -> list[str]:

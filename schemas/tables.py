@@ -195,6 +195,8 @@ SOLVES = _schema(
     _f("heuristic_seconds", pa.float64(), "s", "time in the heuristic plugin's own calls", nullable=True),
     _f("solutions_accepted", pa.int64(), doc="incumbents SCIP accepted after checking them", nullable=True),
     _f("solutions_refused", pa.int64(), doc="incumbents SCIP's check refused", nullable=True),
+    _f("model_seconds", pa.float64(), "s", "building SCIP's model, its search and its plugins, before the solve", nullable=True),
+    _f("scip_own_seconds", pa.float64(), "s", "SCIP's solve less the time in the plugins: SCIP's own", nullable=True),
 )
 
 RULE_CHECKS = _schema(
@@ -224,7 +226,8 @@ STOPS = _schema(
 
 # The columns of SOLVES that come from a result's `stats`.
 SOLVE_STATS = ("scip_status", "scip_dual_bound", "scip_gap", "qp_nodes", "relaxator_seconds", "branching_seconds",
-               "propagator_seconds", "heuristic_seconds", "solutions_accepted", "solutions_refused")
+               "propagator_seconds", "heuristic_seconds", "solutions_accepted", "solutions_refused", "model_seconds",
+               "scip_own_seconds")
 
 ALL: dict[str, pa.Schema] = {
     s.metadata[b"name"].decode(): s

@@ -59,6 +59,10 @@ def test_bench_on_the_pipeline_data(project):
         assert (e["method"], e["reference"]) == (s["method"], s["reference"])
         assert abs(s["objective"] - e["objective"]) <= 2e-4 * e["objective"]
     assert result["scip"]["cells_meeting"]["optimal"] == 12
+    for s in hosted:  # SCIP's time split: its model's build, and its solve less the plugins'
+        assert 0 < s["model_seconds"] < s["seconds"] and 0 <= s["scip_own_seconds"] < s["seconds"], s
+    assert all(e["model_seconds"] is None for e in engine)
+    assert result["scip"]["model_seconds_median"] > 0 and result["engine"]["model_seconds_median"] is None
     for e in engine:
         p = next(r for r in paper if (r["method"], r["reference"]) == (e["method"], e["reference"]))
         if p["status"] == "optimal":  # both certified: the same optimum, within the two gaps
@@ -67,5 +71,6 @@ def test_bench_on_the_pipeline_data(project):
     assert len(result["sequence_qp_floor"]) == 24 + 4
     md = (project / "reports" / "bench.md").read_text()
     assert "| method | frame skip | reference | engine [s] | nodes | scip [s] |" in md
+    assert "| engine / floor | scip model [ms] | SCIP own [ms / node] |" in md and "scip's own time: model build" in md
     assert md.count("\n| ") >= 13 + 13 and "paper / engine" in md and "cells meeting each target" in md
     assert "## With the road's rules" in md and "| roundabout | kmeans7 | 8 | left | road |" in md and "| stop_sign | kmeans3 | 1 | through | road |" in md

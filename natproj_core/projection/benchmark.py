@@ -27,11 +27,14 @@ class BenchRow:
     gap: float
     nodes: int
     rules: str = "none"  # the cell's rule set (pipelines.params.project.RuleSet)
+    model_seconds: float | None = None  # scip: building its model and plugins
+    scip_own_seconds: float | None = None  # scip: its solve less the plugins' time
 
     @classmethod
     def of(cls, keys: dict, formulation: str, r: ProjectionResult) -> "BenchRow":
         return cls(keys["experiment"], keys["method"], keys["frame_skip"], keys["reference"], formulation, r.status,
-                   r.solve_seconds, r.objective, r.lower_bound, r.gap, r.nodes, keys["rules"])
+                   r.solve_seconds, r.objective, r.lower_bound, r.gap, r.nodes, keys["rules"],
+                   r.stats.get("model_seconds"), r.stats.get("scip_own_seconds"))
 
     @property
     def cell(self) -> tuple[str, str, int, str, str]:

@@ -467,8 +467,13 @@ def solve_scip(problem: ProjectionProblem, time_limit: float = defaults.TIME_LIM
                       freq=0, maxdepth=0, timingmask=SCIP_HEURTIMING.BEFORENODE)
     if search is not None:
         search.admit = host.heuristic.offer
+    built = time.perf_counter()
     model.optimize()
     result = _collect(problem, host, start)
+    # What SCIP itself took: the solve less the plugins' time (the model's build before it).
+    solving = time.perf_counter() - built
+    result.stats.update(model_seconds=round(built - start, 4),
+                        scip_own_seconds=round(max(solving - sum(host.seconds.values()), 0.0), 4))
     # PySCIPOpt's variable wrappers are reference cycles: collect them now, outside the solve's
     # time and before the next solve, instead of in the middle of some later one.
     del host, scip, model
