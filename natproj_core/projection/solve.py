@@ -12,6 +12,7 @@ longer than most projections. A child that dies is replaced by a new one for the
 from __future__ import annotations
 
 import atexit
+import gc
 import os
 import signal
 import subprocess
@@ -195,8 +196,13 @@ def serve(job_fd: int, result_fd: int) -> None:
         if job is None:
             return
         solver, problem, time_limit, gap = job
+        # What lives before the solve is set aside from the garbage collector meanwhile, so the
+        # collection after SCIP's solve (scip_host) scans only what the solve made.
+        gc.freeze()
         try:
             result = solver(problem, time_limit=time_limit, gap=gap)
         except Exception as exc:  # reported to the parent, which turns it into status "error"
             result = RuntimeError(f"{type(exc).__name__}: {exc}")  # picklable, whatever exc holds
+        finally:
+            gc.unfreeze()
         results.send(result)
