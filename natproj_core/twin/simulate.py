@@ -50,9 +50,7 @@ JUNCTION_TIME_GAP = 1.0  # s a driver on a minor link leaves before a vehicle wi
 # braking, up to this share of its deceleration (drawn per driver). At 0 they wait for gaps no
 # one has to brake for, far longer than the critical gaps people accept (docs/twin.md).
 IMPATIENCE = (0.5, 1.0)
-# s a lawful driver stands at a stop sign: at least half a second past the monitor's dwell (1 s),
-# which a wait of exactly the dwell misses by the time spent braking to and pulling away from it
-STOP_SIGN_WAIT = (1.5, 3.0)
+STOP_SIGN_WAIT = (1.0, 2.5)  # s a lawful driver stands at a stop sign
 SPEEDING = (1.03, 1.1)  # desired speed / limit of the drivers who speed
 SWERVE_SMOOTHING = 0.4  # s; how gently a driver moves out round a parked car
 
