@@ -9,8 +9,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from shapely.geometry import LineString, Point, Polygon
 from commonroad.scenario.traffic_sign import TrafficSignIDGermany as SignId
+from shapely.geometry import LineString, Point, Polygon
 
 from natproj_core.data.lanelet import LaneletMap, load_map, read_network
 
