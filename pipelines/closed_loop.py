@@ -35,7 +35,7 @@ from pipelines.params.base import Document, Params
 from pipelines.params.closed_loop import ClosedLoopSpec
 from pipelines.params.project import ProjectConfig, ReferenceKind, ReferenceSpec
 from pipelines.progress import Progress
-from pipelines.project import CYAN, RED, experiment_cells, reference_speed, road_monitor, set_rules
+from pipelines.project import CYAN, RED, experiment_cells, log_rules, reference_speed, road_monitor, set_rules
 
 OUT = layout.REPORTS / "closed_loop"
 OUTPUT = FolderOutput("closed-loop report folder", ("closed_loop.json", "closed_loop-*.rrd", "closed_loop-*.mcap",
@@ -156,9 +156,12 @@ def _drive_one(s: LoopSetup, spec: ClosedLoopSpec, name: str, dyn: DoubleIntegra
     figures = summary(driven)
     if s.monitor is not None:
         path = driven.path
+        checks = [c for c in s.monitor.check(Trajectory(path[:, [0, 2]], path[:, [1, 3]], cfg.dt)) if c.applies]
         figures["rule_checks"] = [{"rule": c.rule, "kind": c.kind.value, "passed": c.passed, "margin": c.margin,
-                                   "step": c.at} for c in s.monitor.check(Trajectory(path[:, [0, 2]], path[:, [1, 3]], cfg.dt))
-                                  if c.applies]
+                                   "step": c.at} for c in checks]
+        log_rules(log, s.monitor, pd.DataFrame(
+            [("driven", name, c.rule, c.passed, c.margin, c.at, *path[c.at, [0, 2]]) for c in checks],
+            columns=["subject", "name", "rule", "passed", "margin", "step", "x", "y"]), cfg.dt)
     figures["distance_to_humans_m"] = {
         "driven": distance_to_data(driven.path[:, [0, 2]], s.humans),
         "reference": distance_to_data(reference[: loop.steps + 1, [0, 2]], s.humans),

@@ -232,7 +232,7 @@ def run(params: Params) -> None:
             monitor = road_monitor(exp, traj[traj["experiment"] == exp.name])
             checks.append(rule_checks(exp, monitor, traj[traj["experiment"] == exp.name],
                                       [d for d in done if d[0].experiment == exp.name], params.project.dt))
-            _log_rules(logs[exp.name], monitor, checks[-1], params.project.dt)
+            log_rules(logs[exp.name], monitor, checks[-1], params.project.dt)
     solves_df = pd.DataFrame(solves)
     write_tables([Output(pd.concat(paths, ignore_index=True), layout.PROJECTIONS, schemas.PROJECTIONS, KEY_COLUMNS),
                   Output(solves_df, layout.SOLVES, schemas.SOLVES),
@@ -241,14 +241,15 @@ def run(params: Params) -> None:
     progress.done()
 
 
-def _log_rules(log, monitor: Monitor, checks: pd.DataFrame, dt: float) -> None:
-    """The map's stop lines and speed-limit zones, and a mark where each check was broken."""
+def log_rules(log, monitor: Monitor, checks: pd.DataFrame, dt: float) -> None:
+    """The map's stop lines and speed-limit zones, and a mark where each check (a `rule_checks`
+    table: subject, name, rule, passed, margin, step, x, y) was broken."""
     zones = {}  # entity names without spaces; one per polygon of each limit's area
     for i, (limit, zone) in enumerate(monitor.limits):
         for k, part in enumerate(getattr(zone, "geoms", [zone])):
             zones[f"{limit.value:.2f}_mps_{i}_{k}"] = np.asarray(part.exterior.coords)
     log.log_rules({f"lanelet_{r.lanelet}": r.line for r in monitor.stops}, zones)
-    broken = checks[~checks["passed"]]
+    broken = checks[~checks["passed"].astype(bool)]  # an empty table has no dtype to negate
     log.log_events("violations", broken["step"].to_numpy(), broken["step"].to_numpy() * dt, broken[["x", "y"]].to_numpy(),
                    [f"{s} {n}: {r} broken by {-m:.2f}" for s, n, r, m in
                     zip(broken["subject"], broken["name"], broken["rule"], broken["margin"])])

@@ -59,7 +59,7 @@ def test_rrd_files_verify_and_hold_the_expected_entities(project):
         "natset-roundabout.rrd": ["/world/natset/kmeans7/hulls", "/world/natset/hdbscan/noise", "/metrics/kmeans7/area"],
         "closed_loop-roundabout-kmeans7.rrd": ["/world/map", "/world/left/reference", "/world/left/projection",
                                                "/world/left/driven", "/world/left/vehicle", "/metrics/left/latency_ms"],
-        "closed_loop-stop_sign-unimodal-road.rrd": ["/world/map", "/world/through/driven"],
+        "closed_loop-stop_sign-unimodal-road.rrd": ["/world/map", "/world/through/driven", "/world/rules/stop/lanelet_5"],
         "project-roundabout.rrd": ["/world/projection/left/reference", "/world/projection/left/kmeans7/fs8",
                                    "/metrics/distance/left/kmeans7/fs8", "/metrics/solve/left/kmeans7/fs8",
                                    "/world/rules/speed/13.89_mps_0_0"],
