@@ -108,10 +108,9 @@ def _cmd_closed_loop(a: argparse.Namespace) -> None:
     from dataclasses import replace
 
     from natproj_core.common.runlog import RunLog
-    from natproj_core.data.tableio import check_output
-    from pipelines import layout
-    from natproj_core.data.tableio import atomic_write_text, json_text
+    from natproj_core.data.tableio import atomic_write_text, check_output, json_text
     from natproj_core.projection.rules import RuleSet
+    from pipelines import layout
     from pipelines.closed_loop import OUTPUT, drive, load
     from pipelines.params.closed_loop import ClosedLoopSpec
 

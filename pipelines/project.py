@@ -123,19 +123,14 @@ def road_monitor(exp: Experiment, traj: pd.DataFrame) -> Monitor:
 def set_rules(monitor: Monitor, natset: NatSet, dt: float) -> SetRules:
     """The map's rules over the set's steps (`SetRules`), its stop lines as the monitor judges them."""
     cfg = monitor.config
-    stops = tuple(StopLine(*_extended(r.line, cfg.line_slack), tuple(r.direction), math.ceil(cfg.dwell / dt - 1e-9),
-                           cfg.standstill, cfg.stop_distance, f"stop (sign {r.sign}) on lanelet {r.lanelet}")
+    # The line as the monitor judges crossings of it (longer by line_slack at each end): a plan
+    # may stand wherever the monitor's crossing begins.
+    stops = tuple(StopLine(*map(tuple, r.extended(cfg.line_slack).tolist()), tuple(r.direction),
+                           math.ceil(cfg.dwell / dt - 1e-9), cfg.standstill, cfg.stop_distance,
+                           f"stop (sign {r.sign}) on lanelet {r.lanelet}")
                   for r in monitor.stops)
     return SetRules(tuple(monitor.limit_on([h.vertices for h in hulls]) if hulls else monitor.lowest
                           for hulls in natset.steps), monitor.lowest, stops)
-
-
-def _extended(line: np.ndarray, slack: float) -> tuple[tuple[float, float], tuple[float, float]]:
-    """The stop line longer by `slack` at each end, as the monitor judges crossings of it: the
-    stop rows then let a vehicle stand where the monitor's crossing would start."""
-    a, b = np.asarray(line[0], dtype=float), np.asarray(line[1], dtype=float)
-    u = (b - a) / np.linalg.norm(b - a)
-    return tuple(map(float, a - slack * u)), tuple(map(float, b + slack * u))
 
 
 def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, traj: pd.DataFrame,

@@ -265,7 +265,7 @@ def test_where_the_set_and_the_stop_rule_conflict_the_plan_keeps_the_rule_and_le
     r = Projector(through, p.dynamics, gamma=p.gamma, rules=rules).project(p.reference, deadline=5.0)
     assert alone.project(p.reference, deadline=5.0).status == "optimal", "the set alone is feasible"
     assert r.status == "optimal" and r.stats["set_left"] and "leaves the set" in r.message, r.message
-    assert p.rules.stop.crossing(r.states) is None or p.rules.stop.kept_by(r.states)
+    assert p.rules.stop.kept_by(r.states)
     assert _monitor_stop(p, r.states).passed
 
 

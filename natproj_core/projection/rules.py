@@ -145,6 +145,10 @@ class StopLine:
         return t / np.linalg.norm(t)
 
     @property
+    def length(self) -> float:
+        return float(np.linalg.norm(np.subtract(self.b, self.a)))
+
+    @property
     def normal(self) -> np.ndarray:
         t = self.tangent
         n = np.array([t[1], -t[0]])
@@ -161,9 +165,8 @@ class StopLine:
     def ahead_of(self, p: np.ndarray, lateral_slack: float = 2.0) -> bool:
         """Whether a vehicle at p drives up to the line: behind it and beside the segment."""
         along = float(self.tangent @ (np.asarray(p) - np.asarray(self.a)))
-        length = float(np.linalg.norm(np.subtract(self.b, self.a)))
         return (self.normal @ np.asarray(p) < self.offset - STOP_MARGIN
-                and -lateral_slack <= along <= length + lateral_slack)
+                and -lateral_slack <= along <= self.length + lateral_slack)
 
     def rows(self, n_steps: int, window: StopWindow) -> StateRows:
         """The rows every alternative of the window holds: behind the line up to the earliest
@@ -208,7 +211,7 @@ class StopLine:
         p = np.asarray(p)
         along = float(self.tangent @ (p - np.asarray(self.a)))
         behind = self.offset - float(self.normal @ p)
-        return 0.0 <= behind <= self.distance and 0.0 <= along <= float(np.linalg.norm(np.subtract(self.b, self.a)))
+        return 0.0 <= behind <= self.distance and 0.0 <= along <= self.length
 
     def stands(self, state: np.ndarray, tol: float = 1e-7) -> bool:
         """Whether a state [px, vx, py, vy] stands still where a stop counts."""

@@ -58,6 +58,7 @@ def project(
         # the best of them keeps, so its model holds that alternative's rows (docs/rules.md).
         explore = _Solve(solve_engine, Formulation.ENGINE, False)
         result = solve_with_stop(problem, explore, time_limit, gap, form.value, final=solve)
+        result.stats["windows_by"] = explore.form.value
     elif problem.rules.stop is not None:
         result = solve_with_stop(problem, solve, time_limit, gap, form.value)
     else:

@@ -140,9 +140,9 @@ class _WindowSearch:
         if window.single or states is None:  # a single alternative's rows are the alternative: only the QP's
             return []  # tolerance gets here; no trajectory: the window ran out of time
         k = self.stop.crossing(states)
-        guess = min(max(k - self.stop.dwell_steps if k is not None else window.first, window.first), window.last)
+        guess = k - self.stop.dwell_steps if k is not None else window.first
         options = window.first + np.flatnonzero(self.possible[window.first:window.last + 1])
-        guess = int(options[np.argmin(np.abs(options - guess))])  # the nearest possible one
+        guess = int(options[np.argmin(np.abs(options - guess))])  # the possible one of the window nearest it
         parts = [(StopWindow(guess, guess), True)]
         dwell = self.stop.dwell_steps
         for lo, hi in ((window.first, guess - 1), (guess + 1, window.last)):
@@ -180,9 +180,8 @@ class _WindowSearch:
             result.stats["confirmed"] = False
             return result
         lower = min(result.lower_bound, again.lower_bound)
-        stats = {**again.stats, "stop_windows": result.stats.get("stop_windows"), "stop_crossing":
-                 self.stop.crossing(again.states), "confirmed": True,
-                 "windows_by": getattr(getattr(self.solver, "form", None), "value", self.formulation)}
+        stats = {**again.stats, "stop_windows": result.stats.get("stop_windows"),
+                 "stop_crossing": self.stop.crossing(again.states), "confirmed": True}
         status = result.status if again.status is Status.OPTIMAL else again.status
         return replace(again, status=status, lower_bound=lower, gap=relative_gap(again.objective, lower),
                        solve_seconds=time.perf_counter() - self.start, nodes=self.nodes + again.nodes,

@@ -147,9 +147,7 @@ class Monitor:
 def _first_crossing(xy: np.ndarray, rule: StopRule, slack: float = 0.0) -> int | None:
     """The last step before the trajectory first crosses the line (`slack` longer at each end)
     the lane's way, if it does."""
-    a, b = rule.line
-    u = (b - a) / np.linalg.norm(b - a)
-    a, b = a - slack * u, b + slack * u
+    a, b = rule.extended(slack)
     side = _cross(b - a, xy - a)  # sign: which side of the line each position is on
     ahead = _cross(b - a, rule.direction)  # the sign of the side the lane's traffic goes to
     before, after = side[:-1] * ahead < 0, side[1:] * ahead >= 0

@@ -40,6 +40,12 @@ class StopRule:
     def middle(self) -> np.ndarray:
         return self.line.mean(axis=0)
 
+    def extended(self, slack: float) -> np.ndarray:
+        """The line longer by `slack` at each end, (2, 2)."""
+        a, b = self.line
+        u = (b - a) / np.linalg.norm(b - a)
+        return np.array([a - slack * u, b + slack * u])
+
     @property
     def normal(self) -> np.ndarray:
         """The line's unit normal on the side the lane's traffic crosses to."""
