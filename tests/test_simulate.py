@@ -15,6 +15,7 @@ from natproj_core.twin.interaction import (
     CRITICAL_GAP,
     StopCause,
     _first_to_conflict,
+    _last_under_way,
     _pedestrian_ahead,
     _stop_starts,
     boxes_overlap,
@@ -23,8 +24,20 @@ from natproj_core.twin.interaction import (
     waiting_by_approach,
 )
 from natproj_core.twin.parking import LANE_MARGIN, PASSING_GAP
-from natproj_core.twin.simulate import STOP_SIGN_WAIT, RollingQuota, SimConfig, read_fcd, run_simulation, simulate
-from natproj_core.twin.sumo_net import build_network
+from natproj_core.twin.simulate import (
+    CYCLING_SPEED,
+    OUTLIER_SPEED,
+    STOP_SIGN_WAIT,
+    Driver,
+    RollingQuota,
+    SimConfig,
+    _bicycle,
+    _draw_driver,
+    read_fcd,
+    run_simulation,
+    simulate,
+)
+from natproj_core.twin.sumo_net import VISIBILITY, build_network
 from tests.conftest import MAP_FILES, MAPS
 from tests.map_variants import VARIANTS
 
@@ -59,7 +72,9 @@ def test_every_shipped_map_gives_interacting_human_traffic(map_file, short_runs,
     assert uncaused <= 1, f"two minutes hold few stops, and at most one without a cause: {report.stop_causes}"
     assert report.speed_max < 1.2 * report.speed_limit
     assert report.lon_accel_p99 <= 4.0 and report.lat_accel_p99 <= 3.5
-    assert report.gap_m["min"] > 0.5, "queues keep a gap"
+    # SUMO stops a follower behind a leader inside a junction 0.5 m short of it at the closest
+    # (a cyclist up to a car's rear, say); in a queue on a lane it keeps its minGap.
+    assert report.gap_m["min"] >= 0.5, "queues keep a gap"
 
     for _, g in t.groupby("trackId"):
         x, y = g["xCenter"].to_numpy(), g["yCenter"].to_numpy()
@@ -466,3 +481,44 @@ def test_the_rolling_quota_gives_every_route_the_configured_share(share):
         rolled = sum(x == 0.0 for x in w)
         assert abs(rolled - share * len(w)) < 1.0, (route, rolled)
         assert all(STOP_SIGN_WAIT[0] <= x <= STOP_SIGN_WAIT[1] for x in w if x > 0)
+
+
+def test_where_the_driver_decided_to_stop_is_the_last_row_under_way():
+    """Track 0 brakes slowly (2.0, 0.9, 0.4) before it stands: it decided at the 2.0 m/s row."""
+    speed = np.array([5.0, 2.0, 0.9, 0.4, 0.0, 0.0, 3.0, 0.0, 0.0])
+    track = np.zeros(len(speed), int)
+    rows = _stop_starts(track, speed)
+    assert rows == [4, 7]
+    assert _last_under_way(speed, rows).tolist() == [1, 6]
+
+
+def test_cyclists_and_slow_outliers_cruise_at_their_own_speed_and_take_bends_like_others():
+    rng = np.random.default_rng(0)
+    riders = [_bicycle(rng) for _ in range(50)]
+    assert all(r.speed_factor == 1.0 and CYCLING_SPEED[0] <= r.max_speed <= CYCLING_SPEED[1] for r in riders)
+    drivers = [_draw_driver(rng, SimConfig(outlier_share=0.5, speeding_share=0.0), "inD") for _ in range(200)]
+    slow = [d for d in drivers if d.max_speed < Driver.max_speed]
+    assert 50 < len(slow) < 150
+    assert all(d.max_speed == pytest.approx(OUTLIER_SPEED * d.speed_factor * SimConfig.speed_limit) for d in slow)
+    assert min(d.speed_factor for d in slow) >= 0.6, "their share of a bend's speed is everyone's"
+
+
+def test_drivers_see_the_traffic_they_yield_to_from_afar_but_not_at_zebra_crossings(tmp_path):
+    build_network(load_map(MAPS / "DEU_AachenHeckstrasse-1.xml"), tmp_path, 50 / 3.6)
+    conns = list(ET.parse(tmp_path / "map.con.xml").getroot().iter("connection"))
+    over = [c for c in conns if c.get("from").rstrip("x") == c.get("to").rstrip("x")]  # a lanelet split at its crossing
+    assert over and all(c.get("visibility") is None for c in over), "at a zebra crossing SUMO's default"
+    others = [c for c in conns if c not in over]
+    assert others and all(float(c.get("visibility")) == VISIBILITY for c in others)
+
+
+def test_a_road_that_forks_before_its_stop_sign_is_a_minor_road(tmp_path):
+    """Heckstrasse's lanelet 114 forks at junctions where it has right of way before every route
+    from it stops at a sign or yields: it is a minor road."""
+    lmap = load_map(MAPS / "DEU_AachenHeckstrasse-1.xml")
+    net = build_network(lmap, tmp_path, 50 / 3.6)
+    routes = [net.route(r.lanelets) for r in lmap.routes_from(114)]
+    first = [next(e for e in edges if net.ends_at_junction(e)) for edges in routes]
+    assert not set(first) & net.minor_approaches, "its first junctions give it right of way"
+    assert net.on_minor_road(routes)
+    assert not net.on_minor_road([net.route(r.lanelets) for r in lmap.routes_from(101)])

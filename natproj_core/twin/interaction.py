@@ -110,7 +110,8 @@ def stop_causes(fcd: pd.DataFrame, tracks: pd.DataFrame, meta: pd.DataFrame, pla
     """Each full stop's cause and the road user behind it, from what was around the vehicle
     when it came to rest."""
     fcd = fcd.sort_values(["trackId", "frame"])
-    events = fcd.iloc[_stop_starts(fcd["trackId"].to_numpy(), fcd["speed"].to_numpy(), round(FULL_STOP * frame_rate))]
+    rows = _stop_starts(fcd["trackId"].to_numpy(), fcd["speed"].to_numpy(), round(FULL_STOP * frame_rate))
+    events = fcd.iloc[rows].assign(decided=fcd["frame"].to_numpy()[_last_under_way(fcd["speed"].to_numpy(), rows)])
     scene = _Scene.of(tracks, meta, frame_rate)
     plan = dict(zip(planned["trackId"], planned["lane"]))
     found = [_cause(ev, scene, plan, lane_length, stop_sign_lanes) for ev in events.itertuples(index=False)]
@@ -118,6 +119,14 @@ def stop_causes(fcd: pd.DataFrame, tracks: pd.DataFrame, meta: pd.DataFrame, pla
         "trackId": events["trackId"].to_numpy(), "frame": events["frame"].to_numpy(),
         "cause": [c.value for c, _ in found], "other": np.array([o for _, o in found], dtype=np.int64),
     }))
+
+
+def _last_under_way(speed: np.ndarray, rows: list[int]) -> np.ndarray:
+    """For each stop's first row, the last row before it of a vehicle under way (faster than
+    MOVING): where its driver was when they decided to stop. `_stop_starts` guarantees one on the
+    same track."""
+    moving = np.flatnonzero(speed > MOVING)
+    return moving[np.searchsorted(moving, np.asarray(rows, dtype=int)) - 1] if len(rows) else np.zeros(0, int)
 
 
 def _stop_starts(track: np.ndarray, speed: np.ndarray, min_rows: int = 1) -> list[int]:
@@ -273,9 +282,13 @@ def _cause(ev, scene: _Scene, plan, lane_length, stop_sign_lanes) -> tuple[StopC
     at_junction = ev.lane.startswith(":") or lane_length.get(ev.lane, np.inf) - ev.pos < JUNCTION_REACH
     if at_junction and ev.lane in stop_sign_lanes:
         return StopCause.STOP_SIGN, -1
-    vehicle = _first_to_conflict(scene.futures(ev.frame, ev.trackId), scene.path_ahead(ev.trackId, ev.frame))
-    if vehicle >= 0:
-        return (StopCause.LEADER if scene.queued_behind(ev.trackId, vehicle, ev.frame) else StopCause.PRIORITY_VEHICLE), vehicle
+    # The driver yields to a vehicle heading for their conflict area within the critical gap,
+    # seen when they come to rest or when they decided to: one that has passed by the time a
+    # slow braker stands still still made them stop.
+    for frame in (ev.frame, ev.decided) if me.at(ev.decided) is not None else (ev.frame,):
+        vehicle = _first_to_conflict(scene.futures(frame, ev.trackId), scene.path_ahead(ev.trackId, frame))
+        if vehicle >= 0:
+            return (StopCause.LEADER if scene.queued_behind(ev.trackId, vehicle, frame) else StopCause.PRIORITY_VEHICLE), vehicle
     if queued:  # close behind a leader on a bend, where headings part
         return StopCause.LEADER, int(ev.leader)
     return StopCause.NONE, -1

@@ -51,6 +51,8 @@ JUNCTION_TIME_GAP = 1.0  # s a driver on a minor link leaves before a vehicle wi
 # one has to brake for, far longer than the critical gaps people accept (docs/twin.md).
 IMPATIENCE = (0.5, 1.0)
 STOP_SIGN_WAIT = (1.0, 2.5)  # s a lawful driver stands at a stop sign
+OUTLIER_SPEED = 0.5  # a slow outlier's cruising speed over what their speed factor alone gives
+CYCLING_SPEED = (4.0, 6.0)  # m/s, 14 to 22 km/h: a cyclist's own speed on an urban road (docs/twin.md)
 SPEEDING = (1.03, 1.1)  # desired speed / limit of the drivers who speed
 SWERVE_SMOOTHING = 0.4  # s; how gently a driver moves out round a parked car
 
@@ -61,7 +63,7 @@ class SimConfig:
     frame_rate: float = 25.0  # Hz, as in inD/rounD
     steps_per_sumo_step: int = 2  # frames per SUMO step: SUMO runs at 12.5 Hz, the frames between are interpolated
     arrivals_per_minute: float = 4.0  # vehicles per entry lanelet
-    minor_arrivals_per_minute: float = 2.0  # per entry lanelet of a minor road (every link at its first junction yields)
+    minor_arrivals_per_minute: float = 2.0  # per entry lanelet of a minor road (SumoNetwork.on_minor_road)
     speed_limit: float = 50 / 3.6  # m/s
     outlier_share: float = 0.06  # drivers far slower than the rest
     heavy_share: float = 0.08  # trucks and buses
@@ -92,6 +94,7 @@ class Driver:
     offset: float = 0.0  # m, + is left of the lane centre
     hug: float = 0.0  # share of the room used to hug the outside of curves
     trailer: float = 0.0  # trailer length, m; 0 for none
+    max_speed: float = 50.0  # m/s the vehicle can or will go whatever the lane allows
 
     @property
     def sumo_length(self) -> float:
@@ -147,7 +150,7 @@ class Demand:
                 f'<vType id="t{vid}" vClass="{d.vclass}" length="{d.sumo_length:.2f}" '
                 f'width="{d.width:.2f}" minGap="{d.min_gap:.2f}" accel="{d.accel:.2f}" decel="{d.decel:.2f}" '
                 f'emergencyDecel="{max(d.decel + 2.0, 6.0):.2f}" tau="{d.tau:.2f}" speedFactor="{d.speed_factor:.3f}" '
-                f'speedDev="0" sigma="0" jmTimegapMinor="{JUNCTION_TIME_GAP:.1f}" impatience="{d.impatience:.2f}" jmStopSignWait="{d.stop_sign_wait:.2f}" carFollowModel="IDM" maxSpeed="{50 if d.vclass != "bicycle" else 7}"/>\n'
+                f'speedDev="0" sigma="0" jmTimegapMinor="{JUNCTION_TIME_GAP:.1f}" impatience="{d.impatience:.2f}" jmStopSignWait="{d.stop_sign_wait:.2f}" carFollowModel="IDM" maxSpeed="{d.max_speed:.2f}"/>\n'
                 f'<vehicle id="{vid}" type="t{vid}" depart="{depart:.2f}" departSpeed="max" departLane="best">'
                 f'<route edges="{" ".join(edges)}"/>{stop_xml}</vehicle>'
             )))
@@ -243,13 +246,14 @@ def _draw_driver(rng: np.random.Generator, config: SimConfig, dataset: str) -> D
         cls = "van" if rng.random() < 0.7 else "motorcycle"
         vclass = "delivery" if cls == "van" else "motorcycle"
         length, width = (rng.uniform(5.0, 6.0), 2.1) if cls == "van" else (2.2, 0.9)
-    if rng.random() < config.outlier_share:
-        factor *= 0.5
+    # A slow outlier cruises at half the speed of others, but takes bends like them: a half
+    # share of every lane's limit would have them crawl through junctions, and all behind them.
+    max_speed = OUTLIER_SPEED * factor * config.speed_limit if rng.random() < config.outlier_share else Driver.max_speed
     return Driver(
         agent_class=cls, vclass=vclass, length=length, width=width, speed_factor=factor,
         accel=rng.uniform(1.0, 2.2), decel=rng.uniform(2.0, 3.0), tau=rng.uniform(1.0, 1.8),
         min_gap=rng.uniform(1.5, 3.0), impatience=rng.uniform(*IMPATIENCE), offset=float(rng.normal(0.0, 0.25)),
-        hug=rng.uniform(0.2, 1.0), trailer=trailer,
+        hug=rng.uniform(0.2, 1.0), trailer=trailer, max_speed=max_speed,
         # Drawn as always so that every later draw stays the recording's; `RollingQuota` decides
         # for the drivers whose route has a stop sign.
         stop_sign_wait=0.0 if rng.random() < config.rolling_stop_share else float(rng.uniform(*STOP_SIGN_WAIT)),
@@ -279,8 +283,10 @@ class RollingQuota:
 
 
 def _bicycle(rng: np.random.Generator) -> Driver:
-    return Driver("bicycle", "bicycle", 1.8, 0.6, float(rng.uniform(0.3, 0.45)), 0.8, 1.5, 1.5, 1.5,
-                  impatience=IMPATIENCE[0], offset=-0.6, hug=0.0)
+    """A cyclist rides at a speed of their own wherever the lane's limit is higher (a share of
+    the limit would have them crawl wherever bends lower it, and every car behind them)."""
+    return Driver("bicycle", "bicycle", 1.8, 0.6, 1.0, 0.8, 1.5, 1.5, 1.5, impatience=IMPATIENCE[1],
+                  offset=-0.6, hug=0.0, max_speed=float(rng.uniform(*CYCLING_SPEED)))
 
 
 def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config: SimConfig, dataset: str,
@@ -292,7 +298,7 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
     for entry in entries:
         routes = lmap.routes_from(entry)
         rooms = [net.waiting_room(net.route(r.lanelets)) for r in routes]
-        minor = net.first_junction_yields(net.route(routes[0].lanelets))
+        minor = net.on_minor_road([net.route(r.lanelets) for r in routes])
         rate = config.minor_arrivals_per_minute if minor else config.arrivals_per_minute
         for t0 in _arrivals(rng, rate / 60.0, config.duration, min_gap=2.0):
             driver = _draw_driver(rng, config, dataset)

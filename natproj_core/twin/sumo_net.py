@@ -33,10 +33,14 @@ CROSSING_WIDTH = 3.0  # m
 ROAD_LANE_TYPES = frozenset({LaneletType.BUS_LANE, LaneletType.BICYCLE_LANE})  # a footpath stub keeps off these too
 CROSSWALK_SETBACK = 9.0  # m from a junction to where a zebra crossing spans its arm: room for a car between them
 MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
+# m before a junction from which a driver on a minor road sees the traffic with priority and
+# takes a gap at speed (SUMO's 4.5 m has everyone crawl up to the line first; the maps draw
+# nothing that blocks the view)
+VISIBILITY = 30.0
 MIN_WAIT_POS = 0.5  # m into a junction where a vehicle waits at the earliest
 MIN_WAIT_LEAD = 2.0  # m; a link that netconvert gave no waiting point gets one this far in or more
 CAR_ROOM = 11.0  # m of lane at the least between a crossing and its junction's shape: two cars queue there
-CURVE_WINDOW = 5.0  # m over which a bend's heading change is measured
+CURVE_WINDOW = 3.0  # m over which a bend's heading change is measured
 SMOOTHING = 2.0  # m; the Gaussian that takes the corners off the map's polylines
 SWEPT_CLEARANCE = 2.8  # m between two links' centre lines below which two vehicles on them may touch (bodies cut inside curves)
 STRAY_TOLERANCE = 0.3  # m taken off each side of a lane before looking for overlaps
@@ -86,9 +90,12 @@ class SumoNetwork:
     def ends_at_junction(self, edge: str) -> bool:
         return self.edge_ends.get(edge, ("", ""))[1] in self.junctions
 
-    def first_junction_yields(self, edges: list[str]) -> bool:
-        """Whether the first junction on a route is entered from a minor road."""
-        return next((e in self.minor_approaches for e in edges if self.ends_at_junction(e)), False)
+    def on_minor_road(self, routes: list[list[str]]) -> bool:
+        """Whether an entry is on a minor road: each of its routes (edges) comes to a junction
+        off the ring from an approach whose every link yields. The junctions where a road only
+        forks or merges may come first: what makes a road minor is that nothing on it goes on
+        without giving way."""
+        return all(any(e in self.minor_approaches for e in edges) for edges in routes)
 
     def route(self, lanelets: tuple[int, ...]) -> list[str]:
         return [e for i in lanelets for e in self.edges_of.get(i, ())]
@@ -423,6 +430,7 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
     junction_nodes, stop_nodes = lay.junction_nodes, lay.stop_nodes
     plain = _Plain([], [], [])
     links: list[tuple[str, str]] = []
+    over_crossings: set[tuple[str, str]] = set()
     crossings = _Crosswalks(lmap, parts, position, plain, setbacks).place(junction_nodes)
     for nid, pos in position.items():
         kind = "priority_stop" if nid in stop_nodes else "priority"
@@ -435,7 +443,8 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
                 f'speed="{curve_speed(e.shape, speed_limit):.2f}" width="{ll.width:.2f}" spreadType="center" '
                 f'disallow="pedestrian" shape="{_fmt(e.shape)}"/>'
             )
-        links += [(a.id, b.id) for a, b in zip(pieces, pieces[1:])]
+        over_crossings |= {(a.id, b.id) for a, b in zip(pieces, pieces[1:])}  # a lanelet is split only at a crossing
+    links += sorted(over_crossings)
     for a, b in paths:
         links.append((parts[a][-1].id, parts[b][0].id))
     ring_edges = [e for i in sorted(lmap.ring) if i in parts for e in parts[i]]
@@ -453,7 +462,7 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
     speeds, waits = _link_speeds(first, speed_limit), _wait_positions(first, set(junction_nodes), ring_nodes)
     prohibitions = _swept_conflicts(first, {e.id: priority[i] for i, pieces in parts.items() for e in pieces}, set(junction_nodes))
     for _ in range(MAX_REBUILDS):
-        plain.connections = crossing_lines + _connection_lines(links, speeds, waits) + prohibitions
+        plain.connections = crossing_lines + _connection_lines(links, speeds, waits, over_crossings) + prohibitions
         nod, edg, con = plain.write(folder)
         _netconvert(lmap.name, nod, edg, con, net_file)
         # The prohibitions give links foes the first build did not show: a waiting point that
@@ -467,9 +476,13 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
 
 
 def _connection_lines(links: list[tuple[str, str]], speeds: dict[tuple[str, str], float],
-                      waits: dict[tuple[str, str], float]) -> list[str]:
+                      waits: dict[tuple[str, str], float], over_crossings: set[tuple[str, str]]) -> list[str]:
+    """The links as netconvert's connections, with their speeds and waiting points. Drivers see
+    the traffic they yield to from VISIBILITY metres out; at a zebra crossing SUMO's default
+    stays: a driver who came on at speed could not stop for someone who steps out late, and
+    SUMO's pedestrians step out whoever comes."""
     return [f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"' + (f' speed="{speeds[(a, b)]:.2f}"' if (a, b) in speeds else "")
-            + (f' contPos="{waits[(a, b)]:.2f}"' if (a, b) in waits else "") + "/>"
+            + (f' contPos="{waits[(a, b)]:.2f}"' if (a, b) in waits else "") + ("" if (a, b) in over_crossings else f' visibility="{VISIBILITY:.1f}"') + "/>"
             for a, b in links]
 
 
