@@ -17,6 +17,7 @@ from natproj_core.common.errors import InputError
 from natproj_core.data.tableio import atomic_write_text, json_text, read_table
 from natproj_core.projection import defaults
 from natproj_core.projection.benchmark import BenchRow, exponent, run_side_by_side, scip_checks, sequence_qp_floor
+from natproj_core.projection.corpus import Instance, hard_instances
 from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.references import feasible_start, offset_reference
 from natproj_core.projection.solve import project
@@ -38,7 +39,7 @@ def _fmt_time(seconds: float, status: str, limit: float) -> str:
 
 def run_bench(params: Params, baseline_limit: float = defaults.BENCH_BASELINE_TIME_LIMIT,
               frame_skips: tuple[int, ...] | None = None, baseline: bool = True, with_scaling: bool = True,
-              repeats: int = defaults.BENCH_REPEATS) -> dict:
+              repeats: int = defaults.BENCH_REPEATS, with_corpus: bool = True) -> dict:
     cfg = params.project
     exp = params.experiments[EXPERIMENT]
     hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
@@ -78,7 +79,55 @@ def run_bench(params: Params, baseline_limit: float = defaults.BENCH_BASELINE_TI
     result["rules"] = _rules_summary(rows, cfg.gap)
     if with_scaling:
         result["scaling"] = scaling(params, cells, traj[traj["experiment"] == EXPERIMENT])
+    if with_corpus:
+        result["corpus"] = corpus(params, repeats)
     return result
+
+
+# What the corpus holds `scip` and the engine to (issue 27): floors per instance, scip beside the
+# engine, and SCIP's own time per node where the tree is more than a few nodes.
+CORPUS_FLOORS = {"engine": 100, "scip": 125}
+CORPUS_SCIP_RATIO, CORPUS_SCIP_SLACK = 1.25, 0.03  # s: scip <= max(ratio x engine, engine + slack)
+CORPUS_OWN_MS_PER_NODE = 0.5
+
+
+def corpus(params: Params, repeats: int, instances: list[Instance] | None = None) -> dict:
+    """The engine and `scip` on the fixed corpus of hard instances (`natproj_core.projection.corpus`,
+    unless `instances` are given): the same instances whatever the twin's data, so that speed
+    compares across its changes."""
+    cfg = params.project
+    rows = []
+    if instances is None:
+        instances = hard_instances(cfg.dt, cfg.gamma, min_width=params.natset.min_width)
+    for i, inst in enumerate(instances):
+        got = run_side_by_side(inst.problem, 0.0, cfg.time_limit, cfg.gap, baseline=False, repeats=repeats)
+        e, s = got["engine"], got["scip"]
+        floor = sequence_qp_floor(inst.problem, e.hulls) if e.status is Status.OPTIMAL else None
+        own = s.stats.get("scip_own_seconds")
+        rows.append({"instance": inst.name, "clusters": inst.clusters, "steps": inst.steps, "reference": inst.reference,
+                     "engine": {"status": e.status, "seconds": e.solve_seconds, "nodes": e.nodes, "objective": e.objective, "gap": e.gap},
+                     "scip": {"status": s.status, "seconds": s.solve_seconds, "nodes": s.nodes, "objective": s.objective, "gap": s.gap,
+                              "model_seconds": s.stats.get("model_seconds"), "scip_own_seconds": own},
+                     "floor_seconds": floor})
+        print(f"bench: corpus {i + 1}/{len(instances)} {inst.name}: engine {e.status} {e.solve_seconds:.2f} s, "
+              f"scip {s.status} {s.solve_seconds:.2f} s", flush=True)
+    return {"rows": rows, "summary": _corpus_summary(rows, cfg.gap)}
+
+
+def _corpus_summary(rows: list[dict], gap: float) -> dict:
+    floors = {f: [r[f]["seconds"] / r["floor_seconds"] for r in rows if r["floor_seconds"]] for f in CORPUS_FLOORS}
+    per_node = [1e3 * r["scip"]["scip_own_seconds"] / r["scip"]["nodes"] for r in rows
+                if r["scip"]["scip_own_seconds"] is not None and r["scip"]["nodes"] > MANY_NODES]
+    return {
+        "instances": len(rows),
+        "all_within_gap": all(r[f]["status"] == Status.OPTIMAL and r[f]["gap"] <= gap for r in rows for f in CORPUS_FLOORS),
+        "max_floors": {f: max(v, default=None) for f, v in floors.items()},
+        "within_floors": {f: sum(x <= CORPUS_FLOORS[f] for x in v) for f, v in floors.items()},
+        "scip_within_time": sum(r["scip"]["seconds"] <= max(CORPUS_SCIP_RATIO * r["engine"]["seconds"],
+                                                             r["engine"]["seconds"] + CORPUS_SCIP_SLACK) for r in rows),
+        "scip_own_ms_per_node_max": max(per_node, default=None),
+        "many_node_instances": len(per_node),
+    }
 
 
 def _floor_key(experiment: str, method: str, frame_skip: int, reference: str, rules: str) -> str:
@@ -247,6 +296,7 @@ def markdown(result: dict) -> str:
                   f"{meeting['time']}/{n}; nodes <= 1.5 x engine {meeting['nodes']}/{n}; objective within 1e-4 "
                   f"{meeting['objective']}/{n}."]
     lines += _rules_markdown(result)
+    lines += _corpus_markdown(result.get("corpus"))
     if "scaling" in result:
         s = result["scaling"]
         lines += ["", "## Scaling (roundabout data)", "",
@@ -261,6 +311,37 @@ def markdown(result: dict) -> str:
             lines += ["", f"Reference {name}: engine time grows as steps^{slope:.2f} over the solved rows of the "
                       f"horizon table; {unsolved} of its {len(rows)} rows hit the time limit."]
     return "\n".join(lines) + "\n"
+
+
+def _corpus_markdown(corpus: dict | None) -> list[str]:
+    if not corpus:
+        return []
+    lines = ["", "## Hard-instance corpus", "",
+             "Synthetic humans whose routes part (`natproj_core.projection.corpus`): k-means sets at frame skip 1, "
+             "the same instances whatever the twin's data. Fastest of the same repeats.", "",
+             "| instance | engine [s] | nodes | scip [s] | nodes | scip / engine | floor [s] | engine / floor | "
+             "scip / floor | scip model [ms] | SCIP own [ms / node] | status |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in corpus["rows"]:
+        e, s, floor = r["engine"], r["scip"], r["floor_seconds"]
+        per = "-" if s["scip_own_seconds"] is None else f"{1e3 * s['scip_own_seconds'] / max(s['nodes'], 1):.2f}"
+        model = "-" if s["model_seconds"] is None else f"{1e3 * s['model_seconds']:.1f}"
+        over = (lambda x: "-") if not floor else (lambda x: f"{x / floor:.0f}")
+        lines.append(f"| {r['instance']} | {e['seconds']:.3f} | {e['nodes']} | {s['seconds']:.3f} | {s['nodes']} | "
+                     f"{s['seconds'] / max(e['seconds'], 1e-9):.2f} | {'-' if not floor else f'{floor:.4f}'} | "
+                     f"{over(e['seconds'])} | {over(s['seconds'])} | {model} | {per} | {e['status']}, {s['status']} |")
+    m = corpus["summary"]
+    n = m["instances"]
+    worst = m["scip_own_ms_per_node_max"]
+    most = {f: "-" if v is None else f"{v:.0f}" for f, v in m["max_floors"].items()}
+    lines += ["", f"Corpus: {n} instances, every one within the gap: {m['all_within_gap']}; most floors engine "
+              f"{most['engine']}, scip {most['scip']}; within {CORPUS_FLOORS['engine']} "
+              f"floors (engine) {m['within_floors']['engine']}/{n}, within {CORPUS_FLOORS['scip']} (scip) "
+              f"{m['within_floors']['scip']}/{n}; scip within max({CORPUS_SCIP_RATIO:g} x engine, engine + "
+              f"{CORPUS_SCIP_SLACK:g} s) {m['scip_within_time']}/{n}; SCIP's own time per node, worst of the "
+              f"{m['many_node_instances']} with more than {MANY_NODES} nodes: "
+              + ("-" if worst is None else f"{worst:.2f} ms") + f" (target {CORPUS_OWN_MS_PER_NODE:g})."]
+    return lines
 
 
 def _scip_split(row: dict | None) -> str:

@@ -99,7 +99,8 @@ def _cmd_bench(a: argparse.Namespace) -> None:
 
     result = run_bench(load_params(a.params), baseline_limit=a.baseline_time_limit,
                        frame_skips=tuple(a.frame_skips) if a.frame_skips else None,
-                       baseline=not a.no_baseline, with_scaling=not a.no_scaling, repeats=a.repeats)
+                       baseline=not a.no_baseline, with_scaling=not a.no_scaling, repeats=a.repeats,
+                       with_corpus=not a.no_corpus)
     write(result)
     print(markdown(result))
 
@@ -266,6 +267,7 @@ def _run_commands(sub) -> None:
     s.add_argument("--frame-skips", type=COUNT, nargs="*", help="only these frame skips (default: the grid's)")
     s.add_argument("--no-baseline", action="store_true", help="engine and scip only, no paper formulation")
     s.add_argument("--no-scaling", action="store_true", help="skip the horizon / cluster scaling table")
+    s.add_argument("--no-corpus", action="store_true", help="skip the fixed corpus of hard instances")
     s.add_argument("--repeats", type=COUNT, default=defaults.BENCH_REPEATS,
                    help="runs of engine and scip per cell, alternating; the fastest of each is reported "
                         f"(default {defaults.BENCH_REPEATS})")

@@ -33,7 +33,7 @@ def test_exponent_reads_the_growth_rate():
 def test_bench_on_the_pipeline_data(project):
     """Engine, scip and the paper formulation side by side on the roundabout cells at frame skip 8."""
     out = subprocess.run(["natproj", "bench", "--frame-skips", "8", "--baseline-time-limit", "1", "--no-scaling",
-                          "--repeats", "2"],
+                          "--no-corpus", "--repeats", "2"],
                          cwd=project, env=copy_env(project), capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
     result = json.loads((project / "reports" / "bench.json").read_text())
@@ -74,3 +74,35 @@ def test_bench_on_the_pipeline_data(project):
     assert "| engine / floor | scip model [ms] | SCIP own [ms / node] |" in md and "scip's own time: model build" in md
     assert md.count("\n| ") >= 13 + 13 and "paper / engine" in md and "cells meeting each target" in md
     assert "## With the road's rules" in md and "| roundabout | kmeans7 | 8 | left | road |" in md and "| stop_sign | kmeans3 | 1 | through | road |" in md
+
+
+def test_the_corpus_is_made_from_code_alone_the_same_each_time_and_multimodal():
+    from natproj_core.projection.corpus import hard_instances
+
+    a = hard_instances(0.08, 0.1, clusters=(3,), horizons=(30,), references=((1, -4.0), (3, 3.0)))
+    b = hard_instances(0.08, 0.1, clusters=(3,), horizons=(30,), references=((1, -4.0), (3, 3.0)))
+    assert [i.name for i in a] == ["kmeans3/fs1/30 steps/human 1 -4 m", "kmeans3/fs1/30 steps/human 3 +3 m"]
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x.problem.reference, y.problem.reference)
+        for hx, hy in zip(x.problem.natset.steps, y.problem.natset.steps):
+            assert len(hx) == len(hy) == 3, "three clusters at every step"
+            for p, q in zip(hx, hy):
+                np.testing.assert_array_equal(p.vertices, q.vertices)
+
+
+def test_the_bench_reports_the_corpus_against_its_targets():
+    from pathlib import Path
+
+    from natproj_core.projection.corpus import hard_instances
+    from pipelines.bench import _corpus_markdown, corpus
+    from pipelines.params.full import load_params
+
+    params = load_params(Path(__file__).parents[1] / "params.yaml")
+    small = hard_instances(params.project.dt, params.project.gamma, clusters=(3,), horizons=(40,), references=((2, -4.0),))
+    got = corpus(params, 1, small)
+    (row,) = got["rows"]
+    assert row["engine"]["status"] == row["scip"]["status"] == "optimal"
+    assert abs(row["scip"]["objective"] - row["engine"]["objective"]) <= 2e-4 * row["engine"]["objective"]
+    assert row["floor_seconds"] > 0 and got["summary"]["instances"] == 1 and got["summary"]["all_within_gap"]
+    text = "\n".join(_corpus_markdown(got))
+    assert "| kmeans3/fs1/40 steps/human 2 -4 m |" in text and "Corpus: 1 instances" in text

@@ -202,3 +202,18 @@ def test_optimal_near_a_zero_cost_means_within_the_gap(formulation):
     r = project(p, formulation, gap=1e-4, isolate=False)
     assert r.objective <= 1e-6
     assert r.status == "optimal" and r.gap <= 1e-4
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_a_cutoff_prunes_what_cannot_beat_it_and_keeps_the_bound_true(seed):
+    """Given an objective the caller already has (`cutoff`), the engine finds the optimum where
+    it beats it, and otherwise says no trajectory beats it, with a bound no higher than the truth."""
+    from natproj_core.projection.engine import solve_engine
+
+    p = random_problem(seed, n_steps=8, max_hulls=3, frame_skip=1 + seed % 2, tail=seed % 3)
+    best, _ = brute_force(p)
+    above = solve_engine(p, gap=1e-9, cutoff=1.01 * best)
+    assert above.status == "optimal" and abs(above.objective - best) <= 1e-6 * best
+    below = solve_engine(p, gap=1e-9, cutoff=0.99 * best)
+    assert below.status == "infeasible" and below.states is None
+    assert 0.99 * best * (1 - 1e-6) <= below.lower_bound <= best * (1 + 1e-9), "proved: nothing beats the cutoff"

@@ -315,13 +315,16 @@ class HullSearch:
 
     `gap`: nodes that cannot beat the incumbent by more than this relative gap are pruned (0:
     only those that cannot beat it at all). `admit(solution, sequence)` is asked before an
-    improving incumbent is kept (SCIP checks it against its model there)."""
+    improving incumbent is kept (SCIP checks it against its model there). `known`: an objective
+    some trajectory outside this search reaches; nodes that cannot beat it are pruned as if it
+    were the incumbent."""
 
     ROUND_EVERY = 8  # nodes between roundings of a branching node's solution (and at the root)
 
     def __init__(self, problem: ProjectionProblem, gap: float = 0.0,
-                 admit: Callable[[QPSolution, dict[int, int]], bool] | None = None, regions: dict | None = None):
-        self.problem, self.gap = problem, gap
+                 admit: Callable[[QPSolution, dict[int, int]], bool] | None = None, regions: dict | None = None,
+                 known: float = float("inf")):
+        self.problem, self.gap, self.known = problem, gap, known
         self.admit = admit or (lambda sol, seq: True)
         self.steps = problem.enforced
         self.metric = metric_of(problem)
@@ -346,7 +349,7 @@ class HullSearch:
         return root
 
     def cutoff(self) -> float:
-        best = self.best_obj
+        best = min(self.best_obj, self.known)
         return best - self.gap * gap_scale(best) if np.isfinite(best) else float("inf")
 
     def flat(self, sequence: dict[int, int]) -> np.ndarray:
@@ -385,7 +388,7 @@ class HullSearch:
         self._tried.add(key)
         seq = self.sequence(choice)
         cand = self.problem.qp.solve_sequence(seq)
-        if cand.ok and cand.objective < self.best_obj and self.admit(cand, seq):
+        if cand.ok and cand.objective < min(self.best_obj, self.known) and self.admit(cand, seq):
             self.best_obj, self.best = cand.objective, (cand, seq)
             return cand
         return None
@@ -455,7 +458,7 @@ class HullSearch:
 
 def solve_engine(problem: ProjectionProblem, time_limit: float = defaults.TIME_LIMIT, gap: float = defaults.GAP,
                  warm: Sequence[dict[int, int]] = (), started: float | None = None,
-                 regions: dict | None = None) -> ProjectionResult:
+                 regions: dict | None = None, cutoff: float = float("inf")) -> ProjectionResult:
     """The stand-alone engine: `HullSearch` driven best bound first, plunging depth first into
     the most promising child, until the gap is closed.
 
@@ -465,12 +468,14 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = defaults.TIME_L
     finish past the limit (expected: the slowest node so far after the root), so it returns by
     the limit up to one node's overrun; the bound it returns holds whenever it stops.
     `regions`: the relaxed regions' cache (`HullSearch`), shared by the caller's searches over
-    one set."""
+    one set. `cutoff`: an objective the caller already has a trajectory for (the stop rule's
+    search, from another of its windows); with one, `infeasible` means that no trajectory beats
+    it, by at least the returned bound."""
     start = time.perf_counter() if started is None else started
     trivial = _without_search(problem, start)
     if trivial is not None:
         return trivial
-    search = HullSearch(problem, gap, regions=regions)
+    search = HullSearch(problem, gap, regions=regions, known=cutoff)
     for sequence in warm:
         search.try_incumbent(search.flat(sequence))
     stats = {"warm_objective": search.best_obj} if warm else {}
@@ -557,8 +562,8 @@ def _outcome(problem: ProjectionProblem, search: HullSearch, status: Status, low
         if status is Status.TIME_LIMIT:
             return _finish(problem, Status.TIME_LIMIT, None, lower, nodes, start, "no feasible hull sequence found in time",
                            stats)
-        return _finish(problem, Status.INFEASIBLE, None, lower, nodes, start,
-                       "no hull sequence admits a dynamically feasible trajectory", stats)
+        why = "no hull sequence beats the cutoff" if np.isfinite(lower) else "no hull sequence admits a dynamically feasible trajectory"
+        return _finish(problem, Status.INFEASIBLE, None, lower, nodes, start, why, stats)
     return _finish(problem, status, search.best, min(lower, search.best_obj), nodes, start, stats=stats)
 
 

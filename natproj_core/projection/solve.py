@@ -81,11 +81,14 @@ class _Solve:
     # (the stop rule's windows search the same set again and again).
     regions: dict = field(default_factory=dict, compare=False)
 
-    def __call__(self, problem: ProjectionProblem, time_limit: float, gap: float) -> ProjectionResult:
+    def __call__(self, problem: ProjectionProblem, time_limit: float, gap: float,
+                 cutoff: float = float("inf")) -> ProjectionResult:
+        """`cutoff`: an objective the caller has a trajectory for; the engine prunes by it (the
+        other formulations solve as asked)."""
         if self.isolate:
             return run_isolated(self.solver, problem, time_limit, gap, self.form.value)
         if self.form is Formulation.ENGINE:
-            return self.solver(problem, time_limit=time_limit, gap=gap, regions=self.regions)
+            return self.solver(problem, time_limit=time_limit, gap=gap, regions=self.regions, cutoff=cutoff)
         return self.solver(problem, time_limit=time_limit, gap=gap)
 
 

@@ -27,7 +27,7 @@ from natproj_core.projection.rules import StopLine, StopWindow
 from natproj_core.projection.status import Status
 
 STOP_MESSAGE = "the stop rule cannot be kept"  # how the search's own infeasibility messages begin
-Solver = Callable[..., ProjectionResult]  # solver(problem, time_limit=..., gap=...)
+Solver = Callable[..., ProjectionResult]  # solver(problem, time_limit=..., gap=..., cutoff=...)
 
 
 def solve_with_stop(problem: ProjectionProblem, solver: Solver, time_limit: float, gap: float,
@@ -67,10 +67,15 @@ class _WindowSearch:
         whose bound, once known, needs no more work)."""
         p = replace(self.problem, rules=self.problem.rules.within(window))
         left = max(self.remaining(), 0.0)
-        r = self.solver(p, time_limit=min(budget, left), gap=self.gap)
+        # Only a trajectory better than the best kept one matters: the window's search prunes by it.
+        known = self.best.objective if self.best is not None else np.inf
+        r = self.solver(p, time_limit=min(budget, left), gap=self.gap, cutoff=known)
         self.windows += 1
         self.nodes += r.nodes
-        if r.status is Status.ERROR or (r.states is None and r.status is Status.INFEASIBLE):
+        if r.status is Status.ERROR:
+            return r
+        if r.states is None and r.status is Status.INFEASIBLE:  # closed: nothing in it, or nothing better
+            self.closed = min(self.closed, r.lower_bound)
             return r
         kept = r.states is not None and self.stop.kept_by(r.states)
         if kept and (self.best is None or r.objective < self.best.objective):
