@@ -15,6 +15,8 @@ from natproj_core.projection.closed_loop import LoopConfig, drive, summary
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.online import Projector
 from natproj_core.projection.problem import ProjectionProblem
+from shapely.geometry import Polygon
+
 from natproj_core.projection.references import PolylinePlanner
 from natproj_core.projection.rules import ProjectionRules, SetRules, SpeedRule, StopLine, StopWindow
 from natproj_core.projection.solve import project
@@ -284,6 +286,28 @@ def test_alternatives_the_hulls_leave_no_room_for_are_dropped_before_any_qp(monk
     every = project(p, "engine", gap=1e-9, isolate=False)
     assert r.status == every.status == "optimal" and abs(r.objective - every.objective) <= 1e-6
     assert r.stats["stop_windows"] < every.stats["stop_windows"], "fewer windows solved"
+
+
+def test_a_standstill_needs_one_place_that_every_one_of_its_steps_holds(monkeypatch):
+    """At steps 6 .. 8 the humans stood in the stop zone, but each step at another place along the
+    line (1.5 m apart, more than a standstill drifts in the dwell), and before and after them in
+    the middle: no standstill over one of those steps and another is possible, and dropping
+    those alternatives leaves the optimum as it was."""
+    p = stop_problem(0, frame_skip=1)
+    spots = {6: -1.5, 7: 0.0, 8: 1.5}  # m along the line, y
+    steps = tuple((p.natset.steps[k][0], _box(LINE - 0.6, spots[k], 0.3, 0.3)) if k in spots else hs
+                  for k, hs in enumerate(p.natset.steps))
+    p = replace(p, natset=NatSet(steps))
+    possible = possible_alternatives(p)
+    zone = Polygon(p.rules.stop.zone())
+    assert all(any(Polygon(h.vertices).intersects(zone) for h in p.hulls(k)) for k in spots), "each step meets the zone"
+    # Any standstill that holds one of the places and a step beside it (4 .. 6 up to 8 .. 10) is impossible.
+    assert not possible[4:9].any() and possible[3] and possible[9]
+    r = project(p, "engine", gap=1e-9, isolate=False)
+    never = p.rules.stop.never(p.n_steps)
+    monkeypatch.setattr(stops, "possible_alternatives", lambda q: np.ones(never + 1, dtype=bool))
+    every = project(p, "engine", gap=1e-9, isolate=False)
+    assert r.status == every.status == "optimal" and abs(r.objective - every.objective) <= 1e-6 * every.objective
 
 
 def test_at_the_line_a_plan_must_stand_and_cannot_slide_along_it():

@@ -226,22 +226,30 @@ class _WindowSearch:
 
 def possible_alternatives(problem: ProjectionProblem) -> np.ndarray:
     """For each alternative tau (0 .. never), whether the set's hulls leave it possible at all:
-    standing still for the dwell from tau needs, at every enforced state of the standstill, a
-    hull that meets the stop zone; staying behind the line needs a hull behind it at every
-    enforced state, and a line the vehicle is at already rules it out (`StopLine.must_stand`).
-    A necessary condition only (no QP, a few polygon tests per step): an impossible
-    alternative's bound is infinite, so dropping it keeps every gap a certificate."""
+    standing still for the dwell from tau needs one place in the stop zone near which a hull
+    lies at every enforced state of the standstill (standing, the position moves by at most the
+    standstill speed times dt a step: the first standing position lies within that drift of
+    the part of every later standing state's hulls in the zone); staying behind the line needs
+    a hull behind it at every enforced state, and a line the vehicle is at already rules it out
+    (`StopLine.must_stand`). A necessary condition only (no QP, polygon tests per step): an
+    impossible alternative's bound is infinite, so dropping it keeps every gap a certificate."""
     stop, n = problem.rules.stop, problem.n_steps
     never, dwell = stop.never(n), stop.dwell_steps
     tol = 1e-6  # m: the QPs' tolerance on hull and zone rows, and more
     zone = Polygon(stop.zone())
     far, a, u, v = 1e5, np.asarray(stop.a), stop.tangent, stop.normal
     behind = Polygon([a - far * u, a + far * u, a + far * (u - v), a - far * (u + v)])  # the half-plane behind the line
-    enforced = problem.enforced
+    enforced = set(problem.enforced)
     hulls = {t: shapely.union_all([Polygon(h.vertices) for h in problem.hulls(t)]).buffer(tol) for t in enforced}
-    blocked = np.zeros(n + 1, dtype=bool)  # enforced states where no hull meets the stop zone
-    blocked[list(enforced)] = [not hulls[t].intersects(zone) for t in enforced]
-    # tau is possible when no blocked state lies in tau .. tau + dwell - 1
-    runs = np.convolve(blocked.astype(int), np.ones(dwell, dtype=int))[dwell - 1:]
-    possible = np.append(runs[:never] == 0, not stop.must_stand and all(hulls[t].intersects(behind) for t in enforced))
+    drift = stop.standstill * problem.dynamics.dt * (dwell - 1)  # m, the most a standstill moves
+    near = {t: hulls[t].intersection(zone).buffer(drift + tol) for t in enforced}
+    possible = np.zeros(never + 1, dtype=bool)
+    for tau in range(never):
+        place = zone
+        for t in sorted(enforced & set(range(tau, tau + dwell))):
+            place = place.intersection(near[t])
+            if place.is_empty:
+                break
+        possible[tau] = not place.is_empty
+    possible[never] = not stop.must_stand and all(hulls[t].intersects(behind) for t in enforced)
     return possible
