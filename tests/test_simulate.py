@@ -72,8 +72,7 @@ def test_every_shipped_map_gives_interacting_human_traffic(map_file, short_runs,
     assert uncaused <= 1, f"two minutes hold few stops, and at most one without a cause: {report.stop_causes}"
     assert report.speed_max < 1.2 * report.speed_limit
     assert report.lon_accel_p99 <= 4.0 and report.lat_accel_p99 <= 3.5
-    # SUMO stops a follower behind a leader inside a junction 0.5 m short of it at the closest
-    # (a cyclist up to a car's rear, say); in a queue on a lane it keeps its minGap.
+    # The closest SUMO lets a follower stand is 0.5 m (seen: a cyclist behind a car inside a junction).
     assert report.gap_m["min"] >= 0.5, "queues keep a gap"
 
     for _, g in t.groupby("trackId"):
