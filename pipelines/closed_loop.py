@@ -4,6 +4,7 @@ beside the offline projection of the same reference. Reads the pipeline's output
 from __future__ import annotations
 
 import sys
+from concurrent.futures import Future
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
@@ -14,6 +15,7 @@ import pandas as pd
 
 import schemas
 from natproj_core.common.errors import InputError
+from natproj_core.common.executor import local_pool
 from natproj_core.common.runlog import RunLog
 from natproj_core.data.tableio import FolderOutput, atomic_write_text, json_text, read_table
 from natproj_core.projection.closed_loop import LoopConfig, LoopRun, summary
@@ -96,12 +98,19 @@ def load(path: Path) -> Params:
 
 def run(params: Params) -> None:
     """Stage closed_loop: params.yaml's closed_loop section, its loop and then those it lists
-    under `also`, in one report."""
+    under `also`, in one report. Every loop's inputs are checked before any of them drives, and
+    the offline projections are solved on the other core, longest first, while the loops drive
+    one after the other on this one (each loop has a core to itself: its latencies are its own)."""
     if params.closed_loop is None:
         raise InputError("params.yaml has no closed_loop section (README: \"Online projection for planners\")")
     main = params.closed_loop
-    result = drive(params, main, partial(stage_log, params, "closed_loop", main.name))
-    result["also"] = [drive(params, spec, partial(stage_log, params, "closed_loop", spec.name)) for spec in main.also]
+    loops = [_Loop.of(params, spec) for spec in (main, *main.also)]
+    with local_pool(1) as pool:
+        offline = _submit_offline(pool, loops, params.project)
+        driven = [loop.drive(params, partial(stage_log, params, "closed_loop", loop.spec.name)) for loop in loops]
+        offline = _solve_the_rest_here(offline, loops, params.project)
+        result, *also = [loop.beside_offline(r, offline[k]) for k, (loop, r) in enumerate(zip(loops, driven))]
+    result["also"] = also
     OUT.mkdir(parents=True, exist_ok=True)
     atomic_write_text(OUT / "closed_loop.json", json_text(result))
 
@@ -109,50 +118,119 @@ def run(params: Params) -> None:
 def drive(params: Params, spec: ClosedLoopSpec, open_log: Callable[[], RunLog]) -> dict:
     """Every reference of `spec` through the loop, beside its offline projection; the run log
     `open_log()` opens (once the inputs are known to be good) gets each run."""
-    cfg, loop = params.project, spec.loop
-    s = setup(params, spec.experiment, spec.method, spec.rules)
-    names = list(spec.references) or list(s.references)
-    unknown = [n for n in names if n not in s.references]
-    if unknown:
-        raise InputError(f"experiment {spec.experiment!r} has no reference {unknown[0]!r} (params.yaml "
-                         f"project.grid has: {', '.join(s.references)})")
+    loop, cfg = _Loop.of(params, spec), params.project
+    driven = loop.drive(params, open_log)
+    offline = {name: project(problem, cfg.formulation, cfg.time_limit, cfg.gap)
+               for name, problem in loop.offline_problems(cfg).items()}
+    return loop.beside_offline(driven, offline)
+
+
+def _submit_offline(pool, loops: list["_Loop"], cfg: ProjectConfig) -> list[dict[str, Future]]:
+    """Every loop's offline projections submitted to `pool`, the hardest kind first (rules over
+    multimodal sets take the longest)."""
+    jobs = [(k, name, problem) for k, loop in enumerate(loops) for name, problem in loop.offline_problems(cfg).items()]
+    jobs.sort(key=lambda j: (j[2].rules.stop is None, -max(len(h) for h in j[2].natset.steps)))
+    out: list[dict[str, Future]] = [{} for _ in loops]
+    for k, name, problem in jobs:
+        out[k][name] = pool.submit(project, problem, cfg.formulation, cfg.time_limit, cfg.gap)
+    return [{name: futures[name] for name in loops[k].names} for k, futures in enumerate(out)]
+
+
+def _solve_the_rest_here(offline: list[dict[str, Future]], loops: list["_Loop"], cfg: ProjectConfig) -> list[dict]:
+    """The loops have driven, so this core is free: the offline projections the pool has not
+    started yet are solved here instead, beside the one it is solving."""
+    out = []
+    for loop, futures in zip(loops, offline):
+        problems = None
+        row = {}
+        for name, future in futures.items():
+            if future.cancel():
+                problems = problems or loop.offline_problems(cfg)
+                row[name] = project(problems[name], cfg.formulation, cfg.time_limit, cfg.gap)
+            else:
+                row[name] = future
+        out.append(row)
+    return out
+
+
+@dataclass(frozen=True)
+class _Loop:
+    """One loop of the closed-loop report, its inputs checked: the set, its references, the
+    loop's settings (steps cut to the set's last)."""
+
+    spec: ClosedLoopSpec
+    setup: LoopSetup
+    names: list[str]
+    config: LoopConfig
+
+    @classmethod
+    def of(cls, params: Params, spec: ClosedLoopSpec) -> "_Loop":
+        loop = spec.loop
+        s = setup(params, spec.experiment, spec.method, spec.rules)
+        names = list(spec.references) or list(s.references)
+        unknown = [n for n in names if n not in s.references]
+        if unknown:
+            raise InputError(f"experiment {spec.experiment!r} has no reference {unknown[0]!r} (params.yaml "
+                             f"project.grid has: {', '.join(s.references)})")
+        last = s.natset.horizon - 1  # the set's last step
+        if loop.horizon > last:
+            raise InputError(f"a horizon of {loop.horizon} steps (closed_loop.horizon, --horizon) is beyond the set "
+                             f"{spec.experiment}/{spec.method}, whose last step is {last}")
+        if loop.steps > last:
+            print(f"closed-loop: driving {last} steps, the last of the set {spec.experiment}/{spec.method} "
+                  f"(asked for {loop.steps})", file=sys.stderr)
+            loop = replace(loop, steps=last)
+        return cls(spec, s, names, loop)
+
+    def offline_problems(self, cfg: ProjectConfig) -> dict[str, ProjectionProblem]:
+        """Each reference's offline projection problem: the steps the loop drives, the loop's rules."""
+        s, spec, out = self.setup, self.spec, {}
+        dyn = DoubleIntegrator(cfg.dt, cfg.mass)
+        for name in self.names:
+            reference = s.references[name][1].reference
+            problem = ProjectionProblem(reference[: self.config.steps + 1], s.natset, frame_skip=spec.frame_skip,
+                                        gamma=cfg.gamma, dynamics=dyn)
+            if s.rules is not None:
+                problem = replace(problem, rules=s.rules.for_problem(problem.enforced, problem.n_steps,
+                                                                     start=reference[0, [0, 2]]))
+            out[name] = problem
+        return out
+
+    def beside_offline(self, result: dict, offline: dict) -> dict:
+        """The loop's report with each reference's offline projection (`offline`: a result or
+        the future of one per reference): its summary and its distance to the humans."""
+        for name, r in result["runs"].items():
+            solved = offline[name].result() if isinstance(offline[name], Future) else offline[name]
+            r["distance_to_humans_m"]["offline_projection"] = (
+                distance_to_data(solved.states[:, [0, 2]], self.setup.humans) if solved.states is not None else None)
+            r["offline"] = solved.summary()
+        return result
+
+    def drive(self, params: Params, open_log: Callable[[], RunLog]) -> dict:
+        """Every reference through the loop, into the run log `open_log()` opens."""
+        cfg, spec, loop = params.project, self.spec, self.config
+        result = {"experiment": spec.experiment, "method": spec.method, "frame_skip": spec.frame_skip,
+                  "rules": spec.rules.value, "rate_hz": loop.rate, "horizon_steps": loop.horizon, "steps": loop.steps,
+                  "disturbance": loop.disturbance, "seed": loop.seed, "gap_target": cfg.gap, "runs": {}}
+        progress = Progress("closed-loop", len(self.names))
+        with open_log() as log:
+            log.log_map(lane_lines(params.experiments[spec.experiment].map))
+            for name in self.names:
+                result["runs"][name] = _drive_one(self.setup, spec, name, loop, cfg, log)
+                r = result["runs"][name]
+                progress.step(f"{name}: latency p99 {r['latency_ms']['p99']:.1f} ms, gap p50 {r['gap']['p50']:.1e}")
+        progress.done()
+        return result
+
+
+def _drive_one(s: LoopSetup, spec: ClosedLoopSpec, name: str, loop: LoopConfig, cfg: ProjectConfig, log: RunLog) -> dict:
+    """One reference through the loop (and, with compare_cold, without warm starts)."""
     dyn = DoubleIntegrator(cfg.dt, cfg.mass)
-    last = s.natset.horizon - 1  # the set's last step
-    if loop.horizon > last:
-        raise InputError(f"a horizon of {loop.horizon} steps (closed_loop.horizon, --horizon) is beyond the set "
-                         f"{spec.experiment}/{spec.method}, whose last step is {last}")
-    if loop.steps > last:
-        print(f"closed-loop: driving {last} steps, the last of the set {spec.experiment}/{spec.method} "
-              f"(asked for {loop.steps})", file=sys.stderr)
-        loop = replace(loop, steps=last)
-    result = {"experiment": spec.experiment, "method": spec.method, "frame_skip": spec.frame_skip,
-              "rules": spec.rules.value, "rate_hz": loop.rate, "horizon_steps": loop.horizon, "steps": loop.steps,
-              "disturbance": loop.disturbance, "seed": loop.seed, "gap_target": cfg.gap, "runs": {}}
-    progress = Progress("closed-loop", len(names))
-    with open_log() as log:
-        log.log_map(lane_lines(params.experiments[spec.experiment].map))
-        for name in names:
-            result["runs"][name] = _drive_one(s, spec, name, dyn, loop, cfg, log)
-            r = result["runs"][name]
-            progress.step(f"{name}: latency p99 {r['latency_ms']['p99']:.1f} ms, gap p50 {r['gap']['p50']:.1e}")
-    progress.done()
-    return result
-
-
-def _drive_one(s: LoopSetup, spec: ClosedLoopSpec, name: str, dyn: DoubleIntegrator, loop: LoopConfig,
-               cfg: ProjectConfig, log: RunLog) -> dict:
-    """One reference through the loop (and, with compare_cold, without warm starts), and offline."""
     options = dict(frame_skip=spec.frame_skip, gamma=cfg.gamma, gap=cfg.gap, rules=s.rules)
     ref_spec, problem = s.references[name]
     reference = problem.reference
     planner = planner_for(ref_spec, s.x0, cfg.dt)
     driven = drive_loop(Projector(s.natset, dyn, **options), planner, s.x0, loop)
-    offline_problem = ProjectionProblem(reference[: loop.steps + 1], s.natset, frame_skip=spec.frame_skip,
-                                        gamma=cfg.gamma, dynamics=dyn)
-    if s.rules is not None:
-        offline_problem = replace(offline_problem, rules=s.rules.for_problem(
-            offline_problem.enforced, offline_problem.n_steps, start=reference[0, [0, 2]]))
-    offline = project(offline_problem, cfg.formulation, cfg.time_limit, cfg.gap)
     figures = summary(driven)
     if s.monitor is not None:
         path = driven.path
@@ -162,15 +240,13 @@ def _drive_one(s: LoopSetup, spec: ClosedLoopSpec, name: str, dyn: DoubleIntegra
         log_rules(log, s.monitor, pd.DataFrame(
             [("driven", name, c.rule, c.passed, c.margin, c.at, *path[c.at, [0, 2]]) for c in checks],
             columns=["subject", "name", "rule", "passed", "margin", "step", "x", "y"]), cfg.dt)
+    if spec.compare_cold:
+        figures["cold"] = summary(drive_loop(Projector(s.natset, dyn, warm=False, **options), planner, s.x0, loop))
     figures["distance_to_humans_m"] = {
         "driven": distance_to_data(driven.path[:, [0, 2]], s.humans),
         "reference": distance_to_data(reference[: loop.steps + 1, [0, 2]], s.humans),
-        "offline_projection": (distance_to_data(offline.states[:, [0, 2]], s.humans)
-                               if offline.states is not None else None),
+        "offline_projection": None,  # `_Loop.beside_offline`
     }
-    figures["offline"] = offline.summary()
-    if spec.compare_cold:
-        figures["cold"] = summary(drive_loop(Projector(s.natset, dyn, warm=False, **options), planner, s.x0, loop))
     _log_run(log, name, driven, cfg.dt)
     return figures
 
