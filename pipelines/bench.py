@@ -326,10 +326,10 @@ def _corpus_markdown(corpus: dict | None) -> list[str]:
         e, s, floor = r["engine"], r["scip"], r["floor_seconds"]
         per = "-" if s["scip_own_seconds"] is None else f"{1e3 * s['scip_own_seconds'] / max(s['nodes'], 1):.2f}"
         model = "-" if s["model_seconds"] is None else f"{1e3 * s['model_seconds']:.1f}"
-        over = (lambda x: "-") if not floor else (lambda x: f"{x / floor:.0f}")
         lines.append(f"| {r['instance']} | {e['seconds']:.3f} | {e['nodes']} | {s['seconds']:.3f} | {s['nodes']} | "
                      f"{s['seconds'] / max(e['seconds'], 1e-9):.2f} | {'-' if not floor else f'{floor:.4f}'} | "
-                     f"{over(e['seconds'])} | {over(s['seconds'])} | {model} | {per} | {e['status']}, {s['status']} |")
+                     f"{_in_floors(e['seconds'], floor)} | {_in_floors(s['seconds'], floor)} | {model} | {per} | "
+                     f"{e['status']}, {s['status']} |")
     m = corpus["summary"]
     n = m["instances"]
     worst = m["scip_own_ms_per_node_max"]
@@ -342,6 +342,10 @@ def _corpus_markdown(corpus: dict | None) -> list[str]:
               f"{m['many_node_instances']} with more than {MANY_NODES} nodes: "
               + ("-" if worst is None else f"{worst:.2f} ms") + f" (target {CORPUS_OWN_MS_PER_NODE:g})."]
     return lines
+
+
+def _in_floors(seconds: float, floor: float | None) -> str:
+    return "-" if not floor else f"{seconds / floor:.0f}"
 
 
 def _scip_split(row: dict | None) -> str:
