@@ -324,11 +324,9 @@ def _corpus_markdown(corpus: dict | None) -> list[str]:
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in corpus["rows"]:
         e, s, floor = r["engine"], r["scip"], r["floor_seconds"]
-        per = "-" if s["scip_own_seconds"] is None else f"{1e3 * s['scip_own_seconds'] / max(s['nodes'], 1):.2f}"
-        model = "-" if s["model_seconds"] is None else f"{1e3 * s['model_seconds']:.1f}"
         lines.append(f"| {r['instance']} | {e['seconds']:.3f} | {e['nodes']} | {s['seconds']:.3f} | {s['nodes']} | "
                      f"{s['seconds'] / max(e['seconds'], 1e-9):.2f} | {'-' if not floor else f'{floor:.4f}'} | "
-                     f"{_in_floors(e['seconds'], floor)} | {_in_floors(s['seconds'], floor)} | {model} | {per} | "
+                     f"{_in_floors(e['seconds'], floor)} | {_in_floors(s['seconds'], floor)} | {_scip_split(s)} | "
                      f"{e['status']}, {s['status']} |")
     m = corpus["summary"]
     n = m["instances"]

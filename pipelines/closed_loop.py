@@ -108,7 +108,7 @@ def run(params: Params) -> None:
     with local_pool(1) as pool:
         offline = _submit_offline(pool, loops, params.project)
         driven = [loop.drive(params, partial(stage_log, params, "closed_loop", loop.spec.name)) for loop in loops]
-        offline = _solve_the_rest_here(offline, loops, params.project)
+        offline = _solve_the_rest_here(offline, params.project)
         result, *also = [loop.beside_offline(r, offline[k]) for k, (loop, r) in enumerate(zip(loops, driven))]
     result["also"] = also
     OUT.mkdir(parents=True, exist_ok=True)
@@ -125,32 +125,21 @@ def drive(params: Params, spec: ClosedLoopSpec, open_log: Callable[[], RunLog]) 
     return loop.beside_offline(driven, offline)
 
 
-def _submit_offline(pool, loops: list["_Loop"], cfg: ProjectConfig) -> list[dict[str, Future]]:
-    """Every loop's offline projections submitted to `pool`, the hardest kind first (rules over
-    multimodal sets take the longest)."""
-    jobs = [(k, name, problem) for k, loop in enumerate(loops) for name, problem in loop.offline_problems(cfg).items()]
+def _submit_offline(pool, loops: list["_Loop"], cfg: ProjectConfig) -> list[dict[str, tuple[ProjectionProblem, Future]]]:
+    """Every loop's offline projections, each with the future of its solve by `pool`, submitted
+    the hardest kind first (rules over multimodal sets take the longest)."""
+    problems = [loop.offline_problems(cfg) for loop in loops]
+    jobs = [(k, name, problem) for k, row in enumerate(problems) for name, problem in row.items()]
     jobs.sort(key=lambda j: (j[2].rules.stop is None, -max(len(h) for h in j[2].natset.steps)))
-    out: list[dict[str, Future]] = [{} for _ in loops]
-    for k, name, problem in jobs:
-        out[k][name] = pool.submit(project, problem, cfg.formulation, cfg.time_limit, cfg.gap)
-    return [{name: futures[name] for name in loops[k].names} for k, futures in enumerate(out)]
+    futures = {(k, name): pool.submit(project, problem, cfg.formulation, cfg.time_limit, cfg.gap) for k, name, problem in jobs}
+    return [{name: (problem, futures[(k, name)]) for name, problem in row.items()} for k, row in enumerate(problems)]
 
 
-def _solve_the_rest_here(offline: list[dict[str, Future]], loops: list["_Loop"], cfg: ProjectConfig) -> list[dict]:
+def _solve_the_rest_here(offline: list[dict[str, tuple[ProjectionProblem, Future]]], cfg: ProjectConfig) -> list[dict]:
     """The loops have driven, so this core is free: the offline projections the pool has not
     started yet are solved here instead, beside the one it is solving."""
-    out = []
-    for loop, futures in zip(loops, offline):
-        problems = None
-        row = {}
-        for name, future in futures.items():
-            if future.cancel():
-                problems = problems or loop.offline_problems(cfg)
-                row[name] = project(problems[name], cfg.formulation, cfg.time_limit, cfg.gap)
-            else:
-                row[name] = future
-        out.append(row)
-    return out
+    return [{name: project(problem, cfg.formulation, cfg.time_limit, cfg.gap) if future.cancel() else future
+             for name, (problem, future) in row.items()} for row in offline]
 
 
 @dataclass(frozen=True)
