@@ -47,9 +47,9 @@ LONG_BODY = 6.0  # m; a body this long or shorter cuts no bend noticeably
 WAIT_MARGIN = 0.3  # m a waiting vehicle's rear keeps from a zebra crossing behind it
 JUNCTION_TIME_GAP = 1.0  # s a driver on a minor link leaves before a vehicle with priority arrives
 # SUMO's impatience: a waiting driver takes a gap that a vehicle with priority closes only by
-# braking, up to this share of its deceleration (drawn per driver). At 0 they wait for gaps no
-# one has to brake for, far longer than the critical gaps people accept (docs/twin.md).
-IMPATIENCE = (0.5, 1.0)
+# braking, up to this share of that vehicle's deceleration. Below 1 they wait for
+# gaps longer than the critical gaps people accept, and queues grow behind them (docs/twin.md).
+IMPATIENCE = 1.0
 STOP_SIGN_WAIT = (1.0, 2.5)  # s a lawful driver stands at a stop sign
 OUTLIER_SPEED = 0.5  # a slow outlier's cruising speed over what their speed factor alone gives
 CYCLING_SPEED = (4.0, 6.0)  # m/s, 14 to 22 km/h: a cyclist's own speed on an urban road (docs/twin.md)
@@ -252,7 +252,7 @@ def _draw_driver(rng: np.random.Generator, config: SimConfig, dataset: str) -> D
     return Driver(
         agent_class=cls, vclass=vclass, length=length, width=width, speed_factor=factor,
         accel=rng.uniform(1.0, 2.2), decel=rng.uniform(2.0, 3.0), tau=rng.uniform(1.0, 1.8),
-        min_gap=rng.uniform(1.5, 3.0), impatience=rng.uniform(*IMPATIENCE), offset=float(rng.normal(0.0, 0.25)),
+        min_gap=rng.uniform(1.5, 3.0), impatience=IMPATIENCE, offset=float(rng.normal(0.0, 0.25)),
         hug=rng.uniform(0.2, 1.0), trailer=trailer, max_speed=max_speed,
         # Drawn as always so that every later draw stays the recording's; `RollingQuota` decides
         # for the drivers whose route has a stop sign.
@@ -285,7 +285,7 @@ class RollingQuota:
 def _bicycle(rng: np.random.Generator) -> Driver:
     """A cyclist rides at a speed of their own wherever the lane's limit is higher (a share of
     the limit would have them crawl wherever bends lower it, and every car behind them)."""
-    return Driver("bicycle", "bicycle", 1.8, 0.6, 1.0, 0.8, 1.5, 1.5, 1.5, impatience=IMPATIENCE[1],
+    return Driver("bicycle", "bicycle", 1.8, 0.6, 1.0, 0.8, 1.5, 1.5, 1.5, impatience=IMPATIENCE,
                   offset=-0.6, hug=0.0, max_speed=float(rng.uniform(*CYCLING_SPEED)))
 
 

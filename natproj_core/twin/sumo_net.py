@@ -37,6 +37,10 @@ MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
 # takes a gap at speed (SUMO's 4.5 m has everyone crawl up to the line first; the maps draw
 # nothing that blocks the view)
 VISIBILITY = 30.0
+# m before a zebra crossing from which a driver sees who is about to step onto it: nearer than
+# at a junction, since SUMO's pedestrians step out whoever comes (at 30 m drivers came on too fast
+# to stop for them); SUMO's 4.5 m had every driver crawl up to an empty crossing at 3 m/s
+CROSSING_VISIBILITY = 12.0
 MIN_WAIT_POS = 0.5  # m into a junction where a vehicle waits at the earliest
 MIN_WAIT_LEAD = 2.0  # m; a link that netconvert gave no waiting point gets one this far in or more
 CAR_ROOM = 11.0  # m of lane at the least between a crossing and its junction's shape: two cars queue there
@@ -460,7 +464,8 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
     # the speeds its bends allow.
     first = ET.parse(net_file).getroot()
     speeds, waits = _link_speeds(first, speed_limit), _wait_positions(first, set(junction_nodes), ring_nodes)
-    prohibitions = _swept_conflicts(first, {e.id: priority[i] for i, pieces in parts.items() for e in pieces}, set(junction_nodes))
+    prohibitions = (_swept_conflicts(first, {e.id: priority[i] for i, pieces in parts.items() for e in pieces}, set(junction_nodes))
+                    + _ring_first(first, {e.id for e in ring_edges}))
     for _ in range(MAX_REBUILDS):
         plain.connections = crossing_lines + _connection_lines(links, speeds, waits, over_crossings) + prohibitions
         nod, edg, con = plain.write(folder)
@@ -478,11 +483,10 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
 def _connection_lines(links: list[tuple[str, str]], speeds: dict[tuple[str, str], float],
                       waits: dict[tuple[str, str], float], over_crossings: set[tuple[str, str]]) -> list[str]:
     """The links as netconvert's connections, with their speeds and waiting points. Drivers see
-    the traffic they yield to from VISIBILITY metres out; at a zebra crossing SUMO's default
-    stays: a driver who came on at speed could not stop for someone who steps out late, and
-    SUMO's pedestrians step out whoever comes."""
+    the traffic they yield to from VISIBILITY metres out, and a zebra crossing from
+    CROSSING_VISIBILITY."""
     return [f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"' + (f' speed="{speeds[(a, b)]:.2f}"' if (a, b) in speeds else "")
-            + (f' contPos="{waits[(a, b)]:.2f}"' if (a, b) in waits else "") + ("" if (a, b) in over_crossings else f' visibility="{VISIBILITY:.1f}"') + "/>"
+            + (f' contPos="{waits[(a, b)]:.2f}"' if (a, b) in waits else "") + f' visibility="{CROSSING_VISIBILITY if (a, b) in over_crossings else VISIBILITY:.1f}"' + "/>"
             for a, b in links]
 
 
@@ -693,6 +697,21 @@ def _swept_conflicts(net: ET.Element, priority: dict[str, int], junctions: set[s
                     second = (b_from, b_to) if first == (a_from, a_to) else (a_from, a_to)
                     out.append(f'  <prohibition prohibitor="{first[0]}->{first[1]}" prohibited="{second[0]}->{second[1]}"/>')
     return out
+
+
+def _ring_first(net: ET.Element, ring_edges: set[str]) -> list[str]:
+    """Prohibitions that give the ring's own links right of way over every link that merges into
+    the same ring lane. netconvert takes a node's main direction from the geometry of its edges,
+    and where they are stubs (a node where three approaches merge over long internal lanes) it
+    can make an entry the major link and have the ring yield to it: the ring fills and locks."""
+    into: dict[str, set[str]] = {}
+    for c in net.iter("connection"):
+        frm, to = c.get("from", ""), c.get("to", "")
+        if c.get("via") and not frm.startswith(":") and to in ring_edges:
+            into.setdefault(to, set()).add(frm)
+    return [f'  <prohibition prohibitor="{ring}->{to}" prohibited="{other}->{to}"/>'
+            for to, sources in sorted(into.items()) for ring in sorted(sources & ring_edges)
+            for other in sorted(sources - ring_edges)]
 
 
 def _junction_paths(lmap: LaneletMap, junction: set[int], outside: set[int]) -> dict[tuple[int, int], tuple[int, ...]]:
