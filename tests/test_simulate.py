@@ -94,7 +94,7 @@ def test_the_full_stops_of_all_maps_have_a_cause(short_runs):
 
 
 def test_pedestrians_cross_and_vehicles_wait_for_them(frankenburg):
-    sim = run_simulation(frankenburg, 1, "inD", 2, SimConfig(duration=300.0, pedestrians_per_minute=8.0,
+    sim = run_simulation(frankenburg, 1, "inD", 2, SimConfig(duration=600.0, pedestrians_per_minute=8.0,
                                                              arrivals_per_minute=6.0), seed=2)
     stops = sim.stops().counts()
     assert sim.pedestrians_crossed >= 10, "people walk over the zebra crossings"

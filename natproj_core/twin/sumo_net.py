@@ -38,9 +38,10 @@ MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
 # nothing that blocks the view)
 VISIBILITY = 30.0
 # m before a zebra crossing from which a driver sees who is about to step onto it: nearer than
-# at a junction, since SUMO's pedestrians step out whoever comes (at 30 m drivers came on too fast
-# to stop for them); SUMO's 4.5 m had every driver crawl up to an empty crossing at 3 m/s
-CROSSING_VISIBILITY = 12.0
+# at a junction, since SUMO's pedestrians step out whoever comes (from 12 m on, drivers came on
+# too fast to stop for them at 8 people a minute); SUMO's 4.5 m had every driver crawl up to an
+# empty crossing at 3 m/s
+CROSSING_VISIBILITY = 8.0
 MIN_WAIT_POS = 0.5  # m into a junction where a vehicle waits at the earliest
 MIN_WAIT_LEAD = 2.0  # m; a link that netconvert gave no waiting point gets one this far in or more
 CAR_ROOM = 11.0  # m of lane at the least between a crossing and its junction's shape: two cars queue there
