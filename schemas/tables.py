@@ -173,7 +173,7 @@ SOLVES = _schema(
     "Solver figures of every cell of the grid.",
     *_CELL,
     _f("formulation", pa.string()),
-    _f("status", pa.string(), doc=", ".join(s.value for s in Status)),
+    _f("status", pa.string(), doc=", ".join(s.value for s in Status if s is not Status.NODE_LIMIT)),
     _f("objective", pa.float64(), "1", "the projection cost, recomputed from the trajectory", nullable=True),
     _f("lower_bound", pa.float64(), "1", "proven lower bound on the cost", nullable=True),
     _f("gap", pa.float64(), "1", "relative: (objective - lower_bound) / objective", nullable=True),

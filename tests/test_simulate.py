@@ -37,7 +37,7 @@ from natproj_core.twin.simulate import (
     run_simulation,
     simulate,
 )
-from natproj_core.twin.sumo_net import VISIBILITY, build_network
+from natproj_core.twin.sumo_net import CROSSING_VISIBILITY, VISIBILITY, build_network
 from tests.conftest import MAP_FILES, MAPS
 from tests.map_variants import VARIANTS
 
@@ -502,11 +502,12 @@ def test_cyclists_and_slow_outliers_cruise_at_their_own_speed_and_take_bends_lik
     assert min(d.speed_factor for d in slow) >= 0.6, "their share of a bend's speed is everyone's"
 
 
-def test_drivers_see_the_traffic_they_yield_to_from_afar_but_not_at_zebra_crossings(tmp_path):
+def test_drivers_see_the_traffic_they_yield_to_from_afar_and_zebra_crossings_from_nearer(tmp_path):
     build_network(load_map(MAPS / "DEU_AachenHeckstrasse-1.xml"), tmp_path, 50 / 3.6)
     conns = list(ET.parse(tmp_path / "map.con.xml").getroot().iter("connection"))
     over = [c for c in conns if c.get("from").rstrip("x") == c.get("to").rstrip("x")]  # a lanelet split at its crossing
-    assert over and all(c.get("visibility") is None for c in over), "at a zebra crossing SUMO's default"
+    assert CROSSING_VISIBILITY < VISIBILITY
+    assert over and all(float(c.get("visibility")) == CROSSING_VISIBILITY for c in over)
     others = [c for c in conns if c not in over]
     assert others and all(float(c.get("visibility")) == VISIBILITY for c in others)
 
@@ -521,3 +522,19 @@ def test_a_road_that_forks_before_its_stop_sign_is_a_minor_road(tmp_path):
     assert not set(first) & net.minor_approaches, "its first junctions give it right of way"
     assert net.on_minor_road(routes)
     assert not net.on_minor_road([net.route(r.lanelets) for r in lmap.routes_from(101)])
+
+
+def test_the_ring_keeps_right_of_way_where_entries_merge_into_it(tmp_path):
+    """On Thiergarten three lanes merge into the ring at one node whose edges are stubs;
+    netconvert took an entry for the main road there and had the ring yield to it."""
+    lmap = load_map(MAPS / "DEU_Thiergarten-1.xml")
+    net = build_network(lmap, tmp_path, 50 / 3.6)
+    root = ET.parse(net.net_file).getroot()
+    ring = {e for r in root.iter("roundabout") for e in r.get("edges").split()}
+    into_ring = [c for c in root.iter("connection") if c.get("via") and not c.get("from").startswith(":")
+                 and c.get("to") in ring]
+    own = [c for c in into_ring if c.get("from") in ring]
+    merging = [c for c in into_ring if c.get("from") not in ring]
+    assert own and merging
+    assert all(c.get("state") == "M" for c in own), "the ring's own links never yield"
+    assert all(c.get("state") != "M" for c in merging), "whoever merges into the ring yields"

@@ -458,7 +458,8 @@ class HullSearch:
 
 def solve_engine(problem: ProjectionProblem, time_limit: float = defaults.TIME_LIMIT, gap: float = defaults.GAP,
                  warm: Sequence[dict[int, int]] = (), started: float | None = None,
-                 regions: dict | None = None, cutoff: float = float("inf")) -> ProjectionResult:
+                 regions: dict | None = None, cutoff: float = float("inf"),
+                 node_limit: int | None = None) -> ProjectionResult:
     """The stand-alone engine: `HullSearch` driven best bound first, plunging depth first into
     the most promising child, until the gap is closed.
 
@@ -470,7 +471,9 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = defaults.TIME_L
     `regions`: the relaxed regions' cache (`HullSearch`), shared by the caller's searches over
     one set. `cutoff`: an objective the caller already has a trajectory for (the stop rule's
     search, from another of its windows); with one, `infeasible` means that no trajectory beats
-    it, by at least the returned bound."""
+    it, by at least the returned bound. `node_limit`: nodes the search may evaluate, at most
+    (status `node_limit` once they are spent): a budget that, unlike time, is the same on every
+    machine."""
     start = time.perf_counter() if started is None else started
     trivial = _without_search(problem, start)
     if trivial is not None:
@@ -504,6 +507,10 @@ def solve_engine(problem: ProjectionProblem, time_limit: float = defaults.TIME_L
         if estimate >= search.cutoff():
             pruned = min(pruned, estimate)
             continue
+        if node_limit is not None and search.nodes >= node_limit:
+            status = Status.NODE_LIMIT
+            heapq.heappush(heap, (estimate, next(counter), mask, parent))
+            break
         root = search.nodes == 0
         node = search.evaluate(mask, parent, estimate)
         if not root:  # the root's roundings make it slower than any node after it
@@ -559,9 +566,9 @@ def _outcome(problem: ProjectionProblem, search: HullSearch, status: Status, low
     """The result of a search that stopped with `status` and the bound `lower`."""
     nodes = search.nodes
     if search.best is None:
-        if status is Status.TIME_LIMIT:
-            return _finish(problem, Status.TIME_LIMIT, None, lower, nodes, start, "no feasible hull sequence found in time",
-                           stats)
+        if status in (Status.TIME_LIMIT, Status.NODE_LIMIT):
+            return _finish(problem, status, None, lower, nodes, start, "no feasible hull sequence found in time"
+                           if status is Status.TIME_LIMIT else "no feasible hull sequence found within the node budget", stats)
         why = "no hull sequence beats the cutoff" if np.isfinite(lower) else "no hull sequence admits a dynamically feasible trajectory"
         return _finish(problem, Status.INFEASIBLE, None, lower, nodes, start, why, stats)
     return _finish(problem, status, search.best, min(lower, search.best_obj), nodes, start, stats=stats)

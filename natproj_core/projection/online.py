@@ -62,8 +62,10 @@ class _Engine:
     regions: dict | None
 
     def __call__(self, problem: ProjectionProblem, time_limit: float, gap: float,
-                 started: float | None = None, cutoff: float = float("inf")) -> ProjectionResult:
-        return solve_engine(problem, time_limit, gap, warm=self.warm, started=started, regions=self.regions, cutoff=cutoff)
+                 started: float | None = None, cutoff: float = float("inf"),
+                 node_limit: int | None = None) -> ProjectionResult:
+        return solve_engine(problem, time_limit, gap, warm=self.warm, started=started, regions=self.regions, cutoff=cutoff,
+                            node_limit=node_limit)
 
 
 class Projector:

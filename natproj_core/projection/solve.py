@@ -82,13 +82,15 @@ class _Solve:
     regions: dict = field(default_factory=dict, compare=False)
 
     def __call__(self, problem: ProjectionProblem, time_limit: float, gap: float,
-                 cutoff: float = float("inf")) -> ProjectionResult:
-        """`cutoff`: an objective the caller has a trajectory for; the engine prunes by it (the
-        other formulations solve as asked)."""
+                 cutoff: float = float("inf"), node_limit: int | None = None) -> ProjectionResult:
+        """`cutoff`: an objective the caller has a trajectory for; the engine prunes by it.
+        `node_limit`: the engine's node budget. The other formulations solve as asked, to the
+        time limit."""
         if self.isolate:
             return run_isolated(self.solver, problem, time_limit, gap, self.form.value)
         if self.form is Formulation.ENGINE:
-            return self.solver(problem, time_limit=time_limit, gap=gap, regions=self.regions, cutoff=cutoff)
+            return self.solver(problem, time_limit=time_limit, gap=gap, regions=self.regions, cutoff=cutoff,
+                               node_limit=node_limit)
         return self.solver(problem, time_limit=time_limit, gap=gap)
 
 

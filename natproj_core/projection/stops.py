@@ -27,7 +27,7 @@ from natproj_core.projection.rules import StopLine, StopWindow
 from natproj_core.projection.status import Status
 
 STOP_MESSAGE = "the stop rule cannot be kept"  # how the search's own infeasibility messages begin
-Solver = Callable[..., ProjectionResult]  # solver(problem, time_limit=..., gap=..., cutoff=...)
+Solver = Callable[..., ProjectionResult]  # solver(problem, time_limit=..., gap=..., cutoff=..., node_limit=...)
 
 
 def solve_with_stop(problem: ProjectionProblem, solver: Solver, time_limit: float, gap: float,
@@ -41,15 +41,19 @@ def solve_with_stop(problem: ProjectionProblem, solver: Solver, time_limit: floa
 
 
 class _WindowSearch:
-    FIRST_BUDGET = 0.25  # s a window may take at first, at least (more each time it comes back)
-    GROWTH = 4.0  # the budget's factor each time a window comes back
+    # A window's budget is in nodes, not seconds, so that the search takes the same path on
+    # every machine: at first four times the first window's nodes, at least FIRST_NODES, and
+    # GROWTH times more each time it comes back.
+    FIRST_NODES = 32
+    GROWTH = 4
+    CONFIRM_TIME = 0.25  # s the final solve of the chosen alternative may take at least, past the limit if need be
 
     def __init__(self, problem: ProjectionProblem, solver: Solver, gap: float, time_limit: float, formulation: str):
         self.problem, self.stop, self.solver, self.gap = problem, problem.rules.stop, solver, gap
         self.start, self.time_limit, self.formulation = time.perf_counter(), time_limit, formulation
         self.n = problem.n_steps
-        # Open windows by bound: (bound, tie, window, its relaxation's result if solved, time budget).
-        self.heap: list[tuple[float, int, StopWindow, ProjectionResult | None, float]] = []
+        # Open windows by bound: (bound, tie, window, its relaxation's result if solved, node budget).
+        self.heap: list[tuple[float, int, StopWindow, ProjectionResult | None, int | None]] = []
         self.counter = itertools.count()
         self.best: ProjectionResult | None = None  # the best trajectory that keeps the rule
         self.closed = np.inf  # the least bound of the windows closed
@@ -60,16 +64,17 @@ class _WindowSearch:
     def remaining(self) -> float:
         return self.time_limit - (time.perf_counter() - self.start)
 
-    def solve(self, window: StopWindow, budget: float = np.inf) -> ProjectionResult:
-        """The window's relaxation, within `budget` seconds: the incumbent if its trajectory
-        keeps the rule, queued by its bound if it breaks it; back in the queue with its bound so
-        far and a larger budget if the budget ran out (a window that costs much is often one
-        whose bound, once known, needs no more work)."""
+    def solve(self, window: StopWindow, budget: int | None = None) -> ProjectionResult:
+        """The window's relaxation, within `budget` nodes (the engine's; the other formulations
+        solve to the time left): the incumbent if its trajectory keeps the rule, queued by its
+        bound if it breaks it; back in the queue with its bound so far and a larger budget if the
+        budget ran out (a window that costs much is often one whose bound, once known, needs no
+        more work)."""
         p = replace(self.problem, rules=self.problem.rules.within(window))
         left = max(self.remaining(), 0.0)
         # Only a trajectory better than the best kept one matters: the window's search prunes by it.
         known = self.best.objective if self.best is not None else np.inf
-        r = self.solver(p, time_limit=min(budget, left), gap=self.gap, cutoff=known)
+        r = self.solver(p, time_limit=left, gap=self.gap, cutoff=known, node_limit=budget)
         self.windows += 1
         self.nodes += r.nodes
         if r.status is Status.ERROR:
@@ -80,9 +85,10 @@ class _WindowSearch:
         kept = r.states is not None and self.stop.kept_by(r.states)
         if kept and (self.best is None or r.objective < self.best.objective):
             self.best = r
-        if r.status is Status.TIME_LIMIT:
-            if budget >= left:  # the search's own time is up
-                self.status = Status.TIME_LIMIT
+        if r.status is Status.TIME_LIMIT:  # the search's own time is up
+            self.status = Status.TIME_LIMIT
+            self.push(r.lower_bound, window, None, budget)
+        elif r.status is Status.NODE_LIMIT:
             self.push(r.lower_bound, window, None, budget * self.GROWTH)
         elif kept:
             self.closed = min(self.closed, r.lower_bound)
@@ -90,7 +96,7 @@ class _WindowSearch:
             self.push(r.lower_bound, window, r, budget)
         return r
 
-    def push(self, bound: float, window: StopWindow, result: ProjectionResult | None, budget: float) -> None:
+    def push(self, bound: float, window: StopWindow, result: ProjectionResult | None, budget: int | None) -> None:
         heapq.heappush(self.heap, (bound, next(self.counter), window, result, budget))
 
     def lower(self) -> float:
@@ -112,7 +118,7 @@ class _WindowSearch:
             return root
         if root.status is Status.INFEASIBLE:  # even the weakest rows: the stop line's doing only if it cannot stop
             return root if self.crossed_by() is None else self.empty(Status.INFEASIBLE, np.inf, {}, self.why_not())
-        budget = max(self.FIRST_BUDGET, 4 * root.solve_seconds)
+        budget = max(self.FIRST_NODES, self.GROWTH * root.nodes)
         while self.heap and self.status is Status.OPTIMAL:
             if self.best is not None and relative_gap(self.best.objective, self.lower()) <= self.gap:
                 break
@@ -180,7 +186,7 @@ class _WindowSearch:
             return result
         tau = self.stop.kept_as(result.states)
         alone = replace(self.problem, rules=self.problem.rules.within(StopWindow(tau, tau)))
-        again = final(alone, time_limit=max(self.remaining(), self.FIRST_BUDGET), gap=self.gap)
+        again = final(alone, time_limit=max(self.remaining(), self.CONFIRM_TIME), gap=self.gap)
         if again.states is None or not self.stop.kept_by(again.states):
             result.stats["confirmed"] = False
             return result
