@@ -24,7 +24,10 @@ from pipelines.params.base import Document, Params  # noqa: E402
 from natproj_core.projection.rules import RuleSet  # noqa: E402
 from natproj_core.rules.road_rules import read_rules  # noqa: E402
 
-FRAME_FRACTIONS = (0.25, 0.5, 0.75)  # frames of the set pictures, as fractions of the horizon
+# Frames of the set pictures, as fractions of the methods' median horizon: the shortest (HDBSCAN's
+# sets end where its every point is noise) would show the roundabout's humans before they part
+# at the exits; a panel past its method's horizon shows the humans alone.
+FRAME_FRACTIONS = (0.25, 0.5, 0.75)
 OVERVIEW = "overview.png"  # the small picture of docs/overview.png (README)
 
 
@@ -107,11 +110,13 @@ class SetScene:
             ax.plot(c["x"], c["y"], color="r", lw=1.2, zorder=6)
             at = c[c["step"] == t]
             ax.scatter(at["x"], at["y"], color="r", s=14, zorder=7)
-        ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", title=f"{method}, frame {t}")
+        ends = self.vertices.loc[self.vertices["method"] == method, "step"].max()
+        past = f" (its set ends at {ends})" if t > ends else ""
+        ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", title=f"{method}, frame {t}{past}")
 
 
 def _frames(steps: pd.DataFrame, experiment: str) -> list[int]:
-    horizon = int(steps[steps["experiment"] == experiment].groupby("method")["step"].max().min()) + 1
+    horizon = int(steps[steps["experiment"] == experiment].groupby("method")["step"].max().median()) + 1
     return sorted({int(f * horizon) for f in FRAME_FRACTIONS})
 
 

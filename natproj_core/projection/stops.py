@@ -67,9 +67,9 @@ class _WindowSearch:
     def solve(self, window: StopWindow, budget: int | None = None) -> ProjectionResult:
         """The window's relaxation, within `budget` nodes (the engine's; the other formulations
         solve to the time left): the incumbent if its trajectory keeps the rule, queued by its
-        bound if it breaks it; back in the queue with its bound so far and a larger budget if the
-        budget ran out (a window that costs much is often one whose bound, once known, needs no
-        more work)."""
+        bound if it breaks it. If the budget ran out, back in the queue with its bound so far (a
+        window that costs much is often one whose bound, once known, needs no more work): in
+        halves, whose relaxations are tighter, or, for a single alternative, with a larger budget."""
         p = replace(self.problem, rules=self.problem.rules.within(window))
         left = max(self.remaining(), 0.0)
         # Only a trajectory better than the best kept one matters: the window's search prunes by it.
@@ -88,8 +88,11 @@ class _WindowSearch:
         if r.status is Status.TIME_LIMIT:  # the search's own time is up
             self.status = Status.TIME_LIMIT
             self.push(r.lower_bound, window, None, budget)
-        elif r.status is Status.NODE_LIMIT:
+        elif r.status is Status.NODE_LIMIT and window.single:
             self.push(r.lower_bound, window, None, budget * self.GROWTH)
+        elif r.status is Status.NODE_LIMIT:  # halves share more rows: their bounds are stronger
+            for part in self.halves(window):
+                self.push(r.lower_bound, part, None, budget)
         elif kept:
             self.closed = min(self.closed, r.lower_bound)
         else:
@@ -101,6 +104,12 @@ class _WindowSearch:
 
     def lower(self) -> float:
         return min(self.closed, self.heap[0][0] if self.heap else np.inf)
+
+    def halves(self, window: StopWindow) -> list[StopWindow]:
+        """The window's two halves, each narrowed to its possible alternatives."""
+        mid = (window.first + window.last) // 2
+        parts = (self.trim(StopWindow(window.first, mid)), self.trim(StopWindow(mid + 1, window.last)))
+        return [part for part in parts if part is not None]
 
     def trim(self, window: StopWindow) -> StopWindow | None:
         """The window narrowed to its possible alternatives (None if it has none): a narrower
