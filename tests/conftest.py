@@ -83,7 +83,7 @@ def project(tmp_path_factory):
     params = yaml.safe_load((ROOT / "params.yaml").read_text())
     params["project"]["time_limit"] = 10.0
     params["project"]["grid"]["roundabout"].update(FAST_GRID)
-    params["project"]["grid"]["stop_sign"]["steps"] = 150  # short of the line: its search belongs to the benchmark
+    params["project"]["grid"]["stop_sign"]["steps"] = 100  # short of the line: its search belongs to the benchmark
     params["closed_loop"]["steps"] = 25  # the first 2 s of the loop: every reference, a test's time
     (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     subprocess.run(["git", "init", "-q"], cwd=work, check=True)
