@@ -20,7 +20,7 @@ from shapely.geometry import Polygon
 from natproj_core.projection.references import PolylinePlanner
 from natproj_core.projection.rules import ProjectionRules, SetRules, SpeedRule, StopLine, StopWindow
 from natproj_core.projection.solve import project
-from natproj_core.projection.stops import possible_alternatives
+from natproj_core.projection.stops import StandingPlaces, possible_alternatives
 from natproj_core.rules.monitor import MonitorConfig, Trajectory, check_stop
 from natproj_core.rules.road_rules import StopRule
 from natproj_core.sets.natset import NatSet
@@ -308,6 +308,29 @@ def test_a_standstill_needs_one_place_that_every_one_of_its_steps_holds(monkeypa
     monkeypatch.setattr(stops, "possible_alternatives", lambda q: np.ones(never + 1, dtype=bool))
     every = project(p, "engine", gap=1e-9, isolate=False)
     assert r.status == every.status == "optimal" and abs(r.objective - every.objective) <= 1e-6 * every.objective
+
+
+def test_the_standstill_cuts_hold_on_the_optimum_and_leave_it_as_it_was(monkeypatch):
+    """The cut on a standstill's positions (the convex hull of its place) follows from the rule
+    and the hulls: the optimum's standing positions lie inside it, and the optimum found with
+    the cuts is the one found without them. Small boxes at the line that move along it (people
+    stood there, each a little further over) make the cut bite, and at the end everyone is past
+    the line, so the projection must stand and cross."""
+    p = stop_problem(0, frame_skip=1)
+    steps = tuple((hs[0], _box(LINE - 0.6, 0.2 * (k - 7), 0.3, 0.3)) if 4 <= k <= 10 else hs if k < 12 else hs[:1]
+                  for k, hs in enumerate(p.natset.steps))
+    p = replace(p, natset=NatSet(steps))
+    r = project(p, "engine", gap=1e-9, isolate=False)
+    assert r.status == "optimal"
+    stop, places = p.rules.stop, StandingPlaces(p)
+    tau = stop.kept_as(r.states)
+    cut = places.cuts(StopWindow(tau, tau), p.n_steps)
+    assert tau < stop.never(p.n_steps) and cut is not None, "it stands, and its standstill has a cut"
+    assert places.place(tau, tau + DWELL - 1).area < Polygon(stop.zone()).area / 10, "much tighter than the zone"
+    assert cut.violations(r.states).max() <= 1e-6
+    monkeypatch.setattr(StandingPlaces, "cuts", lambda self, window, n: None)
+    plain = project(p, "engine", gap=1e-9, isolate=False)
+    assert plain.status == "optimal" and abs(r.objective - plain.objective) <= 1e-6 * plain.objective
 
 
 def test_at_the_line_a_plan_must_stand_and_cannot_slide_along_it():

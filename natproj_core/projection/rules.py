@@ -246,11 +246,15 @@ class StopLine:
 @dataclass(frozen=True)
 class ProjectionRules:
     """The rules a projection keeps (none by default: the paper's problem). With a stop line,
-    `window` says which of its alternatives the QP holds the common rows of (all by default)."""
+    `window` says which of its alternatives the QP holds the common rows of (all by default);
+    `cuts` are rows the rules and the set's hulls imply for them (`stops.StandingPlaces`): no
+    trajectory that keeps the rules in the set's hulls breaks them, and the relaxations are
+    tighter."""
 
     speed: SpeedRule | None = None
     stop: StopLine | None = None
     window: StopWindow | None = None
+    cuts: StateRows | None = None
     _rows: dict = field(default_factory=dict, compare=False, repr=False)  # per horizon
 
     def __bool__(self) -> bool:
@@ -261,15 +265,18 @@ class ProjectionRules:
             parts = [self.speed.rows(n_steps)] if self.speed is not None else []
             if self.stop is not None:
                 parts.append(self.stop.rows(n_steps, self.stop_window(n_steps)))
+            if self.cuts is not None:
+                parts.append(self.cuts)
             self._rows[n_steps] = StateRows.concat(parts)
         return self._rows[n_steps]
 
     def stop_window(self, n_steps: int) -> StopWindow:
         return self.window or StopWindow(0, self.stop.never(n_steps))
 
-    def within(self, window: StopWindow) -> ProjectionRules:
-        """The same rules with the stop line's alternatives narrowed to `window`."""
-        return ProjectionRules(self.speed, self.stop, window)
+    def within(self, window: StopWindow, cuts: StateRows | None = None) -> ProjectionRules:
+        """The same rules with the stop line's alternatives narrowed to `window` (and the cuts
+        that hold for those)."""
+        return ProjectionRules(self.speed, self.stop, window, cuts)
 
     def describe(self) -> str:
         parts = []

@@ -23,7 +23,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult, relative_gap
-from natproj_core.projection.rules import StopLine, StopWindow
+from natproj_core.projection.rules import StateRows, StopLine, StopWindow
 from natproj_core.projection.status import Status
 
 STOP_MESSAGE = "the stop rule cannot be kept"  # how the search's own infeasibility messages begin
@@ -59,6 +59,7 @@ class _WindowSearch:
         self.closed = np.inf  # the least bound of the windows closed
         self.nodes = self.windows = 0
         self.status = Status.OPTIMAL
+        self.places = StandingPlaces(problem)
         self.possible = possible_alternatives(problem)
 
     def remaining(self) -> float:
@@ -70,7 +71,7 @@ class _WindowSearch:
         bound if it breaks it. If the budget ran out, back in the queue with its bound so far (a
         window that costs much is often one whose bound, once known, needs no more work): in
         halves, whose relaxations are tighter, or, for a single alternative, with a larger budget."""
-        p = replace(self.problem, rules=self.problem.rules.within(window))
+        p = replace(self.problem, rules=self.problem.rules.within(window, self.places.cuts(window, self.n)))
         left = max(self.remaining(), 0.0)
         # Only a trajectory better than the best kept one matters: the window's search prunes by it.
         known = self.best.objective if self.best is not None else np.inf
@@ -194,7 +195,8 @@ class _WindowSearch:
         if result.states is None or result.status is Status.ERROR:
             return result
         tau = self.stop.kept_as(result.states)
-        alone = replace(self.problem, rules=self.problem.rules.within(StopWindow(tau, tau)))
+        single = StopWindow(tau, tau)
+        alone = replace(self.problem, rules=self.problem.rules.within(single, self.places.cuts(single, self.n)))
         again = final(alone, time_limit=max(self.remaining(), self.CONFIRM_TIME), gap=self.gap)
         if again.states is None or not self.stop.kept_by(again.states):
             result.stats["confirmed"] = False
@@ -239,32 +241,76 @@ class _WindowSearch:
                                 None, None, formulation=self.formulation, message=message, stats=stats)
 
 
+class StandingPlaces:
+    """Where a vehicle standing at the stop line can be, given the set's hulls. Standing still,
+    the position moves by at most the standstill speed times dt a step (the speed is below it at
+    both ends of each step), so over the standing states first .. last every position lies in
+    the stop zone within the drift of the whole standstill of the part of every enforced
+    state's hulls in the zone: the standstill's *place*. A place that is empty rules the
+    standstill out; one that is not gives a cut, the rows of its convex hull on every standing
+    position. Both hold for every trajectory in the set's hulls that keeps the rule, so bounds
+    stay proven bounds."""
+
+    TOL = 1e-6  # m: the QPs' tolerance on hull and zone rows, and more
+    # shapely's buffer is a polygon inside the true offset (16 segments a quarter circle); over
+    # this factor it lies outside it
+    CIRCUMSCRIBE = 1.0 / np.cos(np.pi / 64)
+
+    def __init__(self, problem: ProjectionProblem):
+        self.stop, self.dt = problem.rules.stop, problem.dynamics.dt
+        self.zone = Polygon(self.stop.zone())
+        self.enforced = set(problem.enforced)
+        self.hulls = {t: shapely.union_all([Polygon(h.vertices) for h in problem.hulls(t)]).buffer(self.TOL)
+                      for t in self.enforced}
+        self.in_zone = {t: self.hulls[t].intersection(self.zone) for t in self.enforced}
+        self._places: dict[tuple[int, int], Polygon] = {}
+
+    def place(self, first: int, last: int):
+        """The place of a standstill over the states first .. last."""
+        if (first, last) not in self._places:
+            drift = self.stop.standstill * self.dt * (last - first) * self.CIRCUMSCRIBE
+            place = self.zone
+            for t in sorted(self.enforced & set(range(first, last + 1))):
+                place = place.intersection(self.in_zone[t].buffer(drift + self.TOL))
+                if place.is_empty:
+                    break
+            self._places[(first, last)] = place
+        return self._places[(first, last)]
+
+    def cuts(self, window: StopWindow, n_steps: int) -> StateRows | None:
+        """The cut on the standing states every alternative of `window` shares (none if they share
+        none, or the place is too thin to have an inside)."""
+        first, last = window.last, window.first + self.stop.dwell_steps - 1
+        if window.last >= self.stop.never(n_steps) or first > last:
+            return None
+        hull = self.place(first, last).convex_hull
+        if hull.geom_type != "Polygon" or hull.area <= 0:
+            return None
+        ring = shapely.geometry.polygon.orient(hull, 1.0).exterior.coords
+        xy = np.asarray(ring)[:-1]
+        edge = np.roll(xy, -1, axis=0) - xy
+        normal = np.column_stack([edge[:, 1], -edge[:, 0]]) / np.linalg.norm(edge, axis=1, keepdims=True)  # outward
+        rhs = np.einsum("ij,ij->i", normal, xy) + self.TOL
+        states = np.repeat(np.arange(first, last + 1), len(rhs))
+        m = len(states) // len(rhs)
+        return StateRows(states.astype(np.int64), np.tile(normal, (m, 1)), np.zeros((len(states), 2)), np.tile(rhs, m),
+                         np.zeros(len(states), dtype=np.int64), (self.stop.name,))
+
+
 def possible_alternatives(problem: ProjectionProblem) -> np.ndarray:
     """For each alternative tau (0 .. never), whether the set's hulls leave it possible at all:
-    standing still for the dwell from tau needs one place in the stop zone near which a hull
-    lies at every enforced state of the standstill (standing, the position moves by at most the
-    standstill speed times dt a step: the first standing position lies within that drift of
-    the part of every later standing state's hulls in the zone); staying behind the line needs
-    a hull behind it at every enforced state, and a line the vehicle is at already rules it out
-    (`StopLine.must_stand`). A necessary condition only (no QP, polygon tests per step): an
-    impossible alternative's bound is infinite, so dropping it keeps every gap a certificate."""
+    standing still for the dwell from tau needs a place (`StandingPlaces`); staying behind the
+    line needs a hull behind it at every enforced state, and a line the vehicle is at already
+    rules it out (`StopLine.must_stand`). A necessary condition only (no QP, polygon tests per
+    step): an impossible alternative's bound is infinite, so dropping it keeps every gap a
+    certificate."""
     stop, n = problem.rules.stop, problem.n_steps
     never, dwell = stop.never(n), stop.dwell_steps
-    tol = 1e-6  # m: the QPs' tolerance on hull and zone rows, and more
-    zone = Polygon(stop.zone())
+    places = StandingPlaces(problem)
     far, a, u, v = 1e5, np.asarray(stop.a), stop.tangent, stop.normal
     behind = Polygon([a - far * u, a + far * u, a + far * (u - v), a - far * (u + v)])  # the half-plane behind the line
-    enforced = set(problem.enforced)
-    hulls = {t: shapely.union_all([Polygon(h.vertices) for h in problem.hulls(t)]).buffer(tol) for t in enforced}
-    drift = stop.standstill * problem.dynamics.dt * (dwell - 1)  # m, the most a standstill moves
-    near = {t: hulls[t].intersection(zone).buffer(drift + tol) for t in enforced}
     possible = np.zeros(never + 1, dtype=bool)
     for tau in range(never):
-        place = zone
-        for t in sorted(enforced & set(range(tau, tau + dwell))):
-            place = place.intersection(near[t])
-            if place.is_empty:
-                break
-        possible[tau] = not place.is_empty
-    possible[never] = not stop.must_stand and all(hulls[t].intersects(behind) for t in enforced)
+        possible[tau] = not places.place(tau, tau + dwell - 1).is_empty
+    possible[never] = not stop.must_stand and all(places.hulls[t].intersects(behind) for t in places.enforced)
     return possible
