@@ -282,7 +282,7 @@ def test_alternatives_the_hulls_leave_no_room_for_are_dropped_before_any_qp(monk
     assert not possible[6 - DWELL + 1:9].any(), "no standstill over steps 6 .. 8"
     assert possible[:6 - DWELL + 1].all() and possible[9:never].all()
     r = project(p, "engine", gap=1e-9, isolate=False)
-    monkeypatch.setattr(stops, "possible_alternatives", lambda q: np.ones(never + 1, dtype=bool))
+    monkeypatch.setattr(stops, "possible_alternatives", lambda q, places=None: np.ones(never + 1, dtype=bool))
     every = project(p, "engine", gap=1e-9, isolate=False)
     assert r.status == every.status == "optimal" and abs(r.objective - every.objective) <= 1e-6
     assert r.stats["stop_windows"] < every.stats["stop_windows"], "fewer windows solved"
@@ -305,7 +305,7 @@ def test_a_standstill_needs_one_place_that_every_one_of_its_steps_holds(monkeypa
     assert not possible[4:9].any() and possible[3] and possible[9]
     r = project(p, "engine", gap=1e-9, isolate=False)
     never = p.rules.stop.never(p.n_steps)
-    monkeypatch.setattr(stops, "possible_alternatives", lambda q: np.ones(never + 1, dtype=bool))
+    monkeypatch.setattr(stops, "possible_alternatives", lambda q, places=None: np.ones(never + 1, dtype=bool))
     every = project(p, "engine", gap=1e-9, isolate=False)
     assert r.status == every.status == "optimal" and abs(r.objective - every.objective) <= 1e-6 * every.objective
 

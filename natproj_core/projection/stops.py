@@ -60,7 +60,7 @@ class _WindowSearch:
         self.nodes = self.windows = 0
         self.status = Status.OPTIMAL
         self.places = StandingPlaces(problem)
-        self.possible = possible_alternatives(problem)
+        self.possible = possible_alternatives(problem, self.places)
 
     def remaining(self) -> float:
         return self.time_limit - (time.perf_counter() - self.start)
@@ -260,18 +260,29 @@ class StandingPlaces:
         self.stop, self.dt = problem.rules.stop, problem.dynamics.dt
         self.zone = Polygon(self.stop.zone())
         self.enforced = set(problem.enforced)
-        self.hulls = {t: shapely.union_all([Polygon(h.vertices) for h in problem.hulls(t)]).buffer(self.TOL)
-                      for t in self.enforced}
-        self.in_zone = {t: self.hulls[t].intersection(self.zone) for t in self.enforced}
+        self.problem = problem
+        self._hulls: dict[int, Polygon] = {}
+        self._near: dict[tuple[int, int], Polygon] = {}  # (state, standing steps): its hulls in the zone, grown by their drift
         self._places: dict[tuple[int, int], Polygon] = {}
+
+    def hulls(self, t: int):
+        """The union of the hulls of enforced state t, grown by the QPs' tolerance."""
+        if t not in self._hulls:
+            self._hulls[t] = shapely.union_all([Polygon(h.vertices) for h in self.problem.hulls(t)]).buffer(self.TOL)
+        return self._hulls[t]
+
+    def near(self, t: int, span: int):
+        if (t, span) not in self._near:
+            drift = self.stop.standstill * self.dt * span * self.CIRCUMSCRIBE
+            self._near[(t, span)] = self.hulls(t).intersection(self.zone).buffer(drift + self.TOL)
+        return self._near[(t, span)]
 
     def place(self, first: int, last: int):
         """The place of a standstill over the states first .. last."""
         if (first, last) not in self._places:
-            drift = self.stop.standstill * self.dt * (last - first) * self.CIRCUMSCRIBE
             place = self.zone
             for t in sorted(self.enforced & set(range(first, last + 1))):
-                place = place.intersection(self.in_zone[t].buffer(drift + self.TOL))
+                place = place.intersection(self.near(t, last - first))
                 if place.is_empty:
                     break
             self._places[(first, last)] = place
@@ -297,7 +308,7 @@ class StandingPlaces:
                          np.zeros(len(states), dtype=np.int64), (self.stop.name,))
 
 
-def possible_alternatives(problem: ProjectionProblem) -> np.ndarray:
+def possible_alternatives(problem: ProjectionProblem, places: StandingPlaces | None = None) -> np.ndarray:
     """For each alternative tau (0 .. never), whether the set's hulls leave it possible at all:
     standing still for the dwell from tau needs a place (`StandingPlaces`); staying behind the
     line needs a hull behind it at every enforced state, and a line the vehicle is at already
@@ -306,11 +317,11 @@ def possible_alternatives(problem: ProjectionProblem) -> np.ndarray:
     certificate."""
     stop, n = problem.rules.stop, problem.n_steps
     never, dwell = stop.never(n), stop.dwell_steps
-    places = StandingPlaces(problem)
+    places = places or StandingPlaces(problem)
     far, a, u, v = 1e5, np.asarray(stop.a), stop.tangent, stop.normal
     behind = Polygon([a - far * u, a + far * u, a + far * (u - v), a - far * (u + v)])  # the half-plane behind the line
     possible = np.zeros(never + 1, dtype=bool)
     for tau in range(never):
         possible[tau] = not places.place(tau, tau + dwell - 1).is_empty
-    possible[never] = not stop.must_stand and all(places.hulls[t].intersects(behind) for t in places.enforced)
+    possible[never] = not stop.must_stand and all(places.hulls(t).intersects(behind) for t in places.enforced)
     return possible
