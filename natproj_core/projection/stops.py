@@ -262,7 +262,7 @@ class StandingPlaces:
         self.enforced = set(problem.enforced)
         self.problem = problem
         self._hulls: dict[int, Polygon] = {}
-        self._near: dict[tuple[int, int], Polygon] = {}  # (state, standing steps): its hulls in the zone, grown by their drift
+        self._near: dict[tuple[int, int], Polygon] = {}
         self._places: dict[tuple[int, int], Polygon] = {}
 
     def hulls(self, t: int):
@@ -272,6 +272,7 @@ class StandingPlaces:
         return self._hulls[t]
 
     def near(self, t: int, span: int):
+        """State t's hulls in the zone, grown by what a standstill of `span` steps may drift."""
         if (t, span) not in self._near:
             drift = self.stop.standstill * self.dt * span * self.CIRCUMSCRIBE
             self._near[(t, span)] = self.hulls(t).intersection(self.zone).buffer(drift + self.TOL)
@@ -302,10 +303,10 @@ class StandingPlaces:
         edge = np.roll(xy, -1, axis=0) - xy
         normal = np.column_stack([edge[:, 1], -edge[:, 0]]) / np.linalg.norm(edge, axis=1, keepdims=True)  # outward
         rhs = np.einsum("ij,ij->i", normal, xy) + self.TOL
-        states = np.repeat(np.arange(first, last + 1), len(rhs))
-        m = len(states) // len(rhs)
-        return StateRows(states.astype(np.int64), np.tile(normal, (m, 1)), np.zeros((len(states), 2)), np.tile(rhs, m),
-                         np.zeros(len(states), dtype=np.int64), (self.stop.name,))
+        m = last - first + 1  # the same rows at each standing state
+        return StateRows(np.repeat(np.arange(first, last + 1), len(rhs)).astype(np.int64), np.tile(normal, (m, 1)),
+                         np.zeros((m * len(rhs), 2)), np.tile(rhs, m), np.zeros(m * len(rhs), dtype=np.int64),
+                         (self.stop.name,))
 
 
 def possible_alternatives(problem: ProjectionProblem, places: StandingPlaces | None = None) -> np.ndarray:
