@@ -346,6 +346,12 @@ class HullSearch:
             p1 = (problem.dynamics.A @ problem.reference[0])[[0, 2]]
             root[first[0]:first[1]] = False
             root[first[0] + int(np.argmin([h.violation(p1) for h in problem.hulls(1)]))] = True
+        allowed = problem.rules.hulls or {}
+        for k, t in enumerate(self.steps):
+            if t in allowed:  # the rules leave these hulls only (a standstill's place)
+                keep = np.zeros(first[k + 1] - first[k], dtype=bool)
+                keep[list(allowed[t])] = True
+                root[first[k]:first[k + 1]] &= keep
         return root
 
     def cutoff(self) -> float:

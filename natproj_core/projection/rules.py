@@ -247,14 +247,15 @@ class StopLine:
 class ProjectionRules:
     """The rules a projection keeps (none by default: the paper's problem). With a stop line,
     `window` says which of its alternatives the QP holds the common rows of (all by default);
-    `cuts` are rows the rules and the set's hulls imply for them (`stops.StandingPlaces`): no
-    trajectory that keeps the rules in the set's hulls breaks them, and the relaxations are
-    tighter."""
+    `cuts` are rows the rules and the set's hulls imply for them, and `hulls` the hulls of a state
+    that can hold it at all ({state: hull indices}; `stops.StandingPlaces`): no trajectory that
+    keeps the rules in the set's hulls breaks them, and the searches are tighter."""
 
     speed: SpeedRule | None = None
     stop: StopLine | None = None
     window: StopWindow | None = None
     cuts: StateRows | None = None
+    hulls: dict[int, tuple[int, ...]] | None = field(default=None, compare=False)
     _rows: dict = field(default_factory=dict, compare=False, repr=False)  # per horizon
 
     def __bool__(self) -> bool:
@@ -273,10 +274,11 @@ class ProjectionRules:
     def stop_window(self, n_steps: int) -> StopWindow:
         return self.window or StopWindow(0, self.stop.never(n_steps))
 
-    def within(self, window: StopWindow, cuts: StateRows | None = None) -> ProjectionRules:
+    def within(self, window: StopWindow, cuts: StateRows | None = None,
+               hulls: dict[int, tuple[int, ...]] | None = None) -> ProjectionRules:
         """The same rules with the stop line's alternatives narrowed to `window` (and the cuts
-        that hold for those)."""
-        return ProjectionRules(self.speed, self.stop, window, cuts)
+        and hulls that hold for those)."""
+        return ProjectionRules(self.speed, self.stop, window, cuts, hulls)
 
     def describe(self) -> str:
         parts = []

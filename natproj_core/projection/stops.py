@@ -71,7 +71,11 @@ class _WindowSearch:
         bound if it breaks it. If the budget ran out, back in the queue with its bound so far (a
         window that costs much is often one whose bound, once known, needs no more work): in
         halves, whose relaxations are tighter, or, for a single alternative, with a larger budget."""
-        p = replace(self.problem, rules=self.problem.rules.within(window, self.places.cuts(window, self.n)))
+        hulls = self.places.hulls_of(window, self.n)
+        if hulls is not None and not all(hulls.values()):  # a shared standing state no hull can hold
+            self.windows += 1
+            return self.empty(Status.INFEASIBLE, np.inf, {}, "no hull holds the standstill")
+        p = replace(self.problem, rules=self.problem.rules.within(window, self.places.cuts(window, self.n), hulls))
         left = max(self.remaining(), 0.0)
         # Only a trajectory better than the best kept one matters: the window's search prunes by it.
         known = self.best.objective if self.best is not None else np.inf
@@ -196,7 +200,8 @@ class _WindowSearch:
             return result
         tau = self.stop.kept_as(result.states)
         single = StopWindow(tau, tau)
-        alone = replace(self.problem, rules=self.problem.rules.within(single, self.places.cuts(single, self.n)))
+        alone = replace(self.problem, rules=self.problem.rules.within(single, self.places.cuts(single, self.n),
+                                                                       self.places.hulls_of(single, self.n)))
         again = final(alone, time_limit=max(self.remaining(), self.CONFIRM_TIME), gap=self.gap)
         if again.states is None or not self.stop.kept_by(again.states):
             result.stats["confirmed"] = False
@@ -289,12 +294,28 @@ class StandingPlaces:
             self._places[(first, last)] = place
         return self._places[(first, last)]
 
+    def standing(self, window: StopWindow, n_steps: int) -> tuple[int, int] | None:
+        """The standing states every alternative of `window` shares, first and last (None if none)."""
+        first, last = window.last, window.first + self.stop.dwell_steps - 1
+        return None if window.last >= self.stop.never(n_steps) or first > last else (first, last)
+
+    def hulls_of(self, window: StopWindow, n_steps: int) -> dict[int, tuple[int, ...]] | None:
+        """For each enforced shared standing state, the hulls that meet the standstill's place:
+        no other can hold a standing position."""
+        states = self.standing(window, n_steps)
+        if states is None:
+            return None
+        place = self.place(*states)
+        return {t: tuple(j for j, h in enumerate(self.problem.hulls(t)) if Polygon(h.vertices).buffer(self.TOL).intersects(place))
+                for t in sorted(self.enforced & set(range(states[0], states[1] + 1)))}
+
     def cuts(self, window: StopWindow, n_steps: int) -> StateRows | None:
         """The cut on the standing states every alternative of `window` shares (none if they share
         none, or the place is too thin to have an inside)."""
-        first, last = window.last, window.first + self.stop.dwell_steps - 1
-        if window.last >= self.stop.never(n_steps) or first > last:
+        states = self.standing(window, n_steps)
+        if states is None:
             return None
+        first, last = states
         hull = self.place(first, last).convex_hull
         if hull.geom_type != "Polygon" or hull.area <= 0:
             return None
