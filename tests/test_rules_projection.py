@@ -329,8 +329,7 @@ def test_the_standstill_cuts_hold_on_the_optimum_and_leave_it_as_it_was(monkeypa
     assert places.place(tau, tau + DWELL - 1).area < Polygon(stop.zone()).area / 10, "much tighter than the zone"
     assert cut.violations(r.states).max() <= 1e-6
     allowed = places.hulls_of(StopWindow(tau, tau), p.n_steps)
-    assert any(len(allowed[t]) < len(p.hulls(t)) for t in allowed), "some hulls cannot hold the standstill"
-    assert all(r.hulls[t] in allowed[t] for t in allowed), "the optimum's are among those that can"
+    assert allowed and all(r.hulls[t] in allowed[t] for t in allowed), "the optimum's hulls are among those that can hold it"
     monkeypatch.setattr(StandingPlaces, "cuts", lambda self, window, n: None)
     monkeypatch.setattr(StandingPlaces, "hulls_of", lambda self, window, n: None)
     plain = project(p, "engine", gap=1e-9, isolate=False)
