@@ -171,10 +171,14 @@ class StopLine:
     def rows(self, n_steps: int, window: StopWindow) -> StateRows:
         """The rows every alternative of the window holds: behind the line up to the earliest
         crossing any of them allows, and standing still at the states all their standstills share."""
-        never = self.never(n_steps)
-        behind_to = n_steps if window.first >= never else window.first + self.dwell_steps - 1
-        still = np.arange(window.last, window.first + self.dwell_steps) if window.last < never else np.arange(0)
-        return self._rows(np.arange(behind_to + 1), still)
+        behind_to = n_steps if window.first >= self.never(n_steps) else window.first + self.dwell_steps - 1
+        return self._rows(np.arange(behind_to + 1), self.shared_standstill(n_steps, window))
+
+    def shared_standstill(self, n_steps: int, window: StopWindow) -> np.ndarray:
+        """The states every alternative of the window stands still at (none if they share none)."""
+        if window.last >= self.never(n_steps):
+            return np.arange(0)
+        return np.arange(window.last, window.first + self.dwell_steps)
 
     def _rows(self, behind: np.ndarray, still: np.ndarray) -> StateRows:
         """Behind the line at the states `behind`; near it, beside the segment and standing at

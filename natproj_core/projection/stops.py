@@ -296,8 +296,8 @@ class StandingPlaces:
 
     def standing(self, window: StopWindow, n_steps: int) -> tuple[int, int] | None:
         """The standing states every alternative of `window` shares, first and last (None if none)."""
-        first, last = window.last, window.first + self.stop.dwell_steps - 1
-        return None if window.last >= self.stop.never(n_steps) or first > last else (first, last)
+        still = self.stop.shared_standstill(n_steps, window)
+        return (int(still[0]), int(still[-1])) if len(still) else None
 
     def hulls_of(self, window: StopWindow, n_steps: int) -> dict[int, tuple[int, ...]] | None:
         """For each enforced shared standing state, the hulls that meet the standstill's place:
