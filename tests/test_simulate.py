@@ -23,6 +23,9 @@ from natproj_core.twin.interaction import (
     overlap_frames,
     waiting_by_approach,
 )
+from natproj_core.data.levelx import VEHICLE_CLASSES
+from natproj_core.rules.monitor import Monitor, MonitorConfig
+from natproj_core.rules.road_rules import read_rules
 from natproj_core.twin.parking import LANE_MARGIN, PASSING_GAP
 from natproj_core.twin.simulate import (
     CYCLING_SPEED,
@@ -91,6 +94,22 @@ def test_the_full_stops_of_all_maps_have_a_cause(short_runs):
     assert (rest["cause"] != StopCause.NONE.value).mean() >= 0.95
     caused = rest[rest["cause"] != StopCause.NONE.value]
     assert (caused["other"] >= 0).all() or set(caused.loc[caused["other"] < 0, "cause"]) <= {StopCause.STOP_SIGN.value}
+
+
+def test_a_vehicle_that_sumo_holds_still_stands_still_in_the_recording(short_runs):
+    """Its habits do not slide it sideways on the spot: where SUMO holds a vehicle below the
+    rule monitor's standstill for a second, the recording does not move it sideways, so the
+    monitor sees the stop SUMO made."""
+    standstill = MonitorConfig().standstill
+    sideways = {}
+    for name, sim in short_runs.items():
+        fcd = sim.fcd.sort_values(["trackId", "frame"])
+        slowest = fcd.groupby("trackId")["speed"].transform(lambda v: v.rolling(25, center=True).max())
+        rows = fcd[slowest < standstill][["trackId", "frame"]].merge(sim.recording.tracks, on=["trackId", "frame"])
+        if len(rows):
+            sideways[name] = float(rows["latVelocity"].abs().max())
+    assert len(sideways) >= 5, "vehicles stand on most maps"
+    assert max(sideways.values()) < 0.2 * standstill, sideways
 
 
 def test_pedestrians_cross_and_vehicles_wait_for_them(frankenburg):
@@ -470,6 +489,23 @@ def test_a_queue_creeping_forward_stops_once_until_it_drives_again():
     assert _stop_starts(track, speed) == [1, 7]
     assert _stop_starts(track, speed, min_rows=2) == [1], "one row at zero speed is no full stop"
     assert _stop_starts(track, speed, min_rows=3) == [], "nor are two"
+
+
+@pytest.mark.parametrize("share", [0.0, 1.0])
+def test_lawful_drivers_stand_at_the_stop_sign_whichever_way_they_turn_and_rollers_do_not(share):
+    """Heckstrasse's stop-sign lane has a movement with no foe, where SUMO's stop-sign junction
+    halts no one: the monitor still finds every lawful driver's stop, and a roller's only where
+    traffic with priority held them."""
+    path = MAPS / "DEU_AachenHeckstrasse-1.xml"
+    lmap = load_map(path)
+    rec = run_simulation(lmap, 3, "inD", 3, SimConfig(duration=300.0, rolling_stop_share=share), seed=4).recording
+    (stop,) = [r for name, r in Monitor.of(read_rules(path, lmap), lmap, 13.89).violation_rates(
+        rec.tracks, rec.tracks_meta, rec.frame_rate, VEHICLE_CLASSES).items() if r["kind"] == "stop"]
+    assert stop["vehicles"] >= 8
+    if share == 0.0:
+        assert stop["rate"] == 0.0
+    else:
+        assert stop["rate"] >= 0.8
 
 
 @pytest.mark.parametrize("share", [0.0, 0.1, 0.3, 0.5])

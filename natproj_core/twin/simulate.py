@@ -37,6 +37,7 @@ SUMO = Path(sumo.SUMO_HOME) / "bin" / "sumo"
 _WEEKDAYS = ("monday", "tuesday", "wednesday", "thursday", "friday", "saturday", "sunday")
 FCD_ATTRIBUTES = "x,y,angle,speed,lane,pos,edge,leaderID,leaderGap"
 HABIT_SMOOTHING = 1.5  # s over which a driver's lateral offset changes
+HABIT_SPEED = 1.0  # m/s; below it a driver's lateral offset changes more slowly, standing not at all (_MovingClock)
 POLYLINE_SMOOTHING = 0.16  # s; SUMO moves along polylines, turning at each vertex: take the corners off
 TRAILER_GAP = 2.0  # m between a truck's rear and its trailer's front: the coupling
 LANE_MARGIN = 0.2  # m a vehicle keeps from each border of its lane
@@ -90,7 +91,7 @@ class Driver:
     tau: float  # desired time headway, s
     min_gap: float  # m kept to the leader when standing
     impatience: float  # 0-1: how hard (a share of its decel) a driver lets a vehicle with priority brake for them
-    stop_sign_wait: float = STOP_SIGN_WAIT[0]  # s standing at a stop sign; 0 rolls through (SUMO halts for one step)
+    stop_sign_wait: float = STOP_SIGN_WAIT[0]  # s SUMO's stop-sign junction holds them (0 for all over a sign: their Stop holds the lawful)
     offset: float = 0.0  # m, + is left of the lane centre
     hug: float = 0.0  # share of the room used to hug the outside of curves
     trailer: float = 0.0  # trailer length, m; 0 for none
@@ -104,14 +105,19 @@ class Driver:
 
 @dataclass(frozen=True)
 class Stop:
-    """A cautious driver's planned stop at the end of a lane: where, and for how long."""
+    """A planned stop at the end of a lane: where, and for how long. A cautious driver's, or a
+    lawful driver's at a stop sign (`at_sign`): SUMO's stop-sign junction halts only the links
+    that yield, so a movement with no foe (a right turn off the stop-sign lane) would drive
+    through it."""
 
     lane: str
     duration: float
     pos: float = np.inf  # the lane's end
+    at_sign: bool = False
 
     def xml(self) -> str:
-        return f'<stop lane="{self.lane}" endPos="-1.0" duration="{self.duration:.1f}"/>'
+        end = f"{self.pos:.2f}" if np.isfinite(self.pos) else "-1.0"
+        return f'<stop lane="{self.lane}" endPos="{end}" duration="{self.duration:.1f}"/>'
 
 
 @dataclass(frozen=True)
@@ -127,7 +133,8 @@ class Vehicle:
 
     @property
     def planned_stop(self) -> Stop | None:
-        return next((x for x in self.stops if isinstance(x, Stop)), None)
+        """The cautious driver's stop, if any (a stop at a sign is the sign's)."""
+        return next((x for x in self.stops if isinstance(x, Stop) and not x.at_sign), None)
 
     def stops_xml(self) -> str:
         """SUMO wants the stops in route order: by edge, then by position on it."""
@@ -311,12 +318,20 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
             # would brush oncoming traffic, so nobody is wider than the narrowest lane they use.
             fit = 2.0 * float(route.half_width.min()) - 2 * LANE_MARGIN
             driver = replace(driver, width=min(driver.width, max(fit, MIN_WIDTH)))
-            if any(f"{e}_0" in net.stop_sign_lanes for e in edges):
-                driver = replace(driver, stop_sign_wait=quota.wait(route.lanelets))
             stops: list[Stop | Waypoint] = []
+            sign = next((f"{e}_0" for e in edges if f"{e}_0" in net.stop_sign_lanes), None)
+            if sign:
+                # A lawful driver stands at the lane's end for their wait whichever way they go on,
+                # and SUMO's junction then halts them for one step at most, as it does a driver
+                # who rolls (who has no such stop).
+                wait = quota.wait(route.lanelets)
+                stops += [Stop(sign, wait, net.lane_length[sign], at_sign=True)] if wait > 0 else []
+                driver = replace(driver, stop_sign_wait=0.0)
             if rng.random() < config.cautious_share:
                 approach = [e for e in edges if e in junction_approach]
-                stops += [Stop(f"{approach[0]}_0", float(rng.uniform(1.0, 3.0)))] if approach else []
+                pause = float(rng.uniform(1.0, 3.0)) if approach else 0.0
+                if approach and f"{approach[0]}_0" != sign:  # at the sign they stand anyway
+                    stops.append(Stop(f"{approach[0]}_0", pause))
             stops += _passing(parked, edges, driver, config)
             demand.vehicles.append(Vehicle(f"v{len(demand.vehicles)}", t0, driver, edges, tuple(stops)))
     all_routes = [r for e in entries for r in lmap.routes_from(e)]
@@ -612,16 +627,39 @@ def _with_habits(centre: np.ndarray, heading: np.ndarray, g: _Rows, d: Driver, p
     room = minimum_filter1d(room, size=int(2 * HABIT_SMOOTHING / dt) + 1)  # back on the centre line in time
     # Outside of a left curve (kappa > 0) is to the right: a negative offset.
     lateral = d.offset - d.hug * np.clip(kappa * 15.0, -1.0, 1.0) * room
-    lateral = gaussian_filter1d(np.clip(lateral, -room, room), sigma=HABIT_SMOOTHING / dt, mode="nearest")
+    clock = _MovingClock(ds / dt, dt)
+    lateral = clock.smooth(np.clip(lateral, -room, room), HABIT_SMOOTHING)
     lanes = set(g.lane)
     passing = [c for c in parked if c.lane in lanes]
     if passing:
         travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(g.xy, axis=0), axis=1))])
         out = swerve(g.lane, g.pos, travelled, d.length, d.width, passing, dt)
         if np.isfinite(out).any():
-            lateral = gaussian_filter1d(np.maximum(lateral, out), sigma=SWERVE_SMOOTHING / dt, mode="nearest")
+            lateral = clock.smooth(np.maximum(lateral, out), SWERVE_SMOOTHING)
     normal = np.column_stack([-np.sin(heading), np.cos(heading)])  # points left
     return centre + lateral[:, None] * normal
+
+
+@dataclass(frozen=True)
+class _MovingClock:
+    """A track's time that runs only as it moves: at full rate from HABIT_SPEED up, slower below,
+    stopped while it stands. Smoothing a lateral offset over it keeps a standing vehicle where it
+    is: a car does not slide sideways on the spot (over plain time the offset drifts on while it
+    stands, a sideways speed that no standing car has)."""
+
+    speed: np.ndarray  # m/s at each frame
+    dt: float
+
+    def smooth(self, values: np.ndarray, sigma: float) -> np.ndarray:
+        """`values` smoothed with a Gaussian of `sigma` seconds of this clock."""
+        tau = np.concatenate([[0.0], np.cumsum(np.minimum(self.speed[:-1] / HABIT_SPEED, 1.0) * self.dt)])
+        grid = np.arange(0.0, tau[-1] + self.dt, self.dt)
+        if len(grid) < 2:
+            return np.full_like(values, values[-1])
+        # where the clock stands the first value holds (np.interp takes the last of equal stamps)
+        first = np.concatenate([[True], np.diff(tau) > 0])
+        on_grid = gaussian_filter1d(np.interp(grid, tau[first], values[first]), sigma=sigma / self.dt, mode="nearest")
+        return np.interp(tau, grid, on_grid)
 
 
 def _to_tables(recording_id: int, tracks: list[_Track], n_frames: int, dt: float) -> tuple[pd.DataFrame, pd.DataFrame, list[int]]:
