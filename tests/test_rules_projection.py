@@ -250,7 +250,10 @@ def test_a_closed_loop_stands_before_the_stop_line_for_the_dwell(seed):
     rules = SetRules(tuple([np.inf] * p.natset.horizon), np.inf, stops=(p.rules.stop,))
     projector = Projector(p.natset, p.dynamics, gamma=p.gamma, rules=rules)
     planner = PolylinePlanner.along(p.reference[0, [0, 2]], np.array([[30.0, 0.0]]), 6.0, p.dynamics.dt)
-    run = drive(projector, planner, p.reference[0], LoopConfig(rate=10.0, horizon=10, steps=30, disturbance=0.2, seed=seed))
+    # A second a call: what the plans do, not how fast they come (that is the bench's), so that a
+    # loaded machine cannot change them.
+    config = LoopConfig(rate=10.0, horizon=10, steps=30, disturbance=0.2, seed=seed, call_deadline=1.0)
+    run = drive(projector, planner, p.reference[0], config)
     assert projector.stopped == {p.rules.stop}
     stood = _monitor_stop(p, run.path[: max(projector.standing.values()) + p.rules.stop.dwell_steps + 1])
     assert stood.applies is False and stood.passed, "behind the line while it was kept"

@@ -30,10 +30,11 @@ class LoopConfig:
     steps: int = 150  # steps driven
     disturbance: float = 0.2  # m/s^2: standard deviation of the acceleration disturbance, per axis and step
     seed: int = 0
+    call_deadline: float | None = None  # s a call may take; None: one cycle (a test of what the plans do gives more, so load cannot change them)
 
     @property
     def deadline(self) -> float:
-        return 1.0 / self.rate
+        return self.call_deadline if self.call_deadline is not None else 1.0 / self.rate
 
 
 @dataclass(frozen=True)

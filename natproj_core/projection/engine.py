@@ -156,6 +156,14 @@ class _Metric:
         self.R_inv = np.linalg.inv(self.R + unused[:, None, None] * np.eye(2))
         self._plain = self._edges(a, b)
         self._scaled = self._edges(np.einsum("eij,ej->ei", edge_R, a), np.einsum("eij,ej->ei", edge_R, b))
+        self._chain: _Chain | None = None
+
+    def chain(self, problem: ProjectionProblem) -> _Chain:
+        """The transition bound over these hulls, built once for every problem that shares the
+        metric (the stop rule's windows solve one after another)."""
+        if self._chain is None:  # two threads may both build it: the same bound either way
+            self._chain = _Chain(problem, self)
+        return self._chain
 
     @staticmethod
     def _edges(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -328,7 +336,7 @@ class HullSearch:
         self.admit = admit or (lambda sol, seq: True)
         self.steps = problem.enforced
         self.metric = metric_of(problem)
-        self.chain = _Chain(problem, self.metric)
+        self.chain = self.metric.chain(problem)
         self.first = self.metric.step_start  # flat index of each enforced step's first hull
         self.of_step = self.metric.step_pos  # for each flat hull, the position of its step in `steps`
         # Relaxed regions by (the step's hulls, which of them are allowed): domains repeat within a

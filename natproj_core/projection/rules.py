@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Collection
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from functools import lru_cache
 
 import numpy as np
 
@@ -27,11 +28,15 @@ class RuleSet(StrEnum):
     ROAD = "road"  # the map's speed limits (the recording's speedLimit where no sign says otherwise)
 
 
+@lru_cache(maxsize=256)
 def disc_polygon(radius: float, sides: int = SPEED_SIDES) -> tuple[np.ndarray, np.ndarray]:
-    """Rows F v <= f of the regular polygon with its vertices on the circle |v| = radius."""
+    """Rows F v <= f of the regular polygon with its vertices on the circle |v| = radius (read
+    only: one pair per radius is shared)."""
     angle = 2 * np.pi * (np.arange(sides) + 0.5) / sides
     F = np.column_stack([np.cos(angle), np.sin(angle)])
-    return F, np.full(sides, radius * np.cos(np.pi / sides))
+    f = np.full(sides, radius * np.cos(np.pi / sides))
+    F.flags.writeable = f.flags.writeable = False
+    return F, f
 
 
 @dataclass(frozen=True)
@@ -91,6 +96,9 @@ class SpeedRule:
         return f"{self.name} {min(finite):.2f} m/s" if finite else self.name
 
     def rows(self, n_steps: int) -> StateRows:
+        return _speed_rows(self, n_steps)
+
+    def _rows(self, n_steps: int) -> StateRows:
         steps = [t for t in range(n_steps + 1) if np.isfinite(self.limit(t))]
         parts = [disc_polygon(self.limit(t) - SPEED_MARGIN, self.sides) for t in steps]
         if not parts:
@@ -98,6 +106,13 @@ class SpeedRule:
         F = np.vstack([p[0] for p in parts])
         return StateRows(np.repeat(np.array(steps, dtype=np.int64), self.sides), np.zeros_like(F), F,
                          np.concatenate([p[1] for p in parts]), np.zeros(len(F), dtype=np.int64), (self.label,))
+
+
+@lru_cache(maxsize=64)
+def _speed_rows(rule: SpeedRule, n_steps: int) -> StateRows:
+    """A speed rule's rows, built once per horizon: every window of the stop rule's search has
+    them (read only, like every StateRows)."""
+    return rule._rows(n_steps)
 
 
 STOP_MARGIN = 1e-4  # m the stop rows keep from the line and from the stop zone's edges: the monitor agrees
