@@ -560,6 +560,22 @@ def test_a_road_that_forks_before_its_stop_sign_is_a_minor_road(tmp_path):
     assert not net.on_minor_road([net.route(r.lanelets) for r in lmap.routes_from(101)])
 
 
+@pytest.mark.parametrize("stem", ["DEU_AachenBendplatz-1", "DEU_AachenHeckstrasse-1"])
+def test_only_the_stop_sign_lanes_stop_and_the_major_road_turns_as_it_yields(stem, tmp_path):
+    """The lanes into a stop sign's junction from the major road are no stop-sign lanes, and no
+    link is a SUMO stop link: `priority_stop` would halt the major road's left turns too."""
+    lmap = load_map(MAPS / f"{stem}.xml")
+    net = build_network(lmap, tmp_path, 50 / 3.6)
+    signed = {i for i, ll in lmap.drivable.items() if any(s.name == "STOP" for s in ll.signs)}
+    assert net.stop_sign_lanes
+    for lane in net.stop_sign_lanes:
+        i = net.lanelet_of[lane.rsplit("_", 1)[0]]
+        ways = [r.lanelets for e in lmap.entries() for r in lmap.routes_from(e) if i in r.lanelets]
+        assert any(signed & set(w[w.index(i):]) for w in ways), lane
+    states = {c.get("state") for c in ET.parse(net.net_file).getroot().iter("connection")}
+    assert "s" not in states and "m" in states
+
+
 def test_the_ring_keeps_right_of_way_where_entries_merge_into_it(tmp_path):
     """On Thiergarten three lanes merge into the ring at one node whose edges are stubs;
     netconvert took an entry for the main road there and had the ring yield to it."""

@@ -319,7 +319,7 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
             fit = 2.0 * float(route.half_width.min()) - 2 * LANE_MARGIN
             driver = replace(driver, width=min(driver.width, max(fit, MIN_WIDTH)))
             stops: list[Stop | Waypoint] = []
-            sign = next((f"{e}_0" for e in edges if f"{e}_0" in net.stop_sign_lanes), None)
+            sign = next((f"{e}_0" for e in edges if f"{e}_0" in net.stop_sign_lanes), None) if _signed(lmap, route) else None
             if sign:
                 # A lawful driver stands at the lane's end for their wait whichever way they go on,
                 # and SUMO's junction then halts them for one step at most, as it does a driver
@@ -344,6 +344,12 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
         start, end = c.ends if rng.random() < 0.5 else c.ends[::-1]
         demand.people.append((f"p{len(demand.people)}", t0, float(rng.uniform(1.0, 1.6)), start, end))
     return demand
+
+
+def _signed(lmap: LaneletMap, route: Route) -> bool:
+    """Whether the route passes a stop sign (on one of its lanelets: a lane that forks may have
+    it on one way only)."""
+    return any(sign.name == "STOP" for i in route.lanelets for sign in lmap.drivable[i].signs)
 
 
 def _fits(lmap: LaneletMap, route: Route, waiting_room: float, d: Driver) -> bool:

@@ -81,7 +81,7 @@ class SumoNetwork:
     crossings: tuple[Crossing, ...]
     lane_width: dict[str, float]  # SUMO lane id -> width, for the lanes of those edges
     lane_length: dict[str, float]  # SUMO lane id -> length, for every lane, internal ones too
-    stop_sign_lanes: frozenset[str]  # lanes that end at a stop sign
+    stop_sign_lanes: frozenset[str]  # lanes that end at a stop sign of their own (not the other lanes into its junction)
     junctions: frozenset[str]  # the nodes that are junctions of the map (not joints of two lanelets)
     edge_ends: dict[str, tuple[str, str]]  # edge id -> (from node, to node)
     lane_shape: dict[str, np.ndarray] = field(default_factory=dict)  # SUMO lane id -> (n, 2) centre line, for those edges' lanes
@@ -387,14 +387,14 @@ def _stray_lanelets(root: ET.Element, net: SumoNetwork, lmap: LaneletMap) -> set
 @dataclass
 class _Layout:
     """The network before netconvert: node positions, each lanelet's edges, the ways through
-    the junctions, each lanelet's priority and the nodes with a stop sign."""
+    the junctions, each lanelet's priority and the lanelets before a stop sign."""
 
     junction_nodes: list[str]
     position: dict[str, np.ndarray]
     parts: dict[int, list[_Edge]]
     paths: dict[tuple[int, int], tuple[int, ...]]
     priority: dict[int, int]
-    stop_nodes: set[str]
+    stop_lanelets: frozenset[int]  # the lanelets whose way through the next junction has a stop sign
 
 
 def _layout(lmap: LaneletMap, extra: set[int]) -> _Layout:
@@ -423,23 +423,23 @@ def _layout(lmap: LaneletMap, extra: set[int]) -> _Layout:
             position[e.start] = back
     paths = _junction_paths(lmap, junction, set(parts))
     yielding = {a for (a, _), via in paths.items() if drv[a].yields or any(drv[j].yields for j in via)}
-    stop_nodes = {parts[a][-1].end for (a, _), via in paths.items()
-                  if any(s.name == "STOP" for j in (a, *via) for s in drv[j].signs)}
+    signed = {a for (a, _), via in paths.items() if any(s.name == "STOP" for j in (a, *via) for s in drv[j].signs)}
     priority = {i: Priority.RING if i in lmap.ring else Priority.YIELDING if i in yielding else Priority.ROAD for i in parts}
-    return _Layout(junction_nodes, position, parts, paths, priority, stop_nodes)
+    return _Layout(junction_nodes, position, parts, paths, priority, frozenset(signed))
 
 
 def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], setbacks: dict[int, float]) -> SumoNetwork:
     lay = _layout(lmap, extra)
     drv, parts, position, paths, priority = lmap.drivable, lay.parts, lay.position, lay.paths, lay.priority
-    junction_nodes, stop_nodes = lay.junction_nodes, lay.stop_nodes
+    junction_nodes = lay.junction_nodes
     plain = _Plain([], [], [])
     links: list[tuple[str, str]] = []
     over_crossings: set[tuple[str, str]] = set()
     crossings = _Crosswalks(lmap, parts, position, plain, setbacks).place(junction_nodes)
     for nid, pos in position.items():
-        kind = "priority_stop" if nid in stop_nodes else "priority"
-        plain.nodes.append(f'  <node id="{nid}" x="{pos[0]:.3f}" y="{pos[1]:.3f}" type="{kind}"/>')
+        # Not `priority_stop`, which halts every link that yields, a left turn off the major
+        # road too: a stop-sign driver's standstill is a planned stop of their own (simulate.Stop).
+        plain.nodes.append(f'  <node id="{nid}" x="{pos[0]:.3f}" y="{pos[1]:.3f}" type="priority"/>')
     for i, pieces in parts.items():
         ll = drv[i]
         for e in pieces:
@@ -493,7 +493,7 @@ def _connection_lines(links: list[tuple[str, str]], speeds: dict[tuple[str, str]
 
 def _network(net_file: Path, lmap: LaneletMap, lay: _Layout, crossings, ring_nodes: set[str]) -> SumoNetwork:
     """The built network with what the simulation needs to know of it."""
-    drv, parts, paths, stop_nodes = lmap.drivable, lay.parts, lay.paths, lay.stop_nodes
+    drv, parts = lmap.drivable, lay.parts
     root = ET.parse(net_file).getroot()
     lanes = list(root.iter("lane"))
     lane_length = {lane.get("id"): float(lane.get("length")) for lane in lanes}
@@ -507,7 +507,7 @@ def _network(net_file: Path, lmap: LaneletMap, lay: _Layout, crossings, ring_nod
     return SumoNetwork(
         net_file, {i: tuple(e.id for e in pieces) for i, pieces in parts.items()}, crossings,
         {f"{e.id}_0": drv[i].width for i, pieces in parts.items() for e in pieces}, lane_length,
-        frozenset(f"{parts[a][-1].id}_0" for (a, _) in paths if parts[a][-1].end in stop_nodes),
+        frozenset(f"{parts[a][-1].id}_0" for a in lay.stop_lanelets),
         frozenset(lay.junction_nodes), {e.id: (e.start, e.end) for pieces in parts.values() for e in pieces}, lane_shape,
         _minor_approaches(root, lay, ring_nodes),
     )
