@@ -46,6 +46,9 @@ class _WindowSearch:
     # GROWTH times more each time it comes back.
     FIRST_NODES = 32
     GROWTH = 4
+    # A window split off another first gets its root alone, for a bound of its own: its parent's
+    # is weaker, and windows far from the optimum, which cost the most, then wait behind it.
+    PROBE = 1
     CONFIRM_TIME = 0.25  # s the final solve of the chosen alternative may take at least, past the limit if need be
 
     def __init__(self, problem: ProjectionProblem, solver: Solver, gap: float, time_limit: float, formulation: str):
@@ -93,6 +96,8 @@ class _WindowSearch:
         if r.status is Status.TIME_LIMIT:  # the search's own time is up
             self.status = Status.TIME_LIMIT
             self.push(r.lower_bound, window, None, budget)
+        elif r.status is Status.NODE_LIMIT and budget == self.PROBE:  # bounded: back in the queue by it
+            self.push(r.lower_bound, window, None, self.budget)
         elif r.status is Status.NODE_LIMIT and window.single:
             self.push(r.lower_bound, window, None, budget * self.GROWTH)
         elif r.status is Status.NODE_LIMIT:  # halves share more rows: their bounds are stronger
@@ -132,7 +137,7 @@ class _WindowSearch:
             return root
         if root.status is Status.INFEASIBLE:  # even the weakest rows: the stop line's doing only if it cannot stop
             return root if self.crossed_by() is None else self.empty(Status.INFEASIBLE, np.inf, {}, self.why_not())
-        budget = max(self.FIRST_NODES, self.GROWTH * root.nodes)
+        self.budget = budget = max(self.FIRST_NODES, self.GROWTH * root.nodes)
         while self.heap and self.status is Status.OPTIMAL:
             if self.best is not None and relative_gap(self.best.objective, self.lower()) <= self.gap:
                 break
@@ -154,7 +159,7 @@ class _WindowSearch:
                     if got.status is Status.ERROR:
                         return got
                 else:
-                    self.push(bound, part, None, budget)
+                    self.push(bound, part, None, self.PROBE)
         return self.result()
 
     def split(self, window: StopWindow, states: np.ndarray | None) -> list[tuple[StopWindow, bool]]:
