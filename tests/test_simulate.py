@@ -10,7 +10,9 @@ import pytest
 
 from natproj_core.common.geometry import box_corners
 from natproj_core.data.lanelet import MapError, load_map
-from natproj_core.data.levelx import read_recording, write_recording
+from natproj_core.data.levelx import VEHICLE_CLASSES, read_recording, write_recording
+from natproj_core.rules.monitor import Monitor, MonitorConfig
+from natproj_core.rules.road_rules import read_rules
 from natproj_core.twin.interaction import (
     CRITICAL_GAP,
     StopCause,
@@ -23,9 +25,6 @@ from natproj_core.twin.interaction import (
     overlap_frames,
     waiting_by_approach,
 )
-from natproj_core.data.levelx import VEHICLE_CLASSES
-from natproj_core.rules.monitor import Monitor, MonitorConfig
-from natproj_core.rules.road_rules import read_rules
 from natproj_core.twin.parking import LANE_MARGIN, PASSING_GAP
 from natproj_core.twin.simulate import (
     CYCLING_SPEED,

@@ -91,7 +91,6 @@ class Driver:
     tau: float  # desired time headway, s
     min_gap: float  # m kept to the leader when standing
     impatience: float  # 0-1: how hard (a share of its decel) a driver lets a vehicle with priority brake for them
-    stop_sign_wait: float = STOP_SIGN_WAIT[0]  # s SUMO's stop-sign junction holds them (0 for all over a sign: their Stop holds the lawful)
     offset: float = 0.0  # m, + is left of the lane centre
     hug: float = 0.0  # share of the room used to hug the outside of curves
     trailer: float = 0.0  # trailer length, m; 0 for none
@@ -157,7 +156,7 @@ class Demand:
                 f'<vType id="t{vid}" vClass="{d.vclass}" length="{d.sumo_length:.2f}" '
                 f'width="{d.width:.2f}" minGap="{d.min_gap:.2f}" accel="{d.accel:.2f}" decel="{d.decel:.2f}" '
                 f'emergencyDecel="{max(d.decel + 2.0, 6.0):.2f}" tau="{d.tau:.2f}" speedFactor="{d.speed_factor:.3f}" '
-                f'speedDev="0" sigma="0" jmTimegapMinor="{JUNCTION_TIME_GAP:.1f}" impatience="{d.impatience:.2f}" jmStopSignWait="{d.stop_sign_wait:.2f}" carFollowModel="IDM" maxSpeed="{d.max_speed:.2f}"/>\n'
+                f'speedDev="0" sigma="0" jmTimegapMinor="{JUNCTION_TIME_GAP:.1f}" impatience="{d.impatience:.2f}" carFollowModel="IDM" maxSpeed="{d.max_speed:.2f}"/>\n'
                 f'<vehicle id="{vid}" type="t{vid}" depart="{depart:.2f}" departSpeed="max" departLane="best">'
                 f'<route edges="{" ".join(edges)}"/>{stop_xml}</vehicle>'
             )))
@@ -256,15 +255,17 @@ def _draw_driver(rng: np.random.Generator, config: SimConfig, dataset: str) -> D
     # A slow outlier cruises at half the speed of others, but takes bends like them: a half
     # share of every lane's limit would have them crawl through junctions, and all behind them.
     max_speed = OUTLIER_SPEED * factor * config.speed_limit if rng.random() < config.outlier_share else Driver.max_speed
-    return Driver(
+    driver = Driver(
         agent_class=cls, vclass=vclass, length=length, width=width, speed_factor=factor,
         accel=rng.uniform(1.0, 2.2), decel=rng.uniform(2.0, 3.0), tau=rng.uniform(1.0, 1.8),
         min_gap=rng.uniform(1.5, 3.0), impatience=IMPATIENCE, offset=float(rng.normal(0.0, 0.25)),
         hug=rng.uniform(0.2, 1.0), trailer=trailer, max_speed=max_speed,
-        # Drawn as always so that every later draw stays the recording's; `RollingQuota` decides
-        # for the drivers whose route has a stop sign.
-        stop_sign_wait=0.0 if rng.random() < config.rolling_stop_share else float(rng.uniform(*STOP_SIGN_WAIT)),
     )
+    # A stop-sign wait was drawn here: drawn still, so that every later draw stays the recording's
+    # (`RollingQuota` decides for the drivers whose route has a stop sign).
+    if rng.random() >= config.rolling_stop_share:
+        rng.uniform(*STOP_SIGN_WAIT)
+    return driver
 
 
 class RollingQuota:
@@ -321,12 +322,11 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
             stops: list[Stop | Waypoint] = []
             sign = next((f"{e}_0" for e in edges if f"{e}_0" in net.stop_sign_lanes), None) if _signed(lmap, route) else None
             if sign:
-                # A lawful driver stands at the lane's end for their wait whichever way they go on,
-                # and SUMO's junction then halts them for one step at most, as it does a driver
-                # who rolls (who has no such stop).
+                # A lawful driver stands at the lane's end for their wait whichever way they go on;
+                # one who rolls has no such stop and slows only as far as the junction's right
+                # of way asks.
                 wait = quota.wait(route.lanelets)
                 stops += [Stop(sign, wait, net.lane_length[sign], at_sign=True)] if wait > 0 else []
-                driver = replace(driver, stop_sign_wait=0.0)
             if rng.random() < config.cautious_share:
                 approach = [e for e in edges if e in junction_approach]
                 pause = float(rng.uniform(1.0, 3.0)) if approach else 0.0
