@@ -63,7 +63,7 @@ natset:
 
 project:
   formulation: scip     # scip (SCIP hosting the engine), engine (its own search) or paper (CVXPY + SCIP, the baseline)
-  time_limit: 60.0      # s per projection (the stop-sign cells with rules take the longest)
+  time_limit: 120.0     # s per projection: room for the 3-means stop-sign cell with rules, the longest, on a busy machine
   gap: 1.0e-4           # relative optimality gap
   gamma: 0.1            # control effort weight
   mass: 1.0
