@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import threading
 import time
+from collections import OrderedDict
 from dataclasses import replace
 from typing import Callable
 
@@ -251,6 +253,11 @@ class _WindowSearch:
                                 None, None, formulation=self.formulation, message=message, stats=stats)
 
 
+PLACES_KEPT = 20000  # standing places (and the unions they come from) kept across problems
+_places: OrderedDict = OrderedDict()
+_places_lock = threading.Lock()
+
+
 class StandingPlaces:
     """Where a vehicle standing at the stop line can be, given the set's hulls. Standing still,
     the position moves by at most the standstill speed times dt a step (the speed is below it at
@@ -271,33 +278,48 @@ class StandingPlaces:
         self.zone = Polygon(self.stop.zone())
         self.enforced = set(problem.enforced)
         self.problem = problem
-        self._hulls: dict[int, Polygon] = {}
-        self._near: dict[tuple[int, int], Polygon] = {}
-        self._places: dict[tuple[int, int], Polygon] = {}
+        # What the places depend on besides the hulls: shared by every problem with the same
+        # line and step (an online projector's calls, whose sets are windows of one set's hulls).
+        stop = self.stop
+        self._key = (stop.a, stop.b, stop.direction, stop.distance, stop.standstill, self.dt)
+
+    def _shared(self, what: str, hulls: tuple, build: Callable[[], Polygon]) -> Polygon:
+        key = (what, self._key, tuple(map(id, hulls)))
+        with _places_lock:
+            if key in _places:
+                _places.move_to_end(key)
+                return _places[key][0]
+        value = build()
+        with _places_lock:
+            _places[key] = (value, hulls)  # the hulls kept with it, so their ids stay theirs
+            while len(_places) > PLACES_KEPT:
+                _places.popitem(last=False)
+        return value
 
     def hulls(self, t: int):
         """The union of the hulls of enforced state t, grown by the QPs' tolerance."""
-        if t not in self._hulls:
-            self._hulls[t] = shapely.union_all([Polygon(h.vertices) for h in self.problem.hulls(t)]).buffer(self.TOL)
-        return self._hulls[t]
+        hulls = self.problem.hulls(t)
+        return self._shared("hulls", hulls, lambda: shapely.union_all([Polygon(h.vertices) for h in hulls]).buffer(self.TOL))
 
     def near(self, t: int, span: int):
         """State t's hulls in the zone, grown by what a standstill of `span` steps may drift."""
-        if (t, span) not in self._near:
-            drift = self.stop.standstill * self.dt * span * self.CIRCUMSCRIBE
-            self._near[(t, span)] = self.hulls(t).intersection(self.zone).buffer(drift + self.TOL)
-        return self._near[(t, span)]
+        drift = self.stop.standstill * self.dt * span * self.CIRCUMSCRIBE
+        return self._shared(f"near {span}", self.problem.hulls(t),
+                            lambda: self.hulls(t).intersection(self.zone).buffer(drift + self.TOL))
 
     def place(self, first: int, last: int):
         """The place of a standstill over the states first .. last."""
-        if (first, last) not in self._places:
-            place = self.zone
-            for t in sorted(self.enforced & set(range(first, last + 1))):
-                place = place.intersection(self.near(t, last - first))
-                if place.is_empty:
-                    break
-            self._places[(first, last)] = place
-        return self._places[(first, last)]
+        states = sorted(self.enforced & set(range(first, last + 1)))
+        return self._shared(f"place {last - first}", tuple(self.problem.hulls(t) for t in states),
+                            lambda: self._place(states, last - first))
+
+    def _place(self, states: list[int], span: int):
+        place = self.zone
+        for t in states:
+            place = place.intersection(self.near(t, span))
+            if place.is_empty:
+                break
+        return place
 
     def standing(self, window: StopWindow, n_steps: int) -> tuple[int, int] | None:
         """The standing states every alternative of `window` shares, first and last (None if none)."""
