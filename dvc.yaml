@@ -227,6 +227,7 @@ stages:
       - natproj_core/common/executor.py
       - natproj_core/common/faults.py
       - natproj_core/common/geometry.py
+      - natproj_core/common/kept.py
       - natproj_core/common/runlog.py
       - natproj_core/data/__init__.py
       - natproj_core/data/lanelet.py
@@ -362,6 +363,7 @@ stages:
       - natproj_core/common/executor.py
       - natproj_core/common/faults.py
       - natproj_core/common/geometry.py
+      - natproj_core/common/kept.py
       - natproj_core/common/runlog.py
       - natproj_core/data/__init__.py
       - natproj_core/data/lanelet.py

@@ -57,9 +57,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
-import threading
 import time
-from collections import OrderedDict
 from dataclasses import dataclass
 from enum import Enum
 from typing import Callable, Sequence
@@ -69,6 +67,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import ConvexHull
 
+from natproj_core.common.kept import KeptByIdentity
 from natproj_core.projection import defaults
 from natproj_core.projection.problem import (
     FEASIBILITY_TOL,
@@ -90,27 +89,16 @@ def union_hull(hulls: tuple[Hull, ...]) -> Hull:
 
 
 METRICS_KEPT = 8  # the metrics of the latest problems kept: a stop rule's windows share one
-_metrics: OrderedDict = OrderedDict()
-_metrics_lock = threading.Lock()
+_metrics: KeptByIdentity[_Metric] = KeptByIdentity(METRICS_KEPT)
 
 
 def metric_of(problem: ProjectionProblem) -> _Metric:
     """The problem's `_Metric`, shared with every problem of the same cost, enforced steps and
-    hulls (the stop rule's windows, which differ in their rule rows only). The key holds the
-    hulls themselves, so their ids stay theirs while the metric is kept."""
+    hulls (the stop rule's windows, which differ in their rule rows only)."""
     steps = problem.enforced
     hulls = tuple(problem.hulls(t) for t in steps)
-    key = (id(problem.qp.structure), steps, tuple(map(id, hulls)))
-    with _metrics_lock:
-        if key in _metrics:
-            _metrics.move_to_end(key)
-            return _metrics[key][0]
-    metric = _Metric(problem)
-    with _metrics_lock:
-        _metrics[key] = (metric, hulls, problem.qp.structure)
-        while len(_metrics) > METRICS_KEPT:
-            _metrics.popitem(last=False)
-    return metric
+    structure = problem.qp.structure
+    return _metrics.get((id(structure), steps, tuple(map(id, hulls))), (hulls, structure), lambda: _Metric(problem))
 
 
 class _Metric:

@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
-import threading
 import time
-from collections import OrderedDict
 from dataclasses import replace
 from typing import Callable
 
@@ -24,6 +22,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
+from natproj_core.common.kept import KeptByIdentity
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult, relative_gap
 from natproj_core.projection.rules import StateRows, StopLine, StopWindow
 from natproj_core.projection.status import Status
@@ -254,8 +253,7 @@ class _WindowSearch:
 
 
 PLACES_KEPT = 20000  # standing places (and the unions they come from) kept across problems
-_places: OrderedDict = OrderedDict()
-_places_lock = threading.Lock()
+_places: KeptByIdentity[Polygon] = KeptByIdentity(PLACES_KEPT)
 
 
 class StandingPlaces:
@@ -284,17 +282,7 @@ class StandingPlaces:
         self._key = (stop.a, stop.b, stop.direction, stop.distance, stop.standstill, self.dt)
 
     def _shared(self, what: str, hulls: tuple, build: Callable[[], Polygon]) -> Polygon:
-        key = (what, self._key, tuple(map(id, hulls)))
-        with _places_lock:
-            if key in _places:
-                _places.move_to_end(key)
-                return _places[key][0]
-        value = build()
-        with _places_lock:
-            _places[key] = (value, hulls)  # the hulls kept with it, so their ids stay theirs
-            while len(_places) > PLACES_KEPT:
-                _places.popitem(last=False)
-        return value
+        return _places.get((what, self._key, tuple(map(id, hulls))), hulls, build)
 
     def hulls(self, t: int):
         """The union of the hulls of enforced state t, grown by the QPs' tolerance."""
