@@ -34,6 +34,7 @@ from natproj_core.twin.simulate import (
     RollingQuota,
     SimConfig,
     _bicycle,
+    _choose_route,
     _draw_driver,
     read_fcd,
     run_simulation,
@@ -223,6 +224,7 @@ def test_every_map_converts_to_a_sumo_network_kackertstrasse_included(tmp_path):
         for route in lmap.all_routes():  # every route of the lane graph is drivable in SUMO
             edges = net.route(route.lanelets)
             assert edges and set(edges) <= normal
+        assert {e for e in lmap.entries() if lmap.routes_from(e)} <= set(net.edges_of), "every entry with a route carries traffic"
         if map_file.stem == "DEU_Kackertstrasse-1":
             assert len(lmap.ring) == 8 and root.find("roundabout") is not None
             assert len(net.crossings) >= 2
@@ -322,7 +324,8 @@ def test_no_link_runs_backwards_from_its_lane(tmp_path):
     from natproj_core.twin.sumo_net import _turned_back
 
     net = build_network(load_map(MAPS / "DEU_AachenHeckstrasse-1.xml"), tmp_path, 50 / 3.6)
-    assert _turned_back(ET.parse(net.net_file).getroot(), net) == set()
+    lmap = load_map(MAPS / "DEU_AachenHeckstrasse-1.xml")
+    assert _turned_back(ET.parse(net.net_file).getroot(), net, lmap) == set()
     assert {130, 133} <= {i for i in load_map(MAPS / "DEU_AachenHeckstrasse-1.xml").drivable} - set(net.edges_of)
 
 
@@ -589,3 +592,54 @@ def test_the_ring_keeps_right_of_way_where_entries_merge_into_it(tmp_path):
     assert own and merging
     assert all(c.get("state") == "M" for c in own), "the ring's own links never yield"
     assert all(c.get("state") != "M" for c in merging), "whoever merges into the ring yields"
+
+
+def test_an_entry_riding_on_the_ring_joins_it_upstream_of_the_entry_that_merges_where_the_map_ends_both(tmp_path):
+    """On Thiergarten the north-east entry rides on the ring's lane for its last 15 m, where the
+    map merges it with the ring and the north entry at one point: in one SUMO node, whichever
+    entry yielded waited for both other streams (a waiting p90 of 21 to 57 s)."""
+    lmap = load_map(MAPS / "DEU_Thiergarten-1.xml")
+    rest = next(i for i in lmap.ring if set(lmap.graph.predecessors(i)) == {79, 103})
+    assert lmap.drivable[103].length < 20.0 and set(lmap.graph.successors(rest)) == {102}
+    assert set(lmap.graph.predecessors(102)) == {rest, 38}
+    net = build_network(lmap, tmp_path, 50 / 3.6)
+    root = ET.parse(net.net_file).getroot()
+    ring = {e for r in root.iter("roundabout") for e in r.get("edges").split()}
+    merge_node = {c.get("from"): c.get("via")[1:].rsplit("_", 2)[0] for c in root.iter("connection")
+                  if c.get("via") and not c.get("from").startswith(":") and c.get("from") not in ring and c.get("to") in ring}
+    assert len(merge_node) >= 4 and len(set(merge_node.values())) == len(merge_node), "each entry merges at a node of its own"
+
+
+@pytest.mark.parametrize("stem", ["DEU_Kackertstrasse-1", "DEU_Thiergarten-1"])
+def test_the_links_at_a_ring_follow_the_maps_lanelets(stem, tmp_path):
+    """netconvert's own curves there cut across the ring's island and over the lanes beside it."""
+    from shapely.geometry import MultiLineString, Point
+
+    lmap = load_map(MAPS / f"{stem}.xml")
+    net = build_network(lmap, tmp_path, 50 / 3.6)
+    root = ET.parse(net.net_file).getroot()
+    ring_nodes = {n for r in root.iter("roundabout") for n in r.get("nodes").split()}
+    lanes = MultiLineString([ll.center for ll in lmap.drivable.values()])
+    shapes = {lane.get("id"): np.array([p.split(",") for p in lane.get("shape").split()], float) for lane in root.iter("lane")}
+    checked = 0
+    for c in root.iter("connection"):
+        via = c.get("via")
+        if via and not c.get("from").startswith(":") and via[1:].rsplit("_", 2)[0] in ring_nodes:
+            assert max(lanes.distance(Point(p)) for p in shapes[via]) < 1.0, via
+            checked += 1
+    assert checked >= 8
+
+
+def test_few_drivers_take_a_u_turn_round_the_ring():
+    """Drawn alike from a ring's routes, a U-turn would be every fourth or fifth driver, each
+    passing every other entry."""
+    lmap = load_map(MAPS / "DEU_Thiergarten-1.xml")
+    routes = lmap.routes_from(106)
+    assert sum(r.returns for r in routes) == 1 and len(routes) >= 4
+    rng = np.random.default_rng(0)
+    picks = [_choose_route(rng, routes, 0.03) for _ in range(4000)]
+    assert abs(np.mean([r.returns for r in picks]) - 0.03) < 0.01
+    others = [r for r in picks if not r.returns]
+    assert len({r.lanelets for r in others}) == len(routes) - 1, "the other routes are all taken"
+    assert not any(r.returns for e in load_map(MAPS / "DEU_AachenBendplatz-1.xml").entries()
+                   for r in load_map(MAPS / "DEU_AachenBendplatz-1.xml").routes_from(e))

@@ -42,10 +42,17 @@ LANE_DROP_WIDTH = 1.5  # m; a lane narrower than a car at its end with nowhere t
 U_TURN = np.radians(150)  # a route whose heading turns by more than this within U_TURN_REACH turns back
 U_TURN_REACH = 40.0  # m
 U_TURN_WIDTH = 12.0  # m
+RETURN_REACH = 30.0  # m between a route's ends below which it leaves by the arm it came in on
 GAP_JOIN = 8.0  # m; a dead end this close behind a lane that starts straight ahead leads into it
 GAP_ANGLE = np.radians(20)
 MERGE_OVERLAP = 1.0  # m^2; two lanes that merge or fork and overlap more than this meet in a junction
+MIN_PIECE = 2.0  # m; neither piece of a lanelet cut in two is shorter
 SLIVER = 0.25  # m; an overlap no thicker than twice this is where two lanes side by side share a border
+# An entry whose centre line runs within RIDE_OFFSET of a ring lane's for the last RIDE_LENGTH
+# metres or more before they merge is on the ring's lane there (a merge's taper is shorter):
+# it joins the ring where it starts riding on it, not where the map ends the two lanelets.
+RIDE_OFFSET = 1.0  # m
+RIDE_LENGTH = 8.0  # m
 
 
 class MapError(InputError):
@@ -109,6 +116,11 @@ class Route:
     @property
     def length(self) -> float:
         return float(self.s[-1])
+
+    @property
+    def returns(self) -> bool:
+        """It leaves the map where it came in, by the exit of its own arm: a U-turn round a ring."""
+        return float(np.linalg.norm(self.center[-1] - self.center[0])) < RETURN_REACH
 
     @property
     def turns_back(self) -> bool:
@@ -367,7 +379,7 @@ def load_map(path: str | Path) -> LaneletMap:
     lanelets = {ll.lanelet_id: _lanelet(path, ll, signs) for ll in network.lanelets}
     if not lanelets:
         raise MapError(f"{path}: no lanelet elements")
-    m = LaneletMap(path.stem, _join_gaps(lanelets), GeoLocation.of(network.location))
+    m = _join_ring_riders(LaneletMap(path.stem, _join_gaps(lanelets), GeoLocation.of(network.location)))
     if not m.entries():
         raise MapError(f"{path}: no drivable lanelet without a predecessor, so no route into the map")
     return m
@@ -390,6 +402,66 @@ def _join_gaps(lanelets: dict[int, Lanelet]) -> dict[int, Lanelet]:
                 out[a.id] = replace(out[a.id], successors=out[a.id].successors + (b.id,))
                 out[b.id] = replace(out[b.id], predecessors=out[b.id].predecessors + (a.id,))
     return out
+
+
+def _join_ring_riders(m: LaneletMap) -> LaneletMap:
+    """Where an entry rides on a ring lanelet before the map merges them (both end at one ring
+    lanelet), the entry ends where it starts riding and leads into the ring lanelet's rest, a
+    lanelet of its own: the entry joins the ring's traffic there, upstream of any entry that
+    merges where the map merges them, and two merges the map drew at one point become two."""
+    drv, out = m.drivable, dict(m.lanelets)
+    fresh = max(m.lanelets) + 1
+    split: set[int] = set()
+    for j in sorted(drv):
+        if j in m.ring:
+            continue
+        for r in sorted({p for s in m.graph.successors(j) if s in m.ring for p in m.graph.predecessors(s)} & m.ring - split):
+            at = _riding_from(drv[j], drv[r])
+            if at is None:
+                continue
+            ring_at = float(LineString(drv[r].center).project(shapely.Point(_point_at(drv[j].center, at))))
+            if not MIN_PIECE <= ring_at <= drv[r].length - MIN_PIECE:
+                continue
+            head, tail = _cut(drv[r], ring_at)
+            rest = replace(tail, id=fresh, predecessors=(r, j))
+            merged = set(drv[r].successors) & set(drv[j].successors)
+            out[r] = replace(head, successors=(fresh,), stop_line=None)
+            out[j] = replace(_cut(drv[j], at)[0], successors=tuple(fresh if s in merged else s for s in drv[j].successors))
+            out[fresh] = rest
+            for s in drv[r].successors:
+                preds = [fresh if p == r else p for p in out[s].predecessors if not (p == j and s in merged)]
+                out[s] = replace(out[s], predecessors=tuple(dict.fromkeys(preds)))
+            split.add(r)
+            fresh += 1
+            break
+    return m if not split else LaneletMap(m.name, out, m.location)
+
+
+def _riding_from(entry: Lanelet, ring: Lanelet) -> float | None:
+    """The arc length on `entry` from which it stays within RIDE_OFFSET of `ring`, if that
+    leaves at least RIDE_LENGTH of riding."""
+    pts, s = resample(entry.center, 0.5)
+    line = LineString(ring.center)
+    far = np.nonzero(np.array([line.distance(shapely.Point(p)) for p in pts]) > RIDE_OFFSET)[0]
+    start = float(s[far[-1] + 1]) if len(far) else 0.0
+    return start if s[-1] - start >= RIDE_LENGTH and start >= MIN_PIECE else None
+
+
+def _point_at(line: np.ndarray, at: float) -> np.ndarray:
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
+    return np.array([np.interp(at, s, line[:, 0]), np.interp(at, s, line[:, 1])])
+
+
+def _cut(ll: Lanelet, at: float) -> tuple[Lanelet, Lanelet]:
+    """A lanelet cut in two where its centre line is `at` metres long; the pieces share the cut."""
+    c = ll.center
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))])
+    k = int(np.clip(np.searchsorted(s, at), 1, len(s) - 1))
+    t = (at - s[k - 1]) / max(s[k] - s[k - 1], 1e-9)
+    left_cut, right_cut = ll.left[k - 1] + t * (ll.left[k] - ll.left[k - 1]), ll.right[k - 1] + t * (ll.right[k] - ll.right[k - 1])
+    head = replace(ll, left=np.vstack([ll.left[:k], left_cut]), right=np.vstack([ll.right[:k], right_cut]))
+    tail = replace(ll, left=np.vstack([left_cut, ll.left[k:]]), right=np.vstack([right_cut, ll.right[k:]]))
+    return head, tail
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

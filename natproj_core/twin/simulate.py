@@ -75,6 +75,7 @@ class SimConfig:
     pedestrians_per_minute: float = 2.0
     bicycles_per_minute: float = 1.0
     trailer_share: float = 0.4  # rounD trucks that pull a trailer
+    u_turn_share: float = 0.03  # drivers who leave by the arm they came in on, round a ring (docs/twin.md)
 
 
 @dataclass(frozen=True)
@@ -313,7 +314,7 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
             fitting = [r for r, room in zip(routes, rooms) if _fits(lmap, r, room, driver)]
             if not fitting:  # a truck or bus too long for every route: a car instead
                 driver, fitting = _draw_driver(rng, replace(config, heavy_share=0.0), dataset), routes
-            route = fitting[rng.integers(len(fitting))]
+            route = _choose_route(rng, fitting, config.u_turn_share)
             edges = net.route(route.lanelets)
             # SUMO keeps vehicles apart along lanes, not across them: a body wider than its lane
             # would brush oncoming traffic, so nobody is wider than the narrowest lane they use.
@@ -344,6 +345,15 @@ def _demand(lmap: LaneletMap, net: SumoNetwork, parked: list[ParkedCar], config:
         start, end = c.ends if rng.random() < 0.5 else c.ends[::-1]
         demand.people.append((f"p{len(demand.people)}", t0, float(rng.uniform(1.0, 1.6)), start, end))
     return demand
+
+
+def _choose_route(rng: np.random.Generator, routes: list[Route], u_turn_share: float) -> Route:
+    """A driver's route: a U-turn (Route.returns) for `u_turn_share` of them, else any other,
+    all alike. Drawn uniformly over a ring's routes, a U-turn would be one driver in four or
+    five, each passing every other entry of the ring."""
+    back = [r for r in routes if r.returns]
+    pool = routes if not back or len(back) == len(routes) else back if rng.random() < u_turn_share else [r for r in routes if not r.returns]
+    return pool[rng.integers(len(pool))]
 
 
 def _signed(lmap: LaneletMap, route: Route) -> bool:

@@ -256,8 +256,10 @@ def _wait_positions(net: ET.Element, junctions: set[str], ring_nodes: set[str]) 
             if not cont and (node not in ring_nodes or "1" not in requests[i].get("response")):
                 continue
             wait = shapes[via]
-            path = LineString(list(wait.coords) + list(shapes[after[via[:via.rindex("_")]]].coords)[1:]) if cont else wait
-            foes = [shapes[v] for k, (f, _, v) in links[node].items()
+            path = _through(shapes, after, via) if cont else wait
+            # A foe's whole way through: a link with a waiting point of its own goes on in a
+            # second internal lane, and a merge is where that one ends.
+            foes = [_through(shapes, after, v) for k, (f, _, v) in links[node].items()
                     if f != frm and requests[i].get("foes")[::-1][k] == "1"]
             close = [foe for foe in foes if foe.distance(Point(wait.coords[-1])) < SWEPT_CLEARANCE]
             if not close:
@@ -270,6 +272,12 @@ def _wait_positions(net: ET.Element, junctions: set[str], ring_nodes: set[str]) 
             elif reach >= MIN_WAIT_LEAD:
                 out[(frm, to)] = reach
     return out
+
+
+def _through(shapes: dict[str, LineString], after: dict[str, str], via: str) -> LineString:
+    """A link's path through its junction: its internal lane and the one after its waiting point, if any."""
+    nxt = after.get(via[:via.rindex("_")])
+    return LineString(list(shapes[via].coords) + list(shapes[nxt].coords)[1:]) if nxt else shapes[via]
 
 
 @dataclass
@@ -305,7 +313,7 @@ def build_network(lmap: LaneletMap, folder: Path, speed_limit: float) -> SumoNet
     for _ in range(MAX_REBUILDS):
         net = _build(lmap, folder, speed_limit, extra, setbacks)
         root = ET.parse(net.net_file).getroot()
-        strays = _stray_lanelets(root, net, lmap) | _turned_back(root, net)
+        strays = (_stray_lanelets(root, net, lmap) | _turned_back(root, net, lmap)) - extra
         further = _short_of_junction(net, setbacks)
         if not strays and not further:
             break
@@ -314,11 +322,13 @@ def build_network(lmap: LaneletMap, folder: Path, speed_limit: float) -> SumoNet
     return net
 
 
-def _turned_back(root: ET.Element, net: SumoNetwork) -> set[int]:
+def _turned_back(root: ET.Element, net: SumoNetwork, lmap: LaneletMap) -> set[int]:
     """Lanelets whose edge netconvert pushed past the next node: a lanelet shorter than the
     junction shapes at its two ends is cut to a stub beyond its own end, and the link from it
     runs backwards into the next lane (the bodies on it jump back). Such a lanelet joins the
-    junction, so that one node holds both ends."""
+    junction, so that one node holds both ends; but an entry, where traffic comes into the map,
+    never does: the stub is then the next lane, a short piece that a crossing cut off."""
+    entries = set(lmap.entries())
     shapes = {lane.get("id"): np.array([p.split(",") for p in lane.get("shape").split()], float)
               for lane in root.iter("lane")}
     out = set()
@@ -330,7 +340,9 @@ def _turned_back(root: ET.Element, net: SumoNetwork) -> set[int]:
         if len(link) < 2 or np.linalg.norm(link[-1] - link[0]) < 0.1:
             continue
         if _unit(before[-1] - before[-2]) @ _unit(link[-1] - link[0]) < TURNED_BACK:
-            out.add(net.lanelet_of[frm])
+            to = c.get("to", "")
+            stub = to if net.lanelet_of[frm] in entries and to in net.lanelet_of else frm
+            out.add(net.lanelet_of[stub])
     return out
 
 
@@ -378,10 +390,22 @@ def _stray_lanelets(root: ET.Element, net: SumoNetwork, lmap: LaneletMap) -> set
             node = other[2:].rsplit("_", 1)[0]
             if node not in net.junctions or node in ends[owner] or area.intersection(foot).area < STRAY_AREA:
                 continue
-            i = lanelet_of[owner]
-            if i not in lmap.ring:
-                strays.add(i)
+            strays |= _stray_remedy(lmap, lanelet_of[owner])
     return strays
+
+
+def _stray_remedy(lmap: LaneletMap, i: int) -> set[int]:
+    """The lanelets that join the junction a lanelet lies under: the lanelet itself, but never
+    the ring, and not an entry or an exit, where traffic comes into or leaves the map (its
+    routes would be lost): their next lanelets join, so that the entry or exit ends at the junction."""
+    g = lmap.graph
+    if i in lmap.ring:
+        return set()
+    if g.in_degree(i) == 0:
+        return set(g.successors(i)) - lmap.ring
+    if g.out_degree(i) == 0:
+        return set(g.predecessors(i)) - lmap.ring
+    return {i}
 
 
 @dataclass
@@ -450,25 +474,32 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
             )
         over_crossings |= {(a.id, b.id) for a, b in zip(pieces, pieces[1:])}  # a lanelet is split only at a crossing
     links += sorted(over_crossings)
-    for a, b in paths:
-        links.append((parts[a][-1].id, parts[b][0].id))
     ring_edges = [e for i in sorted(lmap.ring) if i in parts for e in parts[i]]
     ring_nodes = {n for e in ring_edges for n in (e.start, e.end)}
+    ring_ways: dict[tuple[str, str], np.ndarray] = {}  # the ways through a ring's junctions, on the map's line
+    for (a, b), via in paths.items():
+        links.append((parts[a][-1].id, parts[b][0].id))
+        if via and parts[a][-1].end in ring_nodes:
+            ring_ways[links[-1]] = np.vstack([parts[a][-1].shape, *(drv[i].center for i in via), parts[b][0].shape])
     if ring_edges:
         plain.edges.append(f'  <roundabout nodes="{" ".join(sorted(ring_nodes))}" edges="{" ".join(e.id for e in ring_edges)}"/>')
     net_file = folder / "map.net.xml"
     crossing_lines = plain.connections
-    plain.connections = crossing_lines + [f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"/>' for a, b in links]
-    nod, edg, con = plain.write(folder)
-    _netconvert(lmap.name, nod, edg, con, net_file)
+    ring_shapes: dict[tuple[str, str], np.ndarray] = {}
+    for _ in range(2 if ring_ways else 1):
+        plain.connections = crossing_lines + [f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"'
+                                              + (f' shape="{_fmt(ring_shapes[(a, b)])}"' if (a, b) in ring_shapes else "") + "/>" for a, b in links]
+        nod, edg, con = plain.write(folder)
+        _netconvert(lmap.name, nod, edg, con, net_file)
+        first = ET.parse(net_file).getroot()
+        ring_shapes = _ring_link_shapes(first, ring_ways)
     # Built again with what the first build shows: the conflicts its centre lines missed and
     # the speeds its bends allow.
-    first = ET.parse(net_file).getroot()
     speeds, waits = _link_speeds(first, speed_limit), _wait_positions(first, set(junction_nodes), ring_nodes)
     prohibitions = (_swept_conflicts(first, {e.id: priority[i] for i, pieces in parts.items() for e in pieces}, set(junction_nodes))
                     + _ring_first(first, {e.id for e in ring_edges}))
     for _ in range(MAX_REBUILDS):
-        plain.connections = crossing_lines + _connection_lines(links, speeds, waits, over_crossings) + prohibitions
+        plain.connections = crossing_lines + _connection_lines(links, speeds, waits, over_crossings, ring_shapes) + prohibitions
         nod, edg, con = plain.write(folder)
         _netconvert(lmap.name, nod, edg, con, net_file)
         # The prohibitions give links foes the first build did not show: a waiting point that
@@ -481,13 +512,32 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
     return _network(net_file, lmap, lay, crossings, ring_nodes)
 
 
+def _ring_link_shapes(net: ET.Element, ways: dict[tuple[str, str], np.ndarray]) -> dict[tuple[str, str], np.ndarray]:
+    """The ring's links through a junction along the map's ring lanelets, from where netconvert
+    cut the lane before to where it cut the lane after: netconvert's own curve between the two
+    bends tighter than the ring, out over the lanes that leave it there."""
+    ends = {lane.get("id"): np.array([p.split(",") for p in lane.get("shape").split()], float)[[0, -1]]
+            for lane in net.iter("lane")}
+    out = {}
+    for (a, b), way in ways.items():
+        pts, _ = resample(way, 1.0)
+        line = LineString(smooth_polyline(pts, SMOOTHING))
+        start, end = line.project(Point(ends[f"{a}_0"][1])), line.project(Point(ends[f"{b}_0"][0]))
+        if end - start > 2 * MIN_PART:
+            part = [line.interpolate(x) for x in np.linspace(start, end, max(int((end - start) / 1.0), 2) + 1)]
+            out[(a, b)] = np.array([(p.x, p.y) for p in part])
+    return out
+
+
 def _connection_lines(links: list[tuple[str, str]], speeds: dict[tuple[str, str], float],
-                      waits: dict[tuple[str, str], float], over_crossings: set[tuple[str, str]]) -> list[str]:
+                      waits: dict[tuple[str, str], float], over_crossings: set[tuple[str, str]],
+                      shapes: dict[tuple[str, str], np.ndarray]) -> list[str]:
     """The links as netconvert's connections, with their speeds and waiting points. Drivers see
     the traffic they yield to from VISIBILITY metres out, and a zebra crossing from
     CROSSING_VISIBILITY."""
     return [f'  <connection from="{a}" to="{b}" fromLane="0" toLane="0"' + (f' speed="{speeds[(a, b)]:.2f}"' if (a, b) in speeds else "")
-            + (f' contPos="{waits[(a, b)]:.2f}"' if (a, b) in waits else "") + f' visibility="{CROSSING_VISIBILITY if (a, b) in over_crossings else VISIBILITY:.1f}"' + "/>"
+            + (f' contPos="{waits[(a, b)]:.2f}"' if (a, b) in waits else "") + (f' shape="{_fmt(shapes[(a, b)])}"' if (a, b) in shapes else "")
+            + f' visibility="{CROSSING_VISIBILITY if (a, b) in over_crossings else VISIBILITY:.1f}"' + "/>"
             for a, b in links]
 
 
