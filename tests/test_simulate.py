@@ -90,7 +90,7 @@ def test_the_full_stops_of_all_maps_have_a_cause(short_runs):
     """Under the strict definition (docs/twin.md), pooled over the shipped maps' short runs."""
     stops = pd.concat([sim.stops().stops for sim in short_runs.values()])
     rest = stops[stops["cause"] != StopCause.CAUTIOUS.value]
-    assert len(rest) >= 30
+    assert len(rest) >= 25, "enough stops that two without a cause fail the share below"
     assert (rest["cause"] != StopCause.NONE.value).mean() >= 0.95
     caused = rest[rest["cause"] != StopCause.NONE.value]
     assert (caused["other"] >= 0).all() or set(caused.loc[caused["other"] < 0, "cause"]) <= {StopCause.STOP_SIGN.value}
@@ -610,24 +610,25 @@ def test_an_entry_riding_on_the_ring_joins_it_upstream_of_the_entry_that_merges_
     assert len(merge_node) >= 4 and len(set(merge_node.values())) == len(merge_node), "each entry merges at a node of its own"
 
 
-@pytest.mark.parametrize("stem", ["DEU_Kackertstrasse-1", "DEU_Thiergarten-1"])
-def test_the_links_at_a_ring_follow_the_maps_lanelets(stem, tmp_path):
-    """netconvert's own curves there cut across the ring's island and over the lanes beside it."""
+def test_the_rings_own_links_follow_the_maps_lanelets(tmp_path):
+    """netconvert's own curves through Thiergarten's junctions on the ring (ring lanelets typed
+    intersection) cut across the island and over the lanes beside it; the ring's way follows its
+    lanelets (entries and exits keep netconvert's)."""
     from shapely.geometry import MultiLineString, Point
 
-    lmap = load_map(MAPS / f"{stem}.xml")
+    lmap = load_map(MAPS / "DEU_Thiergarten-1.xml")
     net = build_network(lmap, tmp_path, 50 / 3.6)
     root = ET.parse(net.net_file).getroot()
-    ring_nodes = {n for r in root.iter("roundabout") for n in r.get("nodes").split()}
-    lanes = MultiLineString([ll.center for ll in lmap.drivable.values()])
+    ring_edges = {e for r in root.iter("roundabout") for e in r.get("edges").split()}
+    lanes = MultiLineString([lmap.drivable[i].center for i in lmap.ring])
     shapes = {lane.get("id"): np.array([p.split(",") for p in lane.get("shape").split()], float) for lane in root.iter("lane")}
     checked = 0
     for c in root.iter("connection"):
         via = c.get("via")
-        if via and not c.get("from").startswith(":") and via[1:].rsplit("_", 2)[0] in ring_nodes:
+        if via and c.get("from") in ring_edges and c.get("to") in ring_edges:
             assert max(lanes.distance(Point(p)) for p in shapes[via]) < 1.0, via
             checked += 1
-    assert checked >= 8
+    assert checked >= 4
 
 
 def test_few_drivers_take_a_u_turn_round_the_ring():

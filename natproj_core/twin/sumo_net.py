@@ -38,10 +38,11 @@ MIN_PART = 1.0  # m; neither piece of an edge split by a crossing is shorter
 # nothing that blocks the view)
 VISIBILITY = 30.0
 # m before a zebra crossing from which a driver sees who is about to step onto it: nearer than
-# at a junction, since SUMO's pedestrians step out whoever comes (from 12 m on, drivers came on
-# too fast to stop for them at 8 people a minute); SUMO's 4.5 m had every driver crawl up to an
-# empty crossing at 3 m/s
-CROSSING_VISIBILITY = 8.0
+# at a junction, since SUMO's pedestrians step out whoever comes (from 20 m on, a driver came on
+# too fast to stop for someone at 8 people a minute); nearer still and every driver brakes for an
+# empty crossing as if to stop there (SUMO's 4.5 m: a crawl at 3 m/s; 8 m: 4 m/s on the
+# roundabout's north arm, where the whole approach then took 12 s)
+CROSSING_VISIBILITY = 16.0
 MIN_WAIT_POS = 0.5  # m into a junction where a vehicle waits at the earliest
 MIN_WAIT_LEAD = 2.0  # m; a link that netconvert gave no waiting point gets one this far in or more
 CAR_ROOM = 11.0  # m of lane at the least between a crossing and its junction's shape: two cars queue there
@@ -474,13 +475,13 @@ def _build(lmap: LaneletMap, folder: Path, speed_limit: float, extra: set[int], 
             )
         over_crossings |= {(a.id, b.id) for a, b in zip(pieces, pieces[1:])}  # a lanelet is split only at a crossing
     links += sorted(over_crossings)
-    ring_edges = [e for i in sorted(lmap.ring) if i in parts for e in parts[i]]
-    ring_nodes = {n for e in ring_edges for n in (e.start, e.end)}
-    ring_ways: dict[tuple[str, str], np.ndarray] = {}  # the ways through a ring's junctions, on the map's line
+    ring_ways: dict[tuple[str, str], np.ndarray] = {}  # the ring's own ways through a junction, on the map's line
     for (a, b), via in paths.items():
         links.append((parts[a][-1].id, parts[b][0].id))
-        if via and parts[a][-1].end in ring_nodes:
+        if via and all(i in lmap.ring for i in via):
             ring_ways[links[-1]] = np.vstack([parts[a][-1].shape, *(drv[i].center for i in via), parts[b][0].shape])
+    ring_edges = [e for i in sorted(lmap.ring) if i in parts for e in parts[i]]
+    ring_nodes = {n for e in ring_edges for n in (e.start, e.end)}
     if ring_edges:
         plain.edges.append(f'  <roundabout nodes="{" ".join(sorted(ring_nodes))}" edges="{" ".join(e.id for e in ring_edges)}"/>')
     net_file = folder / "map.net.xml"
