@@ -1,0 +1,283 @@
+"""Interaction contexts from a recording alone: for a vehicle at a frame, the road user that
+constrains it, if any, and what kind of constraint that is (docs/interaction.md).
+
+The recording holds where everyone went next (real data too), so the vehicle's own path ahead
+is its recorded path, and another road user's way over the next seconds is its recorded way.
+In the order they are tested:
+
+* `following` — a vehicle ahead on the ego's path, driving its way, closer than
+  `queue_gap` (a queue), or closer than `headway` seconds at the ego's speed;
+* `yielding_pedestrian` — a pedestrian on the ego's path ahead, or walking into it from the
+  side, within `crossing_ahead` of the ego's front;
+* `yielding_vehicle` — a vehicle that reaches a conflict area of the ego's path ahead (within
+  `conflict_clearance` of it) within `critical_gap` seconds, and before the ego gets there;
+* `free` — none of these.
+
+Nothing here reads a simulator's record; the twin's stop causes are checked against it
+(tests/test_context.py).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from natproj_core.data.levelx import VEHICLE_CLASSES
+
+
+class Context(enum.StrEnum):
+    FREE = "free"
+    FOLLOWING = "following"
+    YIELDING_VEHICLE = "yielding_vehicle"
+    YIELDING_PEDESTRIAN = "yielding_pedestrian"
+
+
+@dataclass(frozen=True)
+class ContextRules:
+    """The thresholds of the labels (params.yaml's `context` section overrides them)."""
+
+    # m bumper to bumper: a leader this close is followed whatever the speed (the standstill gap
+    # people keep is 1.5 to 3 m; a queue's next car comes up at walking pace)
+    queue_gap: float = 12.0
+    headway: float = 3.0  # s: a leader within this time gap at the ego's speed is followed
+    path_half_width: float = 1.5  # m either side of the ego's path that a pedestrian on it stands in
+    # m either side of the ego's path within which a vehicle's centre is in the ego's lane: half
+    # a lane and a little (drivers in one lane keep different lines, most on bends); the next
+    # lane's traffic is a lane width away
+    lane_half_width: float = 2.0
+    same_way: float = 30.0  # deg; a vehicle heading within this of the ego's path drives its way
+    crossing_ahead: float = 16.0  # m ahead of the ego's front where a pedestrian it yields to may be
+    crossing_reach: float = 20.0  # m to the side from which a pedestrian walking into the path counts
+    walking: float = 0.3  # m/s towards the path above which a pedestrian is walking into it
+    # Critical gaps people accept are at most about 7 s (a left turn from a minor road across a
+    # two-way major road, HCM 2010); roundabout entries need less (docs/twin.md).
+    critical_gap: float = 7.0  # s
+    conflict_ahead: float = 50.0  # m of the ego's path ahead past its front where conflict areas lie
+    conflict_clearance: float = 2.0  # m from the ego's path within which another vehicle is in the conflict area
+    step: float = 0.2  # s between the compared positions of another vehicle's way
+
+
+UNDER_WAY = 1.0  # m/s; a vehicle faster than this is under way
+ROAD_VEHICLES = VEHICLE_CLASSES | {"trailer", "bicycle"}  # what a vehicle follows or yields to on the road
+LABEL_COLUMNS = ("context", "other_id", "distance", "time_to_arrive")
+
+
+@dataclass(frozen=True)
+class _Track:
+    frame0: int
+    xy: np.ndarray  # (n, 2) centre per frame from frame0
+    heading: np.ndarray  # (n,) rad
+    speed: np.ndarray  # (n,) m/s
+    length: float
+    width: float
+
+    def at(self, frame: int) -> int | None:
+        k = frame - self.frame0
+        return k if 0 <= k < len(self.xy) else None
+
+
+@dataclass(frozen=True)
+class _Label:
+    context: Context
+    other: int = -1
+    distance: float = np.nan  # m: the gap to the leader, or the ego's way to the conflict
+    time_to_arrive: float = np.nan  # s: the leader's time headway, or the other's time to the conflict
+
+
+class Scene:
+    """One recording as the labels look at it: every vehicle's recorded path and the
+    pedestrians frame by frame."""
+
+    def __init__(self, tracks: pd.DataFrame, frame_rate: float, rules: ContextRules = ContextRules()):
+        self.rules, self.frame_rate = rules, frame_rate
+        t = tracks.sort_values(["track_id", "frame"])
+        vehicles = t[t["agent_class"].isin(ROAD_VEHICLES)]
+        self.vehicles = {int(k): _Track(int(g["frame"].iloc[0]), g[["x", "y"]].to_numpy(float), np.radians(g["heading"].to_numpy(float)),
+                                        np.hypot(g["vx"].to_numpy(float), g["vy"].to_numpy(float)),
+                                        float(g["length"].iloc[0]), float(g["width"].iloc[0]))
+                         for k, g in vehicles.groupby("track_id")}
+        self._peds = _by_frame(t[t["agent_class"] == "pedestrian"], ["track_id", "x", "y", "vx", "vy"])
+        self._present = {f: rows[:, 0].astype(int) for f, rows in _by_frame(vehicles, ["track_id"]).items()}
+
+    def label(self, ego: int, frame: int) -> _Label:
+        me = self.vehicles[ego]
+        k = me.at(frame)
+        if k is None:
+            raise KeyError(f"track {ego} is not in the recording at frame {frame}")
+        path, s, arrive = self._path_ahead(me, k)
+        leader = self._leader(ego, me, k, path, s)
+        if leader is not None and leader.distance < self.rules.queue_gap:
+            return leader
+        pedestrian = self._pedestrian(me, k, frame)
+        if pedestrian is not None:
+            return pedestrian
+        vehicle = self._yield_to(ego, me, k, frame, path, s, arrive)
+        if vehicle is not None:
+            return vehicle
+        return leader if leader is not None else _Label(Context.FREE)
+
+    def decided(self, ego: int, frame: int) -> int | None:
+        """The last frame before `frame` at which the vehicle was under way (faster than
+        UNDER_WAY), None if it never was."""
+        me = self.vehicles[ego]
+        k = me.at(frame)
+        moving = np.flatnonzero(me.speed[:k] > UNDER_WAY)
+        return me.frame0 + int(moving[-1]) if len(moving) else None
+
+    def _path_ahead(self, me: _Track, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The centre points the ego drives over from frame k on, up to conflict_ahead past its
+        front, with their arc length from its centre and the frames after k it gets there (inf on
+        the straight line that continues a track ending first)."""
+        later = me.xy[k:]
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(later, axis=0), axis=1))])
+        arrive = np.arange(len(later), dtype=float)
+        reach = self.rules.conflict_ahead + 0.5 * me.length
+        if s[-1] < reach:
+            more = np.arange(0.5, reach - s[-1] + 0.5, 0.5)
+            h = me.heading[-1]
+            later = np.vstack([later, later[-1] + more[:, None] * np.array([np.cos(h), np.sin(h)])])
+            s, arrive = np.concatenate([s, s[-1] + more]), np.concatenate([arrive, np.full(len(more), np.inf)])
+        keep = s <= reach
+        # Points closer than 0.25 m say nothing more (a standing vehicle repeats its position).
+        keep &= np.concatenate([[True], np.diff(np.floor(s / 0.25)) > 0])
+        return later[keep], s[keep], arrive[keep]
+
+    def _leader(self, ego: int, me: _Track, k: int, path: np.ndarray, s: np.ndarray) -> _Label | None:
+        r = self.rules
+        best: _Label | None = None
+        frame = me.frame0 + k
+        for tid in self._present.get(frame, ()):
+            if tid == ego:
+                continue
+            it = self.vehicles[tid]
+            j = it.at(frame)
+            d = np.linalg.norm(path - it.xy[j], axis=1)
+            i = int(np.argmin(d))
+            if d[i] > r.lane_half_width or s[i] <= 0.0:
+                continue
+            if np.cos(it.heading[j] - me.heading[k]) < np.cos(np.radians(r.same_way)):
+                continue  # across or into the ego's path (a ring vehicle passing an entry): yielded to, not followed
+            gap = float(s[i] - 0.5 * (me.length + it.length))
+            headway = gap / me.speed[k] if me.speed[k] > 0.1 else np.inf
+            if (gap < r.queue_gap or headway < r.headway) and (best is None or gap < best.distance):
+                best = _Label(Context.FOLLOWING, tid, max(gap, 0.0), headway)
+        return best
+
+    def _pedestrian(self, me: _Track, k: int, frame: int) -> _Label | None:
+        r = self.rules
+        peds = self._peds.get(frame)
+        if peds is None:
+            return None
+        h = me.heading[k]
+        ahead, left = np.array([np.cos(h), np.sin(h)]), np.array([-np.sin(h), np.cos(h)])
+        front = me.xy[k] + 0.5 * me.length * ahead
+        rel = peds[:, 1:3] - front
+        along, side = rel @ ahead, rel @ left
+        towards = -np.sign(side) * (peds[:, 3:5] @ left)
+        entering = (np.abs(side) <= r.path_half_width) | ((towards > r.walking) & (np.abs(side) < r.crossing_reach))
+        hit = (along > -r.path_half_width) & (along < r.crossing_ahead) & entering
+        if not hit.any():
+            return None
+        i = np.flatnonzero(hit)[np.argmin(np.hypot(*rel[hit].T))]
+        speed = max(float(towards[i]), 0.0)
+        return _Label(Context.YIELDING_PEDESTRIAN, int(peds[i, 0]), float(max(along[i], 0.0)),
+                      float(max(abs(side[i]) - r.path_half_width, 0.0) / speed) if speed > 0 else np.inf)
+
+    def _along(self, path: np.ndarray, xy: np.ndarray, heading: float) -> bool:
+        """Whether a vehicle at `xy` is on the path, driving along it."""
+        d = np.linalg.norm(path - xy, axis=1)
+        i = int(np.argmin(d))
+        if d[i] > self.rules.lane_half_width:
+            return False
+        direction = path[min(i + 1, len(path) - 1)] - path[max(i - 1, 0)]
+        return bool(np.cos(heading - np.arctan2(direction[1], direction[0])) > np.cos(np.radians(self.rules.same_way)))
+
+    def _yield_to(self, ego: int, me: _Track, k: int, frame: int, path: np.ndarray, s: np.ndarray,
+                  arrive: np.ndarray) -> _Label | None:
+        """The vehicle that comes within conflict_clearance of the ego's path ahead soonest
+        within the critical gap, before the ego gets to that place; a follower behind the ego on
+        its lane and a vehicle ahead driving its way are left out (they are behind it or ahead of
+        it in one queue, not across its path)."""
+        r = self.rules
+        n, step = round(r.critical_gap * self.frame_rate), max(round(r.step * self.frame_rate), 1)
+        h = me.heading[k]
+        ahead, left = np.array([np.cos(h), np.sin(h)]), np.array([-np.sin(h), np.cos(h)])
+        front_s = 0.5 * me.length
+        on_path = s >= front_s
+        best: _Label | None = None
+        for tid in self._present.get(frame, ()):
+            if tid == ego:
+                continue
+            it = self.vehicles[tid]
+            j = it.at(frame)
+            rel = it.xy[j] - me.xy[k]
+            if np.cos(it.heading[j] - h) > np.cos(np.radians(r.same_way)) and abs(rel @ left) < r.lane_half_width:
+                continue  # in the ego's lane, ahead or behind: a queue, not a conflict
+            if self._along(path, it.xy[j], it.heading[j]):
+                continue  # ahead on the ego's path, its way (a bend's leader): the same stream
+            way = it.xy[j:j + n + 1:step]
+            d = np.linalg.norm(way[:, None, :] - path[None, on_path, :], axis=-1)
+            near = d < r.conflict_clearance
+            if not near.any():
+                continue
+            t_idx = int(np.argmax(near.any(axis=1)))
+            p_idx = int(np.argmin(d[t_idx]))
+            t_other = t_idx * step / self.frame_rate
+            t_ego = arrive[on_path][p_idx] / self.frame_rate
+            if t_other >= t_ego:
+                continue  # the ego gets there first
+            if best is None or t_other < best.time_to_arrive:
+                best = _Label(Context.YIELDING_VEHICLE, tid, float(s[on_path][p_idx] - front_s), float(t_other))
+        return best
+
+
+def _by_frame(rows: pd.DataFrame, columns: list[str]) -> dict[int, np.ndarray]:
+    """The rows' `columns` per frame."""
+    rows = rows.sort_values("frame", kind="stable")
+    frames, start = np.unique(rows["frame"].to_numpy(), return_index=True)
+    return dict(zip(frames.tolist(), np.split(rows[columns].to_numpy(float), start[1:])))
+
+
+def stop_contexts(tracks: pd.DataFrame, stops: pd.DataFrame, frame_rate: float,
+                  rules: ContextRules = ContextRules()) -> pd.DataFrame:
+    """The context of each full stop in `stops` (dataset, recording_id, track_id, frame: the
+    first standing frame): the label when the vehicle comes to rest, or, if that is free, when
+    its driver decided to stop (the last frame before it under way, faster than UNDER_WAY): a
+    vehicle that made a slow braker stop may have passed by the time they stand."""
+    parts = []
+    for key, q in stops.groupby(["dataset", "recording_id"], sort=False):
+        rec = tracks[(tracks["dataset"] == key[0]) & (tracks["recording_id"] == key[1])]
+        scene = Scene(rec, frame_rate, rules)
+        labels = []
+        for t, f in zip(q["track_id"].astype(int), q["frame"].astype(int)):
+            label = scene.label(t, f)
+            decided = scene.decided(t, f)
+            if label.context is Context.FREE and decided is not None:
+                label = scene.label(t, decided)
+            labels.append(label)
+        parts.append(_with_labels(q, labels))
+    return pd.concat(parts, ignore_index=True) if parts else _with_labels(stops, [])
+
+
+def label_contexts(tracks: pd.DataFrame, queries: pd.DataFrame, frame_rate: float,
+                   rules: ContextRules = ContextRules()) -> pd.DataFrame:
+    """`queries` (dataset, recording_id, track_id, frame) with each one's context, the road user
+    behind it (other_id, -1 for none), the distance and the time to arrive (LABEL_COLUMNS).
+    `tracks` are the recordings' canonical tracks (schemas.tables.TRACKS' columns)."""
+    keys = ["dataset", "recording_id"]
+    parts = []
+    for key, q in queries.groupby(keys, sort=False):
+        rec = tracks[(tracks["dataset"] == key[0]) & (tracks["recording_id"] == key[1])]
+        scene = Scene(rec, frame_rate, rules)
+        parts.append(_with_labels(q, [scene.label(int(t), int(f)) for t, f in zip(q["track_id"], q["frame"])]))
+    return pd.concat(parts, ignore_index=True) if parts else _with_labels(queries, [])
+
+
+def _with_labels(rows: pd.DataFrame, labels: list[_Label]) -> pd.DataFrame:
+    return rows.assign(context=pd.Series([lb.context.value for lb in labels], index=rows.index, dtype=str),
+                       other_id=np.array([lb.other for lb in labels], np.int64),
+                       distance=np.array([lb.distance for lb in labels], float),
+                       time_to_arrive=np.array([lb.time_to_arrive for lb in labels], float))
