@@ -128,6 +128,53 @@ stages:
       - data/trajectories:
           persist: true
       - logs/select
+  context:
+    cmd: natproj stage context
+    deps:
+      - data/tracks
+      - data/trajectories
+      - data/stops
+      - natproj_core/__init__.py
+      - natproj_core/common/__init__.py
+      - natproj_core/common/checks.py
+      - natproj_core/common/errors.py
+      - natproj_core/common/executor.py
+      - natproj_core/common/faults.py
+      - natproj_core/common/geometry.py
+      - natproj_core/common/runlog.py
+      - natproj_core/data/__init__.py
+      - natproj_core/data/context.py
+      - natproj_core/data/lanelet.py
+      - natproj_core/data/levelx.py
+      - natproj_core/data/tableio.py
+      - natproj_core/data/tasks.py
+      - natproj_core/projection/__init__.py
+      - natproj_core/projection/status.py
+      - pipelines/__init__.py
+      - pipelines/cli.py
+      - pipelines/context.py
+      - pipelines/layout.py
+      - pipelines/logs.py
+      - pipelines/params/__init__.py
+      - pipelines/params/base.py
+      - pipelines/params/context.py
+      - pipelines/params/experiments.py
+      - pipelines/params/logs.py
+      - pipelines/params/select.py
+      - schemas/__init__.py
+      - schemas/tables.py
+    params:
+      - select
+      - context
+      - experiments
+      - logs
+    outs:
+      - data/contexts:
+          persist: true
+      - logs/context
+    metrics:
+      - reports/context.json:
+          cache: false
   slice:
     cmd: natproj stage slice
     deps:

@@ -16,6 +16,12 @@ select:
   rate: 2           # downsampling: 25 Hz -> dt = 0.08 s
   min_travel: 10.0  # m; a vehicle that never gets this far from its start is parked
 
+# The interaction labels (stage `context`, docs/interaction.md). Each key overrides the default of
+# the field of that name of ContextRules (natproj_core/data/context.py), which says what it means:
+# queue_gap, headway, path_half_width, lane_half_width, same_way, crossing_ahead, crossing_reach,
+# walking, critical_gap, conflict_ahead, conflict_clearance, step.
+context: {}
+
 experiments:
   curved_road:  # Exp. 1: inD location 4, vehicles starting and ending in one lane
     dataset: inD

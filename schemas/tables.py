@@ -224,6 +224,20 @@ STOPS = _schema(
     _f("other_id", pa.int32(), doc="track id of the road user that caused the stop; -1 for none"),
 )
 
+CONTEXTS = _schema(
+    "contexts",
+    "Each experiment trajectory's interaction context at each step, from the recording alone (docs/interaction.md).",
+    _f("experiment", pa.string()),
+    *_KEYS_RECORDING,
+    _f("track_id", pa.int32()),
+    _f("step", pa.int32()),
+    _f("frame", pa.int32(), doc="the recording's frame of that step"),
+    _f("context", pa.string(), doc="free, following, yielding_vehicle or yielding_pedestrian"),
+    _f("other_id", pa.int32(), doc="track id of the road user that constrains the vehicle; -1 for none"),
+    _f("distance", pa.float64(), "m", "gap to the leader, or the way from the vehicle's front to the conflict or the pedestrian", nullable=True),
+    _f("time_to_arrive", pa.float64(), "s", "the leader's time headway, or the other's time to the conflict or the path", nullable=True),
+)
+
 # The columns of SOLVES that come from a result's `stats`.
 SOLVE_STATS = ("scip_status", "scip_dual_bound", "scip_gap", "qp_nodes", "relaxator_seconds", "branching_seconds",
                "propagator_seconds", "heuristic_seconds", "solutions_accepted", "solutions_refused", "model_seconds",
@@ -232,7 +246,7 @@ SOLVE_STATS = ("scip_status", "scip_dual_bound", "scip_gap", "qp_nodes", "relaxa
 ALL: dict[str, pa.Schema] = {
     s.metadata[b"name"].decode(): s
     for s in (TRACKS, TRAJECTORIES, SLICES, HALFSPACES, VERTICES, NATSET_STEPS, ASSIGNMENTS,
-              REFERENCE, HALFSPACE_SET, PROJECTION, PROJECTIONS, SOLVES, RULE_CHECKS, STOPS)
+              REFERENCE, HALFSPACE_SET, PROJECTION, PROJECTIONS, SOLVES, RULE_CHECKS, STOPS, CONTEXTS)
 }
 
 

@@ -142,6 +142,8 @@ def _drop(path: str):
     (_set("project.rules", ["none", "none"]), "project.rules: ['none', 'none'] lists a rule set twice"),
     (_set("project.rules", "road"), "project.rules: a non-empty list of rule sets (none, road) is needed"),
     (_set("closed_loop.compare_cold", 1), "closed_loop.compare_cold: 1 is not true or false"),
+    (_set("context.headway", 0), "context.headway: 0 is not a finite number > 0"),
+    (_set("context.gap", 1.0), "context: unknown key(s) gap"),
 ])
 def test_a_bad_value_names_its_key(tmp_path, monkeypatch, change, message):
     with pytest.raises(ParamsError) as exc:

@@ -72,7 +72,7 @@ def stage_code(stage: str) -> set[str]:
     return {str(f.relative_to(ROOT)) for f in seen | {ROOT / ENTRY}}
 
 
-SECTION_ORDER = ("simulate", "ingest", "select", "experiments", "natset", "project", "closed_loop", "logs")
+SECTION_ORDER = ("simulate", "ingest", "select", "context", "experiments", "natset", "project", "closed_loop", "logs")
 
 
 def stage_params(stage: str) -> list[str]:

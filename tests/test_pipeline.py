@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 import schemas
+from natproj_core.data.context import Context
 from natproj_core.data.levelx import VEHICLE_CLASSES
 from natproj_core.data.tableio import read_table
 from pipelines import layout
@@ -41,6 +42,20 @@ def test_the_humans_rule_violations_are_a_metric(project):
     stop = rates["inD-07"]["stop (sign 28) on lanelet 5"]  # Bendplatz: some roll through, most stand
     assert stop["kind"] == "stop" and stop["vehicles"] >= 5 and 0.0 < stop["rate"] < 0.7, stop
     assert "rules.json" in _dvc(project, "metrics", "show")
+
+
+def test_every_trajectory_step_has_its_interaction_context(project):
+    traj = read_table(project / layout.TRAJECTORIES, schemas.TRAJECTORIES)
+    ctx = read_table(project / layout.CONTEXTS, schemas.CONTEXTS)
+    keys = ["experiment", "dataset", "recording_id", "track_id", "step"]
+    assert len(ctx) == len(traj) and not ctx[keys].duplicated().any()
+    assert set(ctx["context"]) <= {c.value for c in Context} and (ctx["context"] == Context.FREE.value).any()
+    constrained = ctx[ctx["context"] != Context.FREE.value]
+    assert len(constrained) and (constrained["other_id"] >= 0).all()
+    report = json.loads((project / layout.CONTEXT_REPORT).read_text())
+    assert set(report) == set(traj["experiment"]) | {"stops"}
+    assert all(abs(sum(r["shares"].values()) - 1) < 1e-9 for k, r in report.items() if k != "stops")
+    assert report["stops"]["all"]["stops"] >= 10 and report["stops"]["all"]["share"] >= 0.8, report["stops"]
 
 
 def test_every_experiment_has_data_and_no_parked(project):
@@ -186,7 +201,8 @@ def test_a_frame_skip_change_touches_only_the_stages_reading_the_project_section
     ("natproj_core/projection/engine.py", {"project", "closed_loop"}),
     ("natproj_core/sets/clustering.py", {"natset", "project", "report", "closed_loop"}),
     ("natproj_core/twin/sumo_net.py", {"simulate"}),
-    ("schemas/tables.py", {"simulate", "ingest", "select", "slice", "natset", "project", "report", "closed_loop"}),
+    ("schemas/tables.py", {"simulate", "ingest", "select", "context", "slice", "natset", "project", "report", "closed_loop"}),
+    ("natproj_core/data/context.py", {"context"}),
 ])
 def test_a_code_change_shows_in_status(scratch, module, stages):
     """A comment added to a module marks the stages that run it, and only those: the twin's code

@@ -13,6 +13,7 @@ from natproj_core.common import checks
 from natproj_core.common.errors import InputError
 
 if TYPE_CHECKING:  # the sections' own types; importing them here would make every stage depend on every check
+    from natproj_core.data.context import ContextRules
     from pipelines.params.closed_loop import ClosedLoopSpec
     from pipelines.params.experiments import Experiment
     from pipelines.params.logs import LogsConfig
@@ -26,7 +27,7 @@ SECTIONS: dict[str, frozenset[str] | None] = {
     "simulate": frozenset({"recordings"}), "ingest": frozenset({"raw_dir"}),
     "select": frozenset({"rate", "min_travel"}), "experiments": None,
     "natset": frozenset({"seed", "min_width", "methods"}), "project": None, "logs": frozenset({"enabled", "maps"}),
-    "closed_loop": None,
+    "closed_loop": None, "context": None,
 }
 REQUIRED = ("simulate", "ingest", "select", "experiments", "natset")
 DATASETS = ("inD", "rounD")
@@ -138,3 +139,4 @@ class Params:
     project: ProjectConfig | None = None
     logs: LogsConfig | None = None
     closed_loop: ClosedLoopSpec | None = None  # also None when params.yaml has no closed_loop section
+    context: ContextRules | None = None
