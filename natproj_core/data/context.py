@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from scipy.spatial.distance import cdist
 
 from natproj_core.data.levelx import VEHICLE_CLASSES
 
@@ -80,6 +81,34 @@ class _Track:
 
 
 @dataclass(frozen=True)
+class _Others:
+    """The other vehicles on the map at one frame: their tracks, rows and poses."""
+
+    ids: np.ndarray
+    tracks: list[_Track]
+    at: list[int]
+    xy: np.ndarray  # (m, 2)
+    heading: np.ndarray  # (m,) rad
+    length: np.ndarray  # (m,)
+
+
+@dataclass(frozen=True)
+class _Nearest:
+    """For each of some points, the nearest point of a path: its index and distance."""
+
+    index: np.ndarray
+    distance: np.ndarray
+
+    @classmethod
+    def of(cls, points: np.ndarray, path: np.ndarray) -> _Nearest:
+        if not len(points):
+            return cls(np.zeros(0, int), np.zeros(0))
+        d = cdist(points, path)
+        index = d.argmin(axis=1)
+        return cls(index, d[np.arange(len(points)), index])
+
+
+@dataclass(frozen=True)
 class _Label:
     context: Context
     other: int = -1
@@ -108,13 +137,15 @@ class Scene:
         if k is None:
             raise KeyError(f"track {ego} is not in the recording at frame {frame}")
         path, s, arrive = self._path_ahead(me, k)
-        leader = self._leader(ego, me, k, path, s)
+        others = self._others(ego, frame)
+        near = _Nearest.of(others.xy, path)
+        leader = self._leader(me, k, others, near, s)
         if leader is not None and leader.distance < self.rules.queue_gap:
             return leader
         pedestrian = self._pedestrian(me, k, frame)
         if pedestrian is not None:
             return pedestrian
-        vehicle = self._yield_to(ego, me, k, frame, path, s, arrive)
+        vehicle = self._yield_to(me, k, others, near, path, s, arrive)
         if vehicle is not None:
             return vehicle
         return leader if leader is not None else _Label(Context.FREE)
@@ -145,26 +176,25 @@ class Scene:
         keep &= np.concatenate([[True], np.diff(np.floor(s / 0.25)) > 0])
         return later[keep], s[keep], arrive[keep]
 
-    def _leader(self, ego: int, me: _Track, k: int, path: np.ndarray, s: np.ndarray) -> _Label | None:
+    def _others(self, ego: int, frame: int) -> _Others:
+        ids = self._present.get(frame, np.zeros(0, int))
+        ids = ids[ids != ego]
+        tracks = [self.vehicles[int(i)] for i in ids]
+        at = [t.at(frame) for t in tracks]
+        return _Others(ids, tracks, at, np.array([t.xy[j] for t, j in zip(tracks, at)]).reshape(-1, 2),
+                       np.array([t.heading[j] for t, j in zip(tracks, at)]), np.array([t.length for t in tracks]))
+
+    def _leader(self, me: _Track, k: int, others: _Others, near: _Nearest, s: np.ndarray) -> _Label | None:
         r = self.rules
-        best: _Label | None = None
-        frame = me.frame0 + k
-        for tid in self._present.get(frame, ()):
-            if tid == ego:
-                continue
-            it = self.vehicles[tid]
-            j = it.at(frame)
-            d = np.linalg.norm(path - it.xy[j], axis=1)
-            i = int(np.argmin(d))
-            if d[i] > r.lane_half_width or s[i] <= 0.0:
-                continue
-            if np.cos(it.heading[j] - me.heading[k]) < np.cos(np.radians(r.same_way)):
-                continue  # across or into the ego's path (a ring vehicle passing an entry): yielded to, not followed
-            gap = float(s[i] - 0.5 * (me.length + it.length))
-            headway = gap / me.speed[k] if me.speed[k] > 0.1 else np.inf
-            if (gap < r.queue_gap or headway < r.headway) and (best is None or gap < best.distance):
-                best = _Label(Context.FOLLOWING, tid, max(gap, 0.0), headway)
-        return best
+        # Across or into the ego's path (a ring vehicle passing an entry) is yielded to, not followed.
+        ok = (near.distance <= r.lane_half_width) & (s[near.index] > 0.0) & (np.cos(others.heading - me.heading[k]) >= np.cos(np.radians(r.same_way)))
+        gap = s[near.index] - 0.5 * (me.length + others.length)
+        headway = gap / me.speed[k] if me.speed[k] > 0.1 else np.full(len(gap), np.inf)
+        ok &= (gap < r.queue_gap) | (headway < r.headway)
+        if not ok.any():
+            return None
+        i = np.flatnonzero(ok)[np.argmin(gap[ok])]
+        return _Label(Context.FOLLOWING, int(others.ids[i]), max(float(gap[i]), 0.0), float(headway[i]))
 
     def _pedestrian(self, me: _Track, k: int, frame: int) -> _Label | None:
         r = self.rules
@@ -186,16 +216,7 @@ class Scene:
         return _Label(Context.YIELDING_PEDESTRIAN, int(peds[i, 0]), float(max(along[i], 0.0)),
                       float(max(abs(side[i]) - r.path_half_width, 0.0) / speed) if speed > 0 else np.inf)
 
-    def _along(self, path: np.ndarray, xy: np.ndarray, heading: float) -> bool:
-        """Whether a vehicle at `xy` is on the path, driving along it."""
-        d = np.linalg.norm(path - xy, axis=1)
-        i = int(np.argmin(d))
-        if d[i] > self.rules.lane_half_width:
-            return False
-        direction = path[min(i + 1, len(path) - 1)] - path[max(i - 1, 0)]
-        return bool(np.cos(heading - np.arctan2(direction[1], direction[0])) > np.cos(np.radians(self.rules.same_way)))
-
-    def _yield_to(self, ego: int, me: _Track, k: int, frame: int, path: np.ndarray, s: np.ndarray,
+    def _yield_to(self, me: _Track, k: int, others: _Others, near: _Nearest, path: np.ndarray, s: np.ndarray,
                   arrive: np.ndarray) -> _Label | None:
         """The vehicle that comes within conflict_clearance of the ego's path ahead soonest
         within the critical gap, before the ego gets to that place; a follower behind the ego on
@@ -204,34 +225,33 @@ class Scene:
         r = self.rules
         n, step = round(r.critical_gap * self.frame_rate), max(round(r.step * self.frame_rate), 1)
         h = me.heading[k]
-        ahead, left = np.array([np.cos(h), np.sin(h)]), np.array([-np.sin(h), np.cos(h)])
+        left = np.array([-np.sin(h), np.cos(h)])
+        same_way = np.cos(np.radians(r.same_way))
+        in_lane = (np.cos(others.heading - h) > same_way) & (np.abs((others.xy - me.xy[k]) @ left) < r.lane_half_width)
+        ahead = path[np.minimum(near.index + 1, len(path) - 1)] - path[np.maximum(near.index - 1, 0)]
+        along = (near.distance <= r.lane_half_width) & (np.cos(others.heading - np.arctan2(ahead[:, 1], ahead[:, 0])) > same_way)
+        keep = np.flatnonzero(~in_lane & ~along)  # the ego's lane and the stream ahead on its path: a queue, not a conflict
+        if not len(keep):
+            return None
+        width = n // step + 1
+        ways = np.full((len(keep), width, 2), np.nan)
+        for row, i in enumerate(keep):
+            way = others.tracks[i].xy[others.at[i]:others.at[i] + n + 1:step]
+            ways[row, :len(way)] = way
         front_s = 0.5 * me.length
         on_path = s >= front_s
-        best: _Label | None = None
-        for tid in self._present.get(frame, ()):
-            if tid == ego:
-                continue
-            it = self.vehicles[tid]
-            j = it.at(frame)
-            rel = it.xy[j] - me.xy[k]
-            if np.cos(it.heading[j] - h) > np.cos(np.radians(r.same_way)) and abs(rel @ left) < r.lane_half_width:
-                continue  # in the ego's lane, ahead or behind: a queue, not a conflict
-            if self._along(path, it.xy[j], it.heading[j]):
-                continue  # ahead on the ego's path, its way (a bend's leader): the same stream
-            way = it.xy[j:j + n + 1:step]
-            d = np.linalg.norm(way[:, None, :] - path[None, on_path, :], axis=-1)
-            near = d < r.conflict_clearance
-            if not near.any():
-                continue
-            t_idx = int(np.argmax(near.any(axis=1)))
-            p_idx = int(np.argmin(d[t_idx]))
-            t_other = t_idx * step / self.frame_rate
-            t_ego = arrive[on_path][p_idx] / self.frame_rate
-            if t_other >= t_ego:
-                continue  # the ego gets there first
-            if best is None or t_other < best.time_to_arrive:
-                best = _Label(Context.YIELDING_VEHICLE, tid, float(s[on_path][p_idx] - front_s), float(t_other))
-        return best
+        d = cdist(ways.reshape(-1, 2), path[on_path]).reshape(len(keep), width, -1)
+        close = (d < r.conflict_clearance).any(axis=2)  # (others, times); nan positions are never close
+        hit = close.any(axis=1)
+        t_idx = np.argmax(close, axis=1)
+        p_idx = np.argmin(np.nan_to_num(d[np.arange(len(keep)), t_idx], nan=np.inf), axis=1)
+        t_other = t_idx * step / self.frame_rate
+        t_ego = arrive[on_path][p_idx] / self.frame_rate
+        ok = hit & (t_other < t_ego)  # else the ego gets there first
+        if not ok.any():
+            return None
+        i = np.flatnonzero(ok)[np.argmin(t_other[ok])]
+        return _Label(Context.YIELDING_VEHICLE, int(others.ids[keep[i]]), float(s[on_path][p_idx[i]] - front_s), float(t_other[i]))
 
 
 def _by_frame(rows: pd.DataFrame, columns: list[str]) -> dict[int, np.ndarray]:
