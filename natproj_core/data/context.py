@@ -49,7 +49,7 @@ class ContextRules:
     # a lane and a little (drivers in one lane keep different lines, most on bends); the next
     # lane's traffic is a lane width away
     lane_half_width: float = 2.0
-    same_way: float = 30.0  # deg; a vehicle heading within this of the ego's path drives its way
+    same_way: float = 30.0  # deg; a vehicle heading within this of the ego (or of its path there) drives its way
     crossing_ahead: float = 16.0  # m ahead of the ego's front where a pedestrian it yields to may be
     crossing_reach: float = 20.0  # m to the side from which a pedestrian walking into the path counts
     walking: float = 0.3  # m/s towards the path above which a pedestrian is walking into it
@@ -73,7 +73,6 @@ class _Track:
     heading: np.ndarray  # (n,) rad
     speed: np.ndarray  # (n,) m/s
     length: float
-    width: float
 
     def at(self, frame: int) -> int | None:
         k = frame - self.frame0
@@ -109,7 +108,9 @@ class _Nearest:
 
 
 @dataclass(frozen=True)
-class _Label:
+class Label:
+    """A vehicle's context at one frame and the road user behind it."""
+
     context: Context
     other: int = -1
     distance: float = np.nan  # m: the gap to the leader, or the ego's way to the conflict
@@ -126,12 +127,12 @@ class Scene:
         vehicles = t[t["agent_class"].isin(ROAD_VEHICLES)]
         self.vehicles = {int(k): _Track(int(g["frame"].iloc[0]), g[["x", "y"]].to_numpy(float), np.radians(g["heading"].to_numpy(float)),
                                         np.hypot(g["vx"].to_numpy(float), g["vy"].to_numpy(float)),
-                                        float(g["length"].iloc[0]), float(g["width"].iloc[0]))
+                                        float(g["length"].iloc[0]))
                          for k, g in vehicles.groupby("track_id")}
         self._peds = _by_frame(t[t["agent_class"] == "pedestrian"], ["track_id", "x", "y", "vx", "vy"])
         self._present = {f: rows[:, 0].astype(int) for f, rows in _by_frame(vehicles, ["track_id"]).items()}
 
-    def label(self, ego: int, frame: int) -> _Label:
+    def label(self, ego: int, frame: int) -> Label:
         me = self.vehicles[ego]
         k = me.at(frame)
         if k is None:
@@ -148,7 +149,7 @@ class Scene:
         vehicle = self._yield_to(me, k, others, near, path, s, arrive)
         if vehicle is not None:
             return vehicle
-        return leader if leader is not None else _Label(Context.FREE)
+        return leader if leader is not None else Label(Context.FREE)
 
     def decided(self, ego: int, frame: int) -> int | None:
         """The last frame before `frame` at which the vehicle was under way (faster than
@@ -184,7 +185,7 @@ class Scene:
         return _Others(ids, tracks, at, np.array([t.xy[j] for t, j in zip(tracks, at)]).reshape(-1, 2),
                        np.array([t.heading[j] for t, j in zip(tracks, at)]), np.array([t.length for t in tracks]))
 
-    def _leader(self, me: _Track, k: int, others: _Others, near: _Nearest, s: np.ndarray) -> _Label | None:
+    def _leader(self, me: _Track, k: int, others: _Others, near: _Nearest, s: np.ndarray) -> Label | None:
         r = self.rules
         # Across or into the ego's path (a ring vehicle passing an entry) is yielded to, not followed.
         ok = (near.distance <= r.lane_half_width) & (s[near.index] > 0.0) & (np.cos(others.heading - me.heading[k]) >= np.cos(np.radians(r.same_way)))
@@ -194,9 +195,9 @@ class Scene:
         if not ok.any():
             return None
         i = np.flatnonzero(ok)[np.argmin(gap[ok])]
-        return _Label(Context.FOLLOWING, int(others.ids[i]), max(float(gap[i]), 0.0), float(headway[i]))
+        return Label(Context.FOLLOWING, int(others.ids[i]), max(float(gap[i]), 0.0), float(headway[i]))
 
-    def _pedestrian(self, me: _Track, k: int, frame: int) -> _Label | None:
+    def _pedestrian(self, me: _Track, k: int, frame: int) -> Label | None:
         r = self.rules
         peds = self._peds.get(frame)
         if peds is None:
@@ -213,11 +214,11 @@ class Scene:
             return None
         i = np.flatnonzero(hit)[np.argmin(np.hypot(*rel[hit].T))]
         speed = max(float(towards[i]), 0.0)
-        return _Label(Context.YIELDING_PEDESTRIAN, int(peds[i, 0]), float(max(along[i], 0.0)),
+        return Label(Context.YIELDING_PEDESTRIAN, int(peds[i, 0]), float(max(along[i], 0.0)),
                       float(max(abs(side[i]) - r.path_half_width, 0.0) / speed) if speed > 0 else np.inf)
 
     def _yield_to(self, me: _Track, k: int, others: _Others, near: _Nearest, path: np.ndarray, s: np.ndarray,
-                  arrive: np.ndarray) -> _Label | None:
+                  arrive: np.ndarray) -> Label | None:
         """The vehicle that comes within conflict_clearance of the ego's path ahead soonest
         within the critical gap, before the ego gets to that place; a follower behind the ego on
         its lane and a vehicle ahead driving its way are left out (they are behind it or ahead of
@@ -251,7 +252,7 @@ class Scene:
         if not ok.any():
             return None
         i = np.flatnonzero(ok)[np.argmin(t_other[ok])]
-        return _Label(Context.YIELDING_VEHICLE, int(others.ids[keep[i]]), float(s[on_path][p_idx[i]] - front_s), float(t_other[i]))
+        return Label(Context.YIELDING_VEHICLE, int(others.ids[keep[i]]), float(s[on_path][p_idx[i]] - front_s), float(t_other[i]))
 
 
 def _by_frame(rows: pd.DataFrame, columns: list[str]) -> dict[int, np.ndarray]:
@@ -296,7 +297,7 @@ def label_contexts(tracks: pd.DataFrame, queries: pd.DataFrame, frame_rate: floa
     return pd.concat(parts, ignore_index=True) if parts else _with_labels(queries, [])
 
 
-def _with_labels(rows: pd.DataFrame, labels: list[_Label]) -> pd.DataFrame:
+def _with_labels(rows: pd.DataFrame, labels: list[Label]) -> pd.DataFrame:
     return rows.assign(context=pd.Series([lb.context.value for lb in labels], index=rows.index, dtype=str),
                        other_id=np.array([lb.other for lb in labels], np.int64),
                        distance=np.array([lb.distance for lb in labels], float),
