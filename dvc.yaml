@@ -216,6 +216,7 @@ stages:
   natset:
     cmd: natproj stage natset
     deps:
+      - data/contexts
       - data/slices
       - natproj_core/__init__.py
       - natproj_core/common/__init__.py
@@ -234,6 +235,7 @@ stages:
       - natproj_core/projection/status.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
+      - natproj_core/sets/conditioned.py
       - natproj_core/sets/hulls.py
       - natproj_core/sets/natset.py
       - pipelines/__init__.py
@@ -301,6 +303,7 @@ stages:
       - natproj_core/rules/road_rules.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
+      - natproj_core/sets/conditioned.py
       - natproj_core/sets/hulls.py
       - natproj_core/sets/natset.py
       - pipelines/__init__.py
@@ -362,7 +365,9 @@ stages:
       - natproj_core/rules/road_rules.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
+      - natproj_core/sets/conditioned.py
       - natproj_core/sets/hulls.py
+      - natproj_core/sets/natset.py
       - pipelines/__init__.py
       - pipelines/cli.py
       - pipelines/layout.py
@@ -439,6 +444,7 @@ stages:
       - natproj_core/rules/road_rules.py
       - natproj_core/sets/__init__.py
       - natproj_core/sets/clustering.py
+      - natproj_core/sets/conditioned.py
       - natproj_core/sets/hulls.py
       - natproj_core/sets/natset.py
       - pipelines/__init__.py

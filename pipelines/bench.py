@@ -23,6 +23,7 @@ from natproj_core.projection.references import feasible_start, offset_reference
 from natproj_core.projection.solve import project
 from natproj_core.projection.status import Status
 from natproj_core.sets.clustering import KMeans
+from natproj_core.sets.conditioned import unconditioned
 from natproj_core.sets.natset import build_natset
 from pipelines import layout
 from pipelines.params.base import Params
@@ -42,7 +43,7 @@ def run_bench(params: Params, baseline_limit: float = defaults.BENCH_BASELINE_TI
               repeats: int = defaults.BENCH_REPEATS, with_corpus: bool = True) -> dict:
     cfg = params.project
     exp = params.experiments[EXPERIMENT]
-    hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
+    hs = unconditioned(read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES))
     traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
     cells = experiment_cells(exp, params, hs[hs["experiment"] == EXPERIMENT], traj[traj["experiment"] == EXPERIMENT],
                              rule_sets=tuple(RuleSet))

@@ -28,6 +28,7 @@ from natproj_core.projection.references import Planner, PolylinePlanner, Straigh
 from natproj_core.projection.rules import RuleSet, SetRules
 from natproj_core.projection.solve import project
 from natproj_core.rules.monitor import Monitor, Trajectory
+from natproj_core.sets.conditioned import unconditioned
 from natproj_core.sets.natset import NatSet
 from pipelines import layout
 from pipelines.logs import lane_lines, stage_log
@@ -68,7 +69,7 @@ def setup(params: Params, experiment: str, method: str, rules: RuleSet = RuleSet
                          f"{', '.join(exp.methods)})")
     if not exp.references:
         raise InputError(f"experiment {experiment!r} has no references (params.yaml project.grid)")
-    hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
+    hs = unconditioned(read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES))
     traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
     hs, traj = hs[hs["experiment"] == experiment], traj[traj["experiment"] == experiment]
     if hs.empty or not (hs["method"] == method).any():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import time
 from concurrent.futures import Future
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from natproj_core.common.errors import InputError
 from natproj_core.common.executor import in_order, local_pool
 from natproj_core.data.tableio import Output, read_table, write_tables
 from natproj_core.sets.clustering import make_strategy
+from natproj_core.sets.conditioned import UNCONDITIONED, ConditionedSet, build_conditioned
 from natproj_core.sets.natset import NatSetBuild, build_natset
 from pipelines import layout
 from pipelines.logs import lane_lines, stage_log
@@ -53,17 +55,43 @@ def _log_natset(log, method: str, built: NatSetBuild, slices: pd.DataFrame, dt: 
         log.log_series(f"metrics/{method}/{col}", s["step"], s["step"] * dt, s[col], topic="/metrics")
 
 
-def _build(where: str, slices: pd.DataFrame, spec: Method, seed: int, min_width: float) -> tuple[NatSetBuild, float]:
-    """One (experiment, method) set, `where` naming it in params.yaml for an error."""
+@dataclass(frozen=True)
+class Built:
+    """One (experiment, method): the unconditioned set, and the set of each interaction context."""
+
+    base: NatSetBuild
+    conditioned: dict[str, ConditionedSet]
+    seconds: float
+
+
+def _build(where: str, slices: pd.DataFrame, contexts: pd.DataFrame, spec: Method, seed: int, min_width: float) -> Built:
+    """One (experiment, method) set and its conditioned sets, `where` naming it in params.yaml for an error."""
     start = time.perf_counter()
-    built = build_natset(slices, make_strategy(spec.strategy, **spec.options), seed, min_width)
+    strategy = make_strategy(spec.strategy, **spec.options)
+    built = build_natset(slices, strategy, seed, min_width)
     if built.natset.horizon < MIN_HORIZON:  # no step a projection could be held to
         raise InputError(f"{where}: the set ends at step {built.natset.horizon} ({built.natset.horizon_reason}); "
                          "nothing to project into")
-    return built, time.perf_counter() - start
+    conditioned = build_conditioned(slices, contexts, built.natset, strategy, seed, min_width)
+    return Built(built, conditioned, time.perf_counter() - start)
 
 
-def _collect(params: Params, builds: list[Future], slices: dict[str, pd.DataFrame]) -> tuple[dict, dict]:
+def _conditioned_tables(sets: dict[str, ConditionedSet]) -> dict[str, list[pd.DataFrame]]:
+    """The conditioned sets' rows of the half-space, vertex and step tables."""
+    out: dict[str, list[pd.DataFrame]] = {"halfspaces": [], "vertices": [], "natset_steps": []}
+    for context, cs in sets.items():
+        out["halfspaces"].append(cs.natset.halfspace_table().assign(context=context))
+        out["vertices"].append(cs.natset.vertex_table().assign(context=context))
+        hulls = cs.natset.steps
+        out["natset_steps"].append(pd.DataFrame({
+            "step": np.arange(len(hulls)), "n_clusters": [len(h) for h in hulls],
+            "n_points": list(cs.points), "n_invalid": list(cs.invalid), "area": [sum(x.area for x in h) for h in hulls],
+            "fallback": list(cs.fallback), "context": context}))
+    return out
+
+
+def _collect(params: Params, builds: list[Future], slices: dict[str, pd.DataFrame],
+             contexts: dict[str, pd.DataFrame]) -> tuple[dict, dict]:
     """Each build's tables, summary and log, as the builds finish; `builds` holds one future per
     (experiment, method) in the order of params.yaml."""
     tables: dict[str, list[pd.DataFrame]] = {"halfspaces": [], "vertices": [], "natset_steps": [], "assignments": []}
@@ -74,17 +102,38 @@ def _collect(params: Params, builds: list[Future], slices: dict[str, pd.DataFram
         with stage_log(params, "natset", exp.name, experiment=exp.name) as log:
             log.log_map(lane_lines(exp.map))
             for method in exp.methods:
-                built, seconds = next(results)
+                done = next(results)
+                built, seconds = done.base, done.seconds
                 key = {"experiment": exp.name, "method": method}
-                tables["halfspaces"].append(built.natset.halfspace_table().assign(**key))
-                tables["vertices"].append(built.natset.vertex_table().assign(**key))
-                tables["natset_steps"].append(built.steps.assign(**key))
+                tables["halfspaces"].append(built.natset.halfspace_table().assign(**key, context=UNCONDITIONED))
+                tables["vertices"].append(built.natset.vertex_table().assign(**key, context=UNCONDITIONED))
+                tables["natset_steps"].append(built.steps.assign(**key, context=UNCONDITIONED, fallback=False))
                 tables["assignments"].append(built.assignments.assign(**key))
-                summary[f"{exp.name}/{method}"] = _summary(built, seconds)
+                for name, parts in _conditioned_tables(done.conditioned).items():
+                    tables[name] += [part.assign(**key) for part in parts]
+                summary[f"{exp.name}/{method}"] = _summary(built, seconds) | {"contexts": {
+                    c: {"own_steps": cs.own_steps, "cumulative_area": round(float(sum(h.area for hs in cs.natset.steps for h in hs)), 3)}
+                    for c, cs in done.conditioned.items()}}
                 print(f"natset: {exp.name}/{method}: T = {built.natset.horizon} ({built.natset.horizon_reason}), "
-                      f"cumulative area {summary[f'{exp.name}/{method}']['cumulative_area']:.1f} m^2, {seconds:.2f} s")
+                      f"cumulative area {summary[f'{exp.name}/{method}']['cumulative_area']:.1f} m^2, {seconds:.2f} s; "
+                      + ", ".join(f"{c} {cs.own_steps} steps of its own" for c, cs in done.conditioned.items()))
                 _log_natset(log, method, built, sl, params.select.dt)
+                for c, cs in done.conditioned.items():
+                    _log_conditioned(log, f"{method}/{c}", cs, sl, contexts[exp.name], params.select.dt)
     return tables, summary
+
+
+def _log_conditioned(log, name: str, cs: ConditionedSet, slices: pd.DataFrame, contexts: pd.DataFrame, dt: float) -> None:
+    """A conditioned set beside the unconditioned one: its hulls at the steps of its own and the
+    humans in its context there."""
+    keys = ["step", "dataset", "recording_id", "track_id"]
+    mine = slices.merge(contexts[contexts["context"] == cs.context][keys], on=keys)
+    by_step = dict(tuple(mine.groupby("step")))
+    for t, hulls in enumerate(cs.natset.steps):
+        if cs.fallback[t] or t not in by_step:
+            continue
+        xy = by_step[t][["x", "y"]].to_numpy()
+        log.log_natset_step(name, t, t * dt, xy, np.zeros(len(xy), int), [h.vertices for h in hulls])
 
 
 def load(path: Path) -> Params:
@@ -95,13 +144,15 @@ def load(path: Path) -> Params:
 
 def run(params: Params) -> None:
     table = read_table(layout.SLICES, schemas.SLICES)
+    labels = read_table(layout.CONTEXTS, schemas.CONTEXTS)
     slices = {name: table[table["experiment"] == name] for name in params.experiments}
+    contexts = {name: labels[labels["experiment"] == name] for name in params.experiments}
     jobs = [(exp, method) for exp in params.experiments.values() for method in exp.methods]
     with local_pool(len(jobs)) as pool:  # every (experiment, method) is built on its own
-        builds = [pool.submit(_build, f"natset.methods.{exp.name}.{method}", slices[exp.name], exp.methods[method],
-                              params.natset.seed, params.natset.min_width) for exp, method in jobs]
+        builds = [pool.submit(_build, f"natset.methods.{exp.name}.{method}", slices[exp.name], contexts[exp.name],
+                              exp.methods[method], params.natset.seed, params.natset.min_width) for exp, method in jobs]
         try:
-            tables, summary = _collect(params, builds, slices)
+            tables, summary = _collect(params, builds, slices, contexts)
         except BaseException:
             pool.terminate_workers()  # an error says so now, not after the other builds
             raise

@@ -15,15 +15,16 @@ import pandas as pd
 import schemas
 from natproj_core.common.errors import InputError
 from natproj_core.common.executor import make_executor
+from natproj_core.data.lanelet import load_map
 from natproj_core.data.tableio import Output, TableError, check_output, conform, read_table, write_table, write_tables
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.grid import Cell, distance_to_data, solve_cell, trajectory_table
-from natproj_core.data.lanelet import load_map
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.references import feasible_start, polyline_reference, straight_reference
 from natproj_core.projection.rules import RuleSet, SetRules, StopLine
 from natproj_core.rules.monitor import Monitor, Trajectory
 from natproj_core.rules.road_rules import read_rules
+from natproj_core.sets.conditioned import unconditioned
 from natproj_core.sets.natset import NatSet
 from pipelines import layout
 from pipelines.logs import lane_lines, stage_log
@@ -46,7 +47,7 @@ def read_set(path: Path) -> NatSet:
         df = pd.read_parquet(path)
     except (OSError, ValueError) as exc:
         raise TableError(f"{path}: not a readable Parquet table ({exc})") from exc
-    for key in KEY_COLUMNS:
+    for key in (*KEY_COLUMNS, "context"):
         if key in df.columns and df[key].nunique() > 1:
             values = ", ".join(map(str, sorted(df[key].unique())[:5]))
             raise TableError(f"{path}: column '{key}' holds several sets ({values}); pass a file with one set")
@@ -186,7 +187,7 @@ def load(path: Path) -> Params:
 
 
 def run(params: Params) -> None:
-    hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
+    hs = unconditioned(read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES))
     traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
     cells = []
     for exp in params.experiments.values():

@@ -23,6 +23,7 @@ from pipelines.params import experiments, natset, select  # noqa: E402
 from pipelines.params.base import Document, Params  # noqa: E402
 from natproj_core.projection.rules import RuleSet  # noqa: E402
 from natproj_core.rules.road_rules import read_rules  # noqa: E402
+from natproj_core.sets.conditioned import unconditioned  # noqa: E402
 
 # Frames of the set pictures, as fractions of the methods' median horizon: the shortest (HDBSCAN's
 # sets end where its every point is noise) would show the roundabout's humans before they part
@@ -272,8 +273,8 @@ def load(path: Path) -> Params:
 def run(params: Params) -> None:
     layout.FIGURES.mkdir(parents=True, exist_ok=True)
     traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
-    steps = read_table(layout.NATSET / "natset_steps", schemas.NATSET_STEPS)
-    vertices = read_table(layout.NATSET / "vertices", schemas.VERTICES)
+    steps = unconditioned(read_table(layout.NATSET / "natset_steps", schemas.NATSET_STEPS))
+    vertices = unconditioned(read_table(layout.NATSET / "vertices", schemas.VERTICES))
     proj = read_table(layout.PROJECTIONS, schemas.PROJECTIONS)
     solves = read_table(layout.SOLVES, schemas.SOLVES)
     checks = read_table(layout.RULE_CHECKS, schemas.RULE_CHECKS)

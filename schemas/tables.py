@@ -12,8 +12,9 @@ from natproj_core.projection.status import Status
 VERSION = "1"
 
 
-def _f(name: str, typ: pa.DataType, unit: str = "", doc: str = "", nullable: bool = False) -> pa.Field:
-    meta = {"unit": unit, "doc": doc}
+def _f(name: str, typ: pa.DataType, unit: str = "", doc: str = "", nullable: bool = False, default: str = "") -> pa.Field:
+    """A column; one with a `default` may be missing from a table written before it was added."""
+    meta = {"unit": unit, "doc": doc, "default": default}
     return pa.field(name, typ, nullable=nullable, metadata={k: v for k, v in meta.items() if v})
 
 
@@ -83,6 +84,8 @@ HALFSPACES = _schema(
     "The naturalistic set: y is in hull (step, cluster) iff g_x*y_x + g_y*y_y <= h for all its facets.",
     _f("experiment", pa.string()),
     _f("method", pa.string()),
+    _f("context", pa.string(), doc="the interaction context the set is conditioned on; all: unconditioned (docs/interaction.md)",
+       default="all"),
     _f("step", pa.int32()),
     _f("cluster", pa.int32()),
     _f("facet", pa.int32()),
@@ -96,6 +99,8 @@ VERTICES = _schema(
     "Hull vertices in counter-clockwise order, the same polygons as the half-space table.",
     _f("experiment", pa.string()),
     _f("method", pa.string()),
+    _f("context", pa.string(), doc="the interaction context the set is conditioned on; all: unconditioned (docs/interaction.md)",
+       default="all"),
     _f("step", pa.int32()),
     _f("cluster", pa.int32()),
     _f("vertex", pa.int32()),
@@ -108,11 +113,15 @@ NATSET_STEPS = _schema(
     "Per-step figures of a naturalistic set (the paper's k_t, points, invalid points, area).",
     _f("experiment", pa.string()),
     _f("method", pa.string()),
+    _f("context", pa.string(), doc="the interaction context the set is conditioned on; all: unconditioned (docs/interaction.md)",
+       default="all"),
     _f("step", pa.int32()),
     _f("n_clusters", pa.int32(), doc="k_t"),
     _f("n_points", pa.int32()),
     _f("n_invalid", pa.int32(), doc="noise points dropped by the clustering"),
     _f("area", pa.float64(), "m^2", "sum of the hull areas"),
+    _f("fallback", pa.bool_(), doc="a conditioned set's step with too few humans in its context: the unconditioned hulls",
+       default="false"),
 )
 
 ASSIGNMENTS = _schema(
@@ -136,7 +145,7 @@ REFERENCE = _schema(
 HALFSPACE_SET = _schema(
     "halfspace_set",
     "One naturalistic set as half-spaces (the halfspaces table without its key columns).",
-    *list(HALFSPACES)[2:],
+    *list(HALFSPACES)[3:],
 )
 
 _CELL = (

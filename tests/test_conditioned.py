@@ -75,3 +75,23 @@ def test_projections_into_a_conditioned_set_are_optimal_against_brute_force():
     for formulation in ("engine", "scip"):
         r = project(problem, formulation, gap=1e-9, isolate=False)
         assert r.status == "optimal" and abs(r.objective - best) <= 1e-5 * best, formulation
+
+
+def test_set_tables_written_before_contexts_still_read_as_the_unconditioned_set(tmp_path):
+    import schemas
+    from natproj_core.data.tableio import read_table
+    from natproj_core.projection.online import Projector
+    from natproj_core.sets.conditioned import UNCONDITIONED, unconditioned
+
+    slices, contexts = _humans()
+    base = build_natset(slices, Unimodal()).natset
+    old = base.halfspace_table().assign(experiment="e", method="unimodal")  # no context column
+    old.to_parquet(tmp_path / "old.parquet")
+    back = read_table(tmp_path / "old.parquet", schemas.HALFSPACES)
+    assert (back["context"] == UNCONDITIONED).all() and len(unconditioned(back)) == len(old)
+    sets = build_conditioned(slices, contexts, base, Unimodal())
+    both = pd.concat([back, sets["yielding_pedestrian"].natset.halfspace_table().assign(
+        experiment="e", method="unimodal", context="yielding_pedestrian")], ignore_index=True)
+    assert len(Projector.from_table(both).natset.steps[1]) == len(base.steps[1])
+    own = Projector.from_table(both, context="yielding_pedestrian").natset
+    assert sum(h.area for h in own.steps[1]) < sum(h.area for h in base.steps[1])

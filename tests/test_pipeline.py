@@ -13,6 +13,7 @@ import yaml
 import schemas
 from natproj_core.data.context import Context
 from natproj_core.data.levelx import VEHICLE_CLASSES
+from natproj_core.sets.conditioned import UNCONDITIONED, unconditioned
 from natproj_core.data.tableio import read_table
 from pipelines import layout
 from tests.conftest import copy_env
@@ -58,6 +59,24 @@ def test_every_trajectory_step_has_its_interaction_context(project):
     assert report["stops"]["all"]["stops"] >= 10 and report["stops"]["all"]["share"] >= 0.8, report["stops"]
 
 
+def test_the_set_tables_hold_a_set_per_context_beside_the_unconditioned_one(project):
+    hs = read_table(project / layout.NATSET / "halfspaces", schemas.HALFSPACES)
+    steps = read_table(project / layout.NATSET / "natset_steps", schemas.NATSET_STEPS)
+    summary = json.loads((project / layout.NATSET_SUMMARY).read_text())
+    rb = steps[(steps["experiment"] == "roundabout") & (steps["method"] == "unimodal")]
+    base = rb[rb["context"] == UNCONDITIONED]
+    assert not base["fallback"].any()
+    for context, own in summary["roundabout/unimodal"]["contexts"].items():
+        mine = rb[rb["context"] == context]
+        assert len(mine) == len(base), context  # the unconditioned set's horizon, fallbacks included
+        assert own["own_steps"] == int((~mine["fallback"]).sum())
+    yielding = rb[(rb["context"] == Context.YIELDING_PEDESTRIAN.value) & ~rb["fallback"]]
+    assert len(yielding) >= 10, "people cross the north arm's zebra crossing"
+    shared = base.set_index("step").loc[yielding["step"], "area"].to_numpy()
+    assert (yielding["area"].to_numpy() < shared).mean() >= 0.9, "the yielding humans' hulls lie inside everyone's"
+    assert set(hs["context"]) >= {UNCONDITIONED, Context.FREE.value}
+
+
 def test_every_experiment_has_data_and_no_parked(project):
     traj = read_table(project / layout.TRAJECTORIES, schemas.TRAJECTORIES)
     for name, g in traj.groupby("experiment"):
@@ -69,7 +88,8 @@ def test_every_experiment_has_data_and_no_parked(project):
 
 
 def _steps(project):
-    return read_table(project / layout.NATSET / "natset_steps", schemas.NATSET_STEPS)
+    """The unconditioned sets' per-step figures."""
+    return unconditioned(read_table(project / layout.NATSET / "natset_steps", schemas.NATSET_STEPS))
 
 
 def _area(steps, experiment, method):
@@ -100,7 +120,7 @@ def test_cluster_counts_and_invalid_points(project):
 def test_halfspaces_read_back_as_the_set(project):
     from natproj_core.sets.natset import NatSet
 
-    hs = read_table(project / layout.NATSET / "halfspaces", schemas.HALFSPACES)
+    hs = unconditioned(read_table(project / layout.NATSET / "halfspaces", schemas.HALFSPACES))
     one = hs[(hs["experiment"] == "roundabout") & (hs["method"] == "kmeans7")]
     ns = NatSet.from_tables(one)
     steps = _steps(project)
@@ -119,6 +139,7 @@ def test_natset_tables_do_not_depend_on_the_number_of_workers(project, tmp_path,
 
     work = tmp_path / "one-worker"
     shutil.copytree(project / layout.SLICES, work / layout.SLICES)
+    shutil.copytree(project / layout.CONTEXTS, work / layout.CONTEXTS)
     shutil.copytree(project / "maps", work / "maps")
     params = yaml.safe_load((project / "params.yaml").read_text())
     kept = ("curved_road", "intersection")  # the roundabout's clusterings are the slow ones
@@ -301,7 +322,7 @@ def test_frame_skips_1_and_2_on_a_real_size_set(project, monkeypatch):
     params = load(project / "params.yaml")
     exp = replace(params.experiments["roundabout"], frame_skips=(1, 2),
                   references={"down": params.experiments["roundabout"].references["down"]})
-    hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
+    hs = unconditioned(read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES))
     traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
     cells = [c for c in experiment_cells(exp, params, hs[hs["experiment"] == "roundabout"],
                                          traj[traj["experiment"] == "roundabout"]) if c.method == "kmeans7"]

@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 
 import schemas
 from natproj_core.data.tableio import read_table
+from natproj_core.sets.conditioned import unconditioned
 from pipelines import layout
 
 STAGES = ("simulate", "ingest", "select", "slice", "natset", "project", "closed_loop")
@@ -78,7 +79,7 @@ def test_rrd_files_verify_and_hold_the_expected_entities(project):
 def test_natset_log_has_the_tables_clusters_at_mid_horizon(project):
     from rerun.chunk import RrdReader
 
-    steps = read_table(project / layout.NATSET / "natset_steps", schemas.NATSET_STEPS)
+    steps = unconditioned(read_table(project / layout.NATSET / "natset_steps", schemas.NATSET_STEPS))
     k7 = steps[(steps["experiment"] == "roundabout") & (steps["method"] == "kmeans7")]
     hd = steps[(steps["experiment"] == "roundabout") & (steps["method"] == "hdbscan")]
     counts = {}
@@ -90,7 +91,7 @@ def test_natset_log_has_the_tables_clusters_at_mid_horizon(project):
         frames = batch.column("frame").to_pylist()
         strips = batch.column("LineStrips2D:strips").to_pylist()
         for f, s in zip(frames, strips):
-            counts[(path.split("/")[3], f)] = len(s)
+            counts[(path.split("/natset/")[1].removesuffix("/hulls"), f)] = len(s)  # method, or method/context
     for method, table in (("kmeans7", k7), ("hdbscan", hd)):
         mid = int(len(table) // 2)
         assert counts[(method, mid)] == int(table.set_index("step").at[mid, "n_clusters"])

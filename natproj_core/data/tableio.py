@@ -29,6 +29,7 @@ class TableError(InputError):
 
 def conform(df: pd.DataFrame, schema: pa.Schema, source: str) -> pa.Table:
     """Check `df` against `schema` and return it as an Arrow table of exactly that schema."""
+    df = _with_defaults(df, schema)
     missing = [f.name for f in schema if f.name not in df.columns]
     if missing:
         raise TableError(f"{source}: missing column(s) {', '.join(missing)}")
@@ -43,6 +44,17 @@ def conform(df: pd.DataFrame, schema: pa.Schema, source: str) -> pa.Table:
         except (pa.ArrowInvalid, pa.ArrowTypeError, TypeError, ValueError) as exc:
             raise TableError(f"{source}: column '{f.name}': cannot be read as {f.type} ({exc})") from exc
     return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def _with_defaults(df: pd.DataFrame, schema: pa.Schema) -> pd.DataFrame:
+    """A table written before a column with a default was added gets that column, filled with it."""
+    added = {}
+    for f in schema:
+        default = (f.metadata or {}).get(b"default")
+        if f.name not in df.columns and default is not None:
+            value = default.decode()
+            added[f.name] = (value == "true") if pa.types.is_boolean(f.type) else value
+    return df.assign(**added) if added else df
 
 
 def read_table(path: str | Path, schema: pa.Schema, filters=None) -> pd.DataFrame:

@@ -34,6 +34,7 @@ from natproj_core.projection.engine import solve_engine
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.rules import STOP_MARGIN, ProjectionRules, SetRules, StopLine
 from natproj_core.projection.stops import solve_with_stop
+from natproj_core.sets.conditioned import UNCONDITIONED
 from natproj_core.sets.natset import NatSet
 
 NO_DEADLINE = 60.0  # s: what a call without a deadline may take at most
@@ -91,9 +92,14 @@ class Projector:
 
     @classmethod
     def from_table(cls, halfspaces: pd.DataFrame, dynamics: DoubleIntegrator = DoubleIntegrator(),
-                   **options) -> "Projector":
+                   context: str = UNCONDITIONED, **options) -> "Projector":
         """From one set's half-space table (`step, cluster, facet, g_x, g_y, h`; `experiment` and
-        `method` columns, if there, must hold one value each)."""
+        `method` columns, if there, must hold one value each): the rows of `context`, if the
+        table has contexts (the unconditioned set unless told)."""
+        if "context" in halfspaces.columns:
+            halfspaces = halfspaces[halfspaces["context"] == context]
+            if halfspaces.empty:
+                raise InputError(f"the half-space table has no set for context {context!r}")
         for key in ("experiment", "method"):
             if key in halfspaces.columns and halfspaces[key].nunique() > 1:
                 raise InputError(f"the half-space table holds several sets (column '{key}': "

@@ -18,6 +18,14 @@ from natproj_core.sets.hulls import MIN_WIDTH, convex_hull
 from natproj_core.sets.natset import TRAJ_KEYS, NatSet
 
 
+UNCONDITIONED = "all"  # the `context` of the unconditioned set's rows in the set tables
+
+
+def unconditioned(table: pd.DataFrame) -> pd.DataFrame:
+    """The unconditioned set's rows of a set table (all of a table written without contexts)."""
+    return table[table["context"] == UNCONDITIONED] if "context" in table.columns else table
+
+
 @dataclass(frozen=True)
 class ConditionedSet:
     """One context's set over the unconditioned set's horizon, and the steps where it fell back."""
@@ -25,6 +33,8 @@ class ConditionedSet:
     context: str
     natset: NatSet
     fallback: tuple[bool, ...]  # per step: the unconditioned set's hulls (too few humans in the context)
+    points: tuple[int, ...] = ()  # per step: the humans in the context
+    invalid: tuple[int, ...] = ()  # per step: of them, the points the clustering left as noise
 
     @property
     def own_steps(self) -> int:
@@ -42,25 +52,31 @@ def build_conditioned(slices: pd.DataFrame, contexts: pd.DataFrame, base: NatSet
     out = {}
     for context, rows in labelled.groupby("context", sort=True):
         by_step = dict(tuple(rows.groupby("step")))
-        steps, fallback = [], []
+        steps, fallback, points, invalid = [], [], [], []
         for t in range(base.horizon):
-            hulls = _hulls(by_step.get(t), strategy, seed, min_width)
+            here = by_step.get(t)
+            hulls, noise = _hulls(here, strategy, seed, min_width)
             fallback.append(hulls is None)
             steps.append(base.steps[t] if hulls is None else hulls)
-        out[str(context)] = ConditionedSet(str(context), NatSet(tuple(steps), base.horizon_reason), tuple(fallback))
+            points.append(0 if here is None else len(here))
+            invalid.append(noise)
+        out[str(context)] = ConditionedSet(str(context), NatSet(tuple(steps), base.horizon_reason), tuple(fallback),
+                                           tuple(points), tuple(invalid))
     return out
 
 
 def _hulls(points: pd.DataFrame | None, strategy: Strategy, seed: int, min_width: float):
+    """The strategy's hulls of these points and the count of its noise points; None for the
+    hulls where there are too few points or they cannot be clustered."""
     if points is None or len(points) < strategy.min_points:
-        return None
+        return None, 0
     pts = points[["x", "y"]].to_numpy()
     try:
         labels = strategy(pts, seed)
     except NotClusterable:
-        return None
+        return None, 0
     clusters = np.unique(labels[labels >= 0])
-    return tuple(convex_hull(pts[labels == c], min_width) for c in clusters) or None
+    return tuple(convex_hull(pts[labels == c], min_width) for c in clusters) or None, int((labels < 0).sum())
 
 
 def for_context(sets: dict[str, ConditionedSet], context: str, base: NatSet) -> ConditionedSet:
