@@ -1,4 +1,5 @@
-"""Stage `natset`: the naturalistic set of every (experiment, method) and its per-step figures."""
+"""Stage `natset`: the naturalistic set of every (experiment, method), the set of each interaction
+context beside it (docs/interaction.md), and their per-step figures."""
 
 from __future__ import annotations
 
