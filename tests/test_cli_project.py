@@ -63,6 +63,17 @@ def test_several_sets_in_one_file(files, capsys):
     assert "column 'method' holds several sets" in capsys.readouterr().err
 
 
+def test_several_contexts_in_one_file(files, capsys):
+    """A set tables' rows of more than one interaction context are several sets, not one."""
+    tmp_path, _ = files
+    hs = pd.read_parquet(tmp_path / "h.parquet")
+    pd.concat([hs.assign(context="all"), hs.assign(context="free")]).to_parquet(tmp_path / "h.parquet")
+    assert _run(tmp_path) == 1
+    assert "column 'context' holds several sets (all, free)" in capsys.readouterr().err
+    hs.assign(context="free").to_parquet(tmp_path / "h.parquet")  # one context's set alone projects
+    assert _run(tmp_path) == 0
+
+
 def test_missing_column(files, capsys):
     tmp_path, _ = files
     pd.read_parquet(tmp_path / "h.parquet").drop(columns="g_y").to_parquet(tmp_path / "h.parquet")
