@@ -12,7 +12,7 @@ import pyarrow.dataset as ds
 import schemas
 from natproj_core.common.executor import in_order, local_pool
 from natproj_core.data.context import Context, ContextRules, label_contexts, stop_contexts
-from natproj_core.data.tableio import json_text, read_table, write_tables, Output
+from natproj_core.data.tableio import Output, json_text, read_table, write_tables
 from pipelines import layout
 from pipelines.logs import lane_lines, stage_log
 from pipelines.params import context, experiments, logs, select
@@ -97,11 +97,10 @@ def _log(params: Params, table: pd.DataFrame, traj: pd.DataFrame) -> None:
         mine = rows[rows["experiment"] == exp.name]
         with stage_log(params, "context", exp.name, experiment=exp.name, steps=len(mine)) as log:
             log.log_map(lane_lines(exp.map))
+            counts = pd.crosstab(mine["step"], mine["context"]).reindex(columns=[c.value for c in Context], fill_value=0)
+            steps = counts.index.to_numpy()
             for c in Context:
                 sel = mine[mine["context"] == c.value]
-                steps = sel["step"].to_numpy()
-                log.log_positions(f"world/contexts/{c.value}", f"/contexts/{c.value}", steps, steps * dt,
-                                  sel[["x", "y"]].to_numpy(), COLOURS[c])
-                count = mine.groupby("step")["context"].apply(lambda s, v=c.value: int((s == v).sum()))
-                log.log_series(f"metrics/contexts/{c.value}", count.index.to_numpy(), count.index.to_numpy() * dt,
-                               count.to_numpy(), topic="/metrics")
+                log.log_positions(f"world/contexts/{c.value}", f"/contexts/{c.value}", sel["step"].to_numpy(),
+                                  sel["step"].to_numpy() * dt, sel[["x", "y"]].to_numpy(), COLOURS[c])
+                log.log_series(f"metrics/contexts/{c.value}", steps, steps * dt, counts[c.value].to_numpy(), topic="/metrics")

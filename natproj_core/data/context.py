@@ -20,6 +20,7 @@ Nothing here reads a simulator's record; the twin's stop causes are checked agai
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -151,6 +152,15 @@ class Scene:
             return vehicle
         return leader if leader is not None else Label(Context.FREE)
 
+    def stop_label(self, ego: int, frame: int) -> Label:
+        """A full stop's context (`frame`: its first standing frame): the label when the vehicle
+        comes to rest, or, if that is free, when its driver decided to stop (the last frame before
+        it under way, faster than UNDER_WAY): a vehicle that made a slow braker stop may have
+        passed by the time they stand."""
+        label = self.label(ego, frame)
+        decided = self.decided(ego, frame)
+        return self.label(ego, decided) if label.context is Context.FREE and decided is not None else label
+
     def decided(self, ego: int, frame: int) -> int | None:
         """The last frame before `frame` at which the vehicle was under way (faster than
         UNDER_WAY), None if it never was."""
@@ -265,22 +275,8 @@ def _by_frame(rows: pd.DataFrame, columns: list[str]) -> dict[int, np.ndarray]:
 def stop_contexts(tracks: pd.DataFrame, stops: pd.DataFrame, frame_rate: float,
                   rules: ContextRules = ContextRules()) -> pd.DataFrame:
     """The context of each full stop in `stops` (dataset, recording_id, track_id, frame: the
-    first standing frame): the label when the vehicle comes to rest, or, if that is free, when
-    its driver decided to stop (the last frame before it under way, faster than UNDER_WAY): a
-    vehicle that made a slow braker stop may have passed by the time they stand."""
-    parts = []
-    for key, q in stops.groupby(["dataset", "recording_id"], sort=False):
-        rec = tracks[(tracks["dataset"] == key[0]) & (tracks["recording_id"] == key[1])]
-        scene = Scene(rec, frame_rate, rules)
-        labels = []
-        for t, f in zip(q["track_id"].astype(int), q["frame"].astype(int)):
-            label = scene.label(t, f)
-            decided = scene.decided(t, f)
-            if label.context is Context.FREE and decided is not None:
-                label = scene.label(t, decided)
-            labels.append(label)
-        parts.append(_with_labels(q, labels))
-    return pd.concat(parts, ignore_index=True) if parts else _with_labels(stops, [])
+    first standing frame), as `Scene.stop_label` gives it, in LABEL_COLUMNS."""
+    return _per_recording(tracks, stops, frame_rate, rules, Scene.stop_label)
 
 
 def label_contexts(tracks: pd.DataFrame, queries: pd.DataFrame, frame_rate: float,
@@ -288,13 +284,17 @@ def label_contexts(tracks: pd.DataFrame, queries: pd.DataFrame, frame_rate: floa
     """`queries` (dataset, recording_id, track_id, frame) with each one's context, the road user
     behind it (other_id, -1 for none), the distance and the time to arrive (LABEL_COLUMNS).
     `tracks` are the recordings' canonical tracks (schemas.tables.TRACKS' columns)."""
-    keys = ["dataset", "recording_id"]
+    return _per_recording(tracks, queries, frame_rate, rules, Scene.label)
+
+
+def _per_recording(tracks: pd.DataFrame, rows: pd.DataFrame, frame_rate: float, rules: ContextRules,
+                   label: Callable[[Scene, int, int], Label]) -> pd.DataFrame:
+    """`rows` with the label of each (track_id, frame), one scene per recording."""
     parts = []
-    for key, q in queries.groupby(keys, sort=False):
-        rec = tracks[(tracks["dataset"] == key[0]) & (tracks["recording_id"] == key[1])]
-        scene = Scene(rec, frame_rate, rules)
-        parts.append(_with_labels(q, [scene.label(int(t), int(f)) for t, f in zip(q["track_id"], q["frame"])]))
-    return pd.concat(parts, ignore_index=True) if parts else _with_labels(queries, [])
+    for key, q in rows.groupby(["dataset", "recording_id"], sort=False):
+        scene = Scene(tracks[(tracks["dataset"] == key[0]) & (tracks["recording_id"] == key[1])], frame_rate, rules)
+        parts.append(_with_labels(q, [label(scene, int(t), int(f)) for t, f in zip(q["track_id"], q["frame"])]))
+    return pd.concat(parts, ignore_index=True) if parts else _with_labels(rows, [])
 
 
 def _with_labels(rows: pd.DataFrame, labels: list[Label]) -> pd.DataFrame:
