@@ -127,12 +127,15 @@ stages:
     outs:
       - data/trajectories:
           persist: true
+      - data/held_out:
+          persist: true
       - logs/select
   context:
     cmd: natproj stage context
     deps:
       - data/tracks
       - data/trajectories
+      - data/held_out
       - data/stops
       - natproj_core/__init__.py
       - natproj_core/common/__init__.py
@@ -262,6 +265,53 @@ stages:
       - logs/natset
     metrics:
       - reports/natset.json:
+          cache: false
+  coverage:
+    cmd: natproj stage coverage
+    deps:
+      - data/tracks
+      - data/trajectories
+      - data/held_out
+      - data/contexts
+      - data/natset
+      - natproj_core/__init__.py
+      - natproj_core/common/__init__.py
+      - natproj_core/common/checks.py
+      - natproj_core/common/errors.py
+      - natproj_core/common/executor.py
+      - natproj_core/common/faults.py
+      - natproj_core/data/__init__.py
+      - natproj_core/data/context.py
+      - natproj_core/data/levelx.py
+      - natproj_core/data/tableio.py
+      - natproj_core/data/tasks.py
+      - natproj_core/projection/__init__.py
+      - natproj_core/projection/status.py
+      - natproj_core/sets/__init__.py
+      - natproj_core/sets/clustering.py
+      - natproj_core/sets/conditioned.py
+      - natproj_core/sets/coverage.py
+      - natproj_core/sets/hulls.py
+      - natproj_core/sets/natset.py
+      - pipelines/__init__.py
+      - pipelines/cli.py
+      - pipelines/coverage.py
+      - pipelines/layout.py
+      - pipelines/params/__init__.py
+      - pipelines/params/base.py
+      - pipelines/params/context.py
+      - pipelines/params/experiments.py
+      - pipelines/params/natset.py
+      - pipelines/params/select.py
+      - schemas/__init__.py
+      - schemas/tables.py
+    params:
+      - select
+      - context
+      - experiments
+      - natset
+    metrics:
+      - reports/coverage.json:
           cache: false
   project:
     cmd: natproj stage project

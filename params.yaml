@@ -6,6 +6,9 @@ simulate:  # the default data: digital-twin recordings on the shipped maps (maps
     - {dataset: inD, recording_id: 1, location_id: 4, map: maps/DEU_AachenAseag-1.xml, duration: 600, seed: 1}
     - {dataset: inD, recording_id: 22, location_id: 2, map: maps/DEU_AachenFrankenburg-1.xml, duration: 900, seed: 22}
     - {dataset: inD, recording_id: 7, location_id: 1, map: maps/DEU_AachenBendplatz-1.xml, duration: 1500, seed: 7}
+    # held out of the sets (experiments.<name>.held_out): measured on, and replayed in the closed loop
+    - {dataset: inD, recording_id: 23, location_id: 2, map: maps/DEU_AachenFrankenburg-1.xml, duration: 900, seed: 23}
+    - {dataset: rounD, recording_id: 1, location_id: 1, map: maps/DEU_Kackertstrasse-1.xml, duration: 780, seed: 1}
 
 ingest:
   # A folder holding inD/ and rounD/ subfolders of NN_tracks.csv, NN_tracksMeta.csv,
@@ -32,6 +35,7 @@ experiments:
   intersection:  # Exp. 2: inD location 2, eastbound through the junction and the crosswalk
     dataset: inD
     recordings: [22]
+    held_out: [23]  # never in its sets: its humans measure them, its road users meet the closed loop
     map: maps/DEU_AachenFrankenburg-1.xml
     start_set: {circle: {center: [-5.0, -44.2], radius: 4.0}}
     end_set: {circle: {center: [157.9, -13.4], radius: 4.0}}
@@ -44,6 +48,7 @@ experiments:
   roundabout:  # Exp. 3: rounD location 1, entering from the north arm, any exit
     dataset: rounD
     recordings: [0]
+    held_out: [1]
     map: maps/DEU_Kackertstrasse-1.xml
     start_set: {circle: {center: [99.3, -0.3], radius: 4.0}}
     end_set: null
@@ -51,6 +56,7 @@ experiments:
 natset:
   seed: 0           # random state of the clustering at every step
   min_width: 0.1    # m; thinner clusters (stopped or lined-up cars) become rectangles this wide
+  coverage_methods: [unimodal]  # built again per recording left out (stage coverage), where an experiment has them
   methods:  # per experiment: name -> clustering strategy and its options
     curved_road:
       unimodal: {strategy: unimodal}

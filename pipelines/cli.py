@@ -14,7 +14,7 @@ from natproj_core.common import checks
 from natproj_core.common.checks import Range
 from natproj_core.common.errors import EXIT_INPUT, EXIT_INTERNAL, EXIT_NO_TRAJECTORY, USER_ERRORS, InputError
 
-STAGES = ("simulate", "ingest", "select", "context", "slice", "natset", "project", "report", "closed_loop")
+STAGES = ("simulate", "ingest", "select", "context", "slice", "natset", "coverage", "project", "report", "closed_loop")
 
 
 def _cmd_simulate(a: argparse.Namespace) -> None:

@@ -41,11 +41,12 @@ def _tracks_of(recordings: pd.DataFrame) -> pd.DataFrame:
 
 
 def label_experiment(trajectories: pd.DataFrame, rate: int, rules: ContextRules) -> pd.DataFrame:
-    """One experiment's trajectories with their context at every step (a worker's job)."""
+    """One experiment's trajectories (its own or those it holds out, as their `held_out` column
+    says) with their context at every step (a worker's job)."""
     tracks = _tracks_of(trajectories)
     keys = [*RECORDING, "track_id"]
     first = tracks.groupby(keys)["frame"].min().rename("first").reset_index()
-    q = trajectories[["experiment", *keys, "step"]].merge(first, on=keys)
+    q = trajectories[["experiment", *keys, "step", "held_out"]].merge(first, on=keys)
     q = q.assign(frame=q["first"] + rate * q["step"]).drop(columns="first")
     return label_contexts(tracks, q, FRAME_RATE, rules)
 
@@ -69,15 +70,18 @@ def stop_agreement(rules: ContextRules) -> dict:
 
 def run(params: Params) -> None:
     traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
+    held = read_table(layout.HELD_OUT, schemas.TRAJECTORIES)
     rate, rules = params.select.rate, params.context
-    groups = [g for _, g in traj.groupby("experiment", sort=True)]
+    groups = [g.assign(held_out=False) for _, g in traj.groupby("experiment", sort=True)]
+    groups += [g.assign(held_out=True) for _, g in held.groupby("experiment", sort=True)]
     with local_pool(len(groups) + 1) as pool:
         jobs = [pool.submit(label_experiment, g, rate, rules) for g in groups]
         agreement_job = pool.submit(stop_agreement, rules)
         labelled = list(in_order(jobs))
         agreement = agreement_job.result()
     table = pd.concat(labelled, ignore_index=True)
-    report = {name: {"steps": int(len(g)), "shares": {c.value: float((g["context"] == c.value).mean()) for c in Context}}
+    report = {name: {"steps": int((~g["held_out"]).sum()), "held_out_steps": int(g["held_out"].sum()),
+                     "shares": {c.value: float((g["context"] == c.value).mean()) for c in Context}}
               for name, g in table.groupby("experiment")}
     report["stops"] = agreement
     write_tables([Output(table, layout.CONTEXTS, schemas.CONTEXTS, ("experiment",))], {layout.CONTEXT_REPORT: json_text(report)})
@@ -92,7 +96,7 @@ def run(params: Params) -> None:
 def _log(params: Params, table: pd.DataFrame, traj: pd.DataFrame) -> None:
     dt = params.select.dt
     keys = ["experiment", *RECORDING, "track_id", "step"]
-    rows = table.merge(traj[keys + ["x", "y"]], on=keys).sort_values("step")
+    rows = table[~table["held_out"]].merge(traj[keys + ["x", "y"]], on=keys).sort_values("step")
     for exp in params.experiments.values():
         mine = rows[rows["experiment"] == exp.name]
         with stage_log(params, "context", exp.name, experiment=exp.name, steps=len(mine)) as log:

@@ -73,7 +73,7 @@ def _build(where: str, slices: pd.DataFrame, contexts: pd.DataFrame, spec: Metho
     if built.natset.horizon < MIN_HORIZON:  # no step a projection could be held to
         raise InputError(f"{where}: the set ends at step {built.natset.horizon} ({built.natset.horizon_reason}); "
                          "nothing to project into")
-    conditioned = build_conditioned(slices, contexts, built.natset, strategy, seed, min_width)
+    conditioned = build_conditioned(slices, contexts, built.natset, min_width)
     return Built(built, conditioned, time.perf_counter() - start)
 
 
@@ -86,7 +86,7 @@ def _conditioned_tables(sets: dict[str, ConditionedSet]) -> dict[str, list[pd.Da
         hulls = cs.natset.steps
         out["natset_steps"].append(pd.DataFrame({
             "step": np.arange(len(hulls)), "n_clusters": [len(h) for h in hulls],
-            "n_points": list(cs.points), "n_invalid": list(cs.invalid), "area": [sum(x.area for x in h) for h in hulls],
+            "n_points": list(cs.points), "n_invalid": 0, "area": [sum(x.area for x in h) for h in hulls],
             "fallback": list(cs.fallback), "context": context}))
     return out
 
@@ -146,6 +146,7 @@ def load(path: Path) -> Params:
 def run(params: Params) -> None:
     table = read_table(layout.SLICES, schemas.SLICES)
     labels = read_table(layout.CONTEXTS, schemas.CONTEXTS)
+    labels = labels[~labels["held_out"]]  # the humans held out never build a set
     slices = {name: table[table["experiment"] == name] for name in params.experiments}
     contexts = {name: labels[labels["experiment"] == name] for name in params.experiments}
     jobs = [(exp, method) for exp in params.experiments.values() for method in exp.methods]

@@ -245,6 +245,8 @@ CONTEXTS = _schema(
     _f("other_id", pa.int32(), doc="track id of the road user that constrains the vehicle; -1 for none"),
     _f("distance", pa.float64(), "m", "gap to the leader, or the way from the vehicle's front to the conflict or the pedestrian", nullable=True),
     _f("time_to_arrive", pa.float64(), "s", "the leader's time headway, or the other's time to the conflict or the path", nullable=True),
+    _f("held_out", pa.bool_(), doc="a trajectory of a recording the experiment holds out of its sets (data/held_out)",
+       default="false"),
 )
 
 # The columns of SOLVES that come from a result's `stats`.

@@ -1,5 +1,6 @@
-"""Sets conditioned on the interaction context: the context's own hulls where enough humans were
-in it, the unconditioned set's elsewhere, and projections into them optimal against brute force."""
+"""Sets conditioned on the interaction context: the unconditioned set cut to where the context's
+humans were, the unconditioned set itself for a context without them, and projections into
+them optimal against brute force."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.solve import project
 from natproj_core.sets.clustering import Unimodal
-from natproj_core.sets.conditioned import build_conditioned, for_context
+from natproj_core.sets.conditioned import SUPPORT_MIN_POINTS, build_conditioned, for_context
 from natproj_core.sets.natset import NatSet, build_natset
 from tests.oracle import brute_force
 
@@ -32,42 +33,54 @@ def _humans(seed: int = 0, per_step: float = 1.0) -> tuple[pd.DataFrame, pd.Data
     return pd.DataFrame(rows, columns=[*keys, "x", "y"]), pd.DataFrame(ctx, columns=[*keys, "context"])
 
 
-def test_a_context_has_its_own_hulls_where_its_humans_were_and_falls_back_elsewhere():
-    slices, contexts = _humans()
+def _inside(hull, supports) -> bool:
+    return bool((np.min([p.violation(hull.vertices) for p in supports], axis=0) <= 1e-6).all())
+
+
+def test_a_context_is_the_unconditioned_set_cut_to_where_its_humans_were():
+    slices, contexts = _humans(per_step=0.5)
     base = build_natset(slices, Unimodal()).natset
-    sets = build_conditioned(slices, contexts, base, Unimodal())
-    yielding = sets["yielding_pedestrian"]
-    assert yielding.natset.horizon == base.horizon == STEPS
-    assert yielding.fallback == (False,) * 5 + (True,) * 3
+    sets = build_conditioned(slices, contexts, base)
+    yielding, free = sets["yielding_pedestrian"], sets["free"]
+    assert yielding.natset.horizon == free.natset.horizon == base.horizon == STEPS
+    assert yielding.fallback == free.fallback == (False,) * STEPS and yielding.support
+    assert yielding.points == (4,) * 5 + (0,) * 3
+    for t in range(STEPS):
+        assert all(_inside(h, yielding.support) for h in yielding.natset.steps[t]), t
     for t in range(5):
         own = sum(h.area for h in yielding.natset.steps[t])
         assert own < 0.2 * sum(h.area for h in base.steps[t]), t  # one lane, not the three
-        lane = slices[(slices["step"] == t) & (slices["track_id"] < 4)][["x", "y"]].to_numpy()
+        here = slices[slices["step"] == t]
+        lane = here[here["track_id"] < 4][["x", "y"]].to_numpy()
         assert all(yielding.natset.locate(t, p)[0] >= 0 for p in lane)
-    assert all(yielding.natset.steps[t] is base.steps[t] for t in range(5, STEPS))
-    assert sets["free"].fallback == (False,) * STEPS
+        others = here[here["track_id"] >= 4][["x", "y"]].to_numpy()
+        assert all(free.natset.locate(t, p)[0] >= 0 for p in others)
+        assert all(free.natset.locate(t, p)[0] < 0 for p in lane), "the yielding lane was never driven free there"
 
 
-def test_a_context_nobody_was_in_is_the_unconditioned_set():
+def test_a_context_without_a_support_is_the_unconditioned_set():
     slices, contexts = _humans()
+    few = contexts.copy()
+    few.loc[(few["track_id"] == 0) & (few["step"] < SUPPORT_MIN_POINTS - 1), "context"] = "following"
     base = build_natset(slices, Unimodal()).natset
-    sets = build_conditioned(slices, contexts, base, Unimodal())
-    following = for_context(sets, "following", base)
-    assert following.natset is base and following.own_steps == 0
+    sets = build_conditioned(slices, few, base)
+    assert sets["following"].fallback == (True,) * STEPS and sets["following"].natset is base
+    assert for_context(sets, "yielding_vehicle", base).natset is base
+    assert for_context(sets, "yielding_vehicle", base).own_steps == 0
     assert for_context(sets, "yielding_pedestrian", base) is sets["yielding_pedestrian"]
 
 
 def test_projections_into_a_conditioned_set_are_optimal_against_brute_force():
-    """The free lanes' hull and, while its humans yield, the yielding lane's, as one union per
-    step: the engine and SCIP find the enumerated optimum."""
+    """The free lanes and, while its humans yield, the yielding lane, as one union per step: the
+    engine and SCIP find the enumerated optimum."""
     slices, contexts = _humans(seed=3, per_step=0.1)  # 1 m/s at dt = 0.1 s
     base = build_natset(slices, Unimodal()).natset
-    sets = build_conditioned(slices, contexts, base, Unimodal())
+    sets = build_conditioned(slices, contexts, base)
     free, yielding = sets["free"].natset, sets["yielding_pedestrian"].natset
     fused = NatSet(tuple(free.steps[t] + (yielding.steps[t] if t <= 4 else ()) for t in range(STEPS)))
-    x0 = np.array([0.0, 1.0, 8.0, 0.0])
+    x0 = np.array([0.0, 1.0, 6.0, 0.0])  # on the free lane at y = 6, heading for the yielding one at 0
     t = np.arange(STEPS)
-    ref = np.column_stack([0.1 * t, np.ones(STEPS), np.linspace(8.0, 2.0, STEPS), np.zeros(STEPS)])
+    ref = np.column_stack([0.1 * t, np.ones(STEPS), np.linspace(6.0, 1.0, STEPS), np.zeros(STEPS)])
     ref[0] = x0
     problem = ProjectionProblem(ref, fused, frame_skip=1, gamma=0.1, dynamics=DoubleIntegrator(dt=0.1))
     best, _ = brute_force(problem)
@@ -89,7 +102,7 @@ def test_set_tables_written_before_contexts_still_read_as_the_unconditioned_set(
     old.to_parquet(tmp_path / "old.parquet")
     back = read_table(tmp_path / "old.parquet", schemas.HALFSPACES)
     assert (back["context"] == UNCONDITIONED).all() and len(unconditioned(back)) == len(old)
-    sets = build_conditioned(slices, contexts, base, Unimodal())
+    sets = build_conditioned(slices, contexts, base)
     both = pd.concat([back, sets["yielding_pedestrian"].natset.halfspace_table().assign(
         experiment="e", method="unimodal", context="yielding_pedestrian")], ignore_index=True)
     assert len(Projector.from_table(both).natset.steps[1]) == len(base.steps[1])

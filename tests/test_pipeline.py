@@ -220,10 +220,11 @@ def test_a_frame_skip_change_touches_only_the_stages_reading_the_project_section
     ("natproj_core/projection/solve.py", {"project", "closed_loop"}),
     ("natproj_core/projection/online.py", {"closed_loop"}),
     ("natproj_core/projection/engine.py", {"project", "closed_loop"}),
-    ("natproj_core/sets/clustering.py", {"natset", "project", "report", "closed_loop"}),
+    ("natproj_core/sets/clustering.py", {"natset", "coverage", "project", "report", "closed_loop"}),
     ("natproj_core/twin/sumo_net.py", {"simulate"}),
-    ("schemas/tables.py", {"simulate", "ingest", "select", "context", "slice", "natset", "project", "report", "closed_loop"}),
-    ("natproj_core/data/context.py", {"context"}),
+    ("schemas/tables.py", {"simulate", "ingest", "select", "context", "slice", "natset", "coverage", "project", "report",
+                           "closed_loop"}),
+    ("natproj_core/data/context.py", {"context", "coverage"}),
 ])
 def test_a_code_change_shows_in_status(scratch, module, stages):
     """A comment added to a module marks the stages that run it, and only those: the twin's code
@@ -289,9 +290,11 @@ def test_a_stage_killed_mid_write_leaves_consistent_outputs_and_the_next_run_no_
 
 @pytest.mark.parametrize("change,stage,message", [
     (lambda p: p["experiments"]["intersection"].update(start_set={"circle": {"center": [5000.0, 0.0], "radius": 1.0}}),
-     "select", "experiments.intersection: no vehicle of inD recordings [22] starts in the start set"),
+     "select", "experiments.intersection.recordings: no vehicle of inD recordings [22] starts in the start set"),
     (lambda p: p["experiments"]["intersection"].update(recordings=[99]),
-     "select", "experiments.intersection: no inD recording [99] in the tracks"),
+     "select", "experiments.intersection.recordings: no inD recording [99] in the tracks"),
+    (lambda p: p["experiments"]["intersection"].update(held_out=[98]),
+     "select", "experiments.intersection.held_out: no inD recording [98] in the tracks"),
     (lambda p: p["natset"]["methods"]["intersection"].update(kmeans3={"strategy": "kmeans", "k": 500}),
      "natset", "natset.methods.intersection.kmeans3: the set ends at step"),
 ])

@@ -1,9 +1,17 @@
 """Naturalistic sets conditioned on the interaction context (docs/interaction.md): at each step,
-the hulls of the humans who were in that context then, and the unconditioned set's hulls where
-too few were.
+the part of the unconditioned set where humans in that context have been.
 
-A set per context, with a fallback per step, keeps the solvers as they are: each step is still
-a union of convex polygons.
+A context's *support* is where its humans were at any step: the convex hulls of the clusters
+(DBSCAN) of all their positions. Its set at step t is the unconditioned set's hulls at t cut to
+the support, hull by hull: what humans did at that time, only where humans in that context did
+it. A context picks out places, not times: whether someone yields at step 40 or at step 90
+depends on when the pedestrian came, so the humans in a context at one step are few and their
+positions say little about another recording's (docs/interaction.md, "Why a support").
+
+Where no human at t was in the support (the ego waits longer than any of them did), the step
+is the support itself; where a context has too few positions for a support, every step is the
+unconditioned set's (`fallback`). Each step stays a union of convex polygons, so the solvers
+stay as they are.
 """
 
 from __future__ import annotations
@@ -12,10 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+import shapely
+from sklearn.cluster import DBSCAN
 
-from natproj_core.sets.clustering import NotClusterable, Strategy
-from natproj_core.sets.hulls import MIN_WIDTH, convex_hull
+from natproj_core.sets.hulls import MIN_WIDTH, Hull, convex_hull
 from natproj_core.sets.natset import TRAJ_KEYS, NatSet
+
+SUPPORT_REACH = 1.0  # m: DBSCAN's neighbourhood; humans' positions lie well within it along a path
+SUPPORT_MIN_POINTS = 5  # positions within SUPPORT_REACH for a core point, and the fewest for a support
+MIN_PIECE = 1.0  # of min_width squared: a smaller cut of a hull by the support is a sliver, left out
 
 
 UNCONDITIONED = "all"  # the `context` of the unconditioned set's rows in the set tables
@@ -32,51 +45,52 @@ class ConditionedSet:
 
     context: str
     natset: NatSet
-    fallback: tuple[bool, ...]  # per step: the unconditioned set's hulls (too few humans in the context)
-    points: tuple[int, ...] = ()  # per step: the humans in the context
-    invalid: tuple[int, ...] = ()  # per step: of them, the points the clustering left as noise
+    fallback: tuple[bool, ...]  # per step: the unconditioned set's hulls (the context has no support)
+    points: tuple[int, ...] = ()  # per step: the humans in the context then
+    support: tuple[Hull, ...] = ()
 
     @property
     def own_steps(self) -> int:
         return len(self.fallback) - sum(self.fallback)
 
 
-def build_conditioned(slices: pd.DataFrame, contexts: pd.DataFrame, base: NatSet, strategy: Strategy,
-                      seed: int = 0, min_width: float = MIN_WIDTH) -> dict[str, ConditionedSet]:
-    """The set of each context in `contexts` (step, dataset, recording_id, track_id, context):
-    at each step t of `base`, the strategy's hulls of the hull states (`slices`) of the humans in
-    that context at t, or `base`'s hulls at t where they are fewer than the strategy needs or
-    cannot be clustered."""
+def support(points: np.ndarray, min_width: float = MIN_WIDTH) -> tuple[Hull, ...]:
+    """Where these positions (n, 2) lie: the convex hull of each DBSCAN cluster of them (none for
+    fewer than SUPPORT_MIN_POINTS)."""
+    if len(points) < SUPPORT_MIN_POINTS:
+        return ()
+    labels = DBSCAN(eps=SUPPORT_REACH, min_samples=SUPPORT_MIN_POINTS).fit_predict(points)
+    return tuple(convex_hull(points[labels == c], min_width) for c in np.unique(labels[labels >= 0]))
+
+
+def cut(hulls: tuple[Hull, ...], places: tuple[Hull, ...], min_width: float = MIN_WIDTH) -> tuple[Hull, ...]:
+    """The hulls cut to the places: each nonempty intersection of a hull with a place (both
+    convex, so it is convex), slivers left out."""
+    a = np.array([shapely.Polygon(h.vertices) for h in hulls], dtype=object)
+    b = np.array([shapely.Polygon(p.vertices) for p in places], dtype=object)
+    both = shapely.intersection(a[:, None], b[None, :]).ravel()
+    keep = shapely.area(both) >= MIN_PIECE * min_width**2
+    return tuple(convex_hull(shapely.get_coordinates(g)[:-1], min_width) for g in both[keep])
+
+
+def build_conditioned(slices: pd.DataFrame, contexts: pd.DataFrame, base: NatSet,
+                      min_width: float = MIN_WIDTH) -> dict[str, ConditionedSet]:
+    """The set of each context in `contexts` (step, dataset, recording_id, track_id, context)
+    over the horizon of `base`, the unconditioned set of these hull states (`slices`)."""
     keys = ["step", *TRAJ_KEYS]
     labelled = slices.merge(contexts[[*keys, "context"]], on=keys, how="inner")
     out = {}
     for context, rows in labelled.groupby("context", sort=True):
-        by_step = dict(tuple(rows.groupby("step")))
-        steps, fallback, points, invalid = [], [], [], []
-        for t in range(base.horizon):
-            here = by_step.get(t)
-            hulls, noise = _hulls(here, strategy, seed, min_width)
-            fallback.append(hulls is None)
-            steps.append(base.steps[t] if hulls is None else hulls)
-            points.append(0 if here is None else len(here))
-            invalid.append(noise)
-        out[str(context)] = ConditionedSet(str(context), NatSet(tuple(steps), base.horizon_reason), tuple(fallback),
-                                           tuple(points), tuple(invalid))
+        places = support(rows[["x", "y"]].to_numpy(float), min_width)
+        counts = rows["step"].value_counts()
+        points = tuple(int(counts.get(t, 0)) for t in range(base.horizon))
+        if not places:
+            out[str(context)] = ConditionedSet(str(context), base, (True,) * base.horizon, points)
+            continue
+        steps = tuple(cut(base.steps[t], places, min_width) or places for t in range(base.horizon))
+        out[str(context)] = ConditionedSet(str(context), NatSet(steps, base.horizon_reason), (False,) * base.horizon,
+                                           points, places)
     return out
-
-
-def _hulls(points: pd.DataFrame | None, strategy: Strategy, seed: int, min_width: float):
-    """The strategy's hulls of these points and the count of its noise points; None for the
-    hulls where there are too few points or they cannot be clustered."""
-    if points is None or len(points) < strategy.min_points:
-        return None, 0
-    pts = points[["x", "y"]].to_numpy()
-    try:
-        labels = strategy(pts, seed)
-    except NotClusterable:
-        return None, 0
-    clusters = np.unique(labels[labels >= 0])
-    return tuple(convex_hull(pts[labels == c], min_width) for c in clusters) or None, int((labels < 0).sum())
 
 
 def for_context(sets: dict[str, ConditionedSet], context: str, base: NatSet) -> ConditionedSet:

@@ -26,7 +26,7 @@ if TYPE_CHECKING:  # the sections' own types; importing them here would make eve
 SECTIONS: dict[str, frozenset[str] | None] = {
     "simulate": frozenset({"recordings"}), "ingest": frozenset({"raw_dir"}),
     "select": frozenset({"rate", "min_travel"}), "experiments": None,
-    "natset": frozenset({"seed", "min_width", "methods"}), "project": None, "logs": frozenset({"enabled", "maps"}),
+    "natset": frozenset({"seed", "min_width", "coverage_methods", "methods"}), "project": None, "logs": frozenset({"enabled", "maps"}),
     "closed_loop": None, "context": None,
 }
 REQUIRED = ("simulate", "ingest", "select", "experiments", "natset")

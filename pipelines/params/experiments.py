@@ -1,4 +1,5 @@
-"""Section `experiments`: each experiment's dataset, recordings, map and start and end sets. The
+"""Section `experiments`: each experiment's dataset, recordings, map and start and end sets, and
+the recordings held out of its sets (to measure them on, and to replay in the closed loop). The
 sections natset and project add each experiment's methods and grid (`Experiment`'s last fields)."""
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ if TYPE_CHECKING:
     from pipelines.params.natset import Method
     from pipelines.params.project import ReferenceSpec
 
-CORE = frozenset({"dataset", "recordings", "map", "start_set", "end_set"})
+CORE = frozenset({"dataset", "recordings", "held_out", "map", "start_set", "end_set"})
 
 
 @dataclass(frozen=True)
@@ -26,6 +27,7 @@ class Experiment:
     map: str
     start_set: Mapping[str, Any]
     end_set: Mapping[str, Any] | None
+    held_out: tuple[int, ...] = ()  # recordings of the dataset never in its sets (docs/interaction.md)
     methods: Mapping[str, Method] = field(default_factory=dict)  # natset.methods.<name>
     frame_skips: tuple[int, ...] = (1,)  # project.grid.<name>
     references: Mapping[str, ReferenceSpec] = field(default_factory=dict)  # project.grid.<name>
@@ -52,14 +54,26 @@ def _experiment(doc: Document, name: str, e) -> Experiment:
     recordings = e["recordings"]
     if not isinstance(recordings, list) or not recordings:
         raise ParamsError(f"{doc.where(f'{key}.recordings')}: a non-empty list of recording ids is needed")
-    recordings = tuple(doc.number(r, f"{key}.recordings", checks.INDEX) for r in recordings)
-    if len(set(recordings)) < len(recordings):
-        raise ParamsError(f"{doc.where(f'{key}.recordings')}: {list(recordings)} lists a recording twice")
+    recordings = _ids(doc, recordings, f"{key}.recordings")
+    held_out = e.get("held_out") or []
+    if not isinstance(held_out, list):
+        raise ParamsError(f"{doc.where(f'{key}.held_out')}: a list of recording ids is needed, got {held_out!r}")
+    held_out = _ids(doc, held_out, f"{key}.held_out")
+    if set(held_out) & set(recordings):
+        raise ParamsError(f"{doc.where(f'{key}.held_out')}: recording {sorted(set(held_out) & set(recordings))[0]} is "
+                          "also in recordings: a recording held out of the sets cannot build them")
     if e.get("start_set") is None:
         raise ParamsError(f"{doc.where(f'{key}.start_set')}: a start set is required")
     return Experiment(name, doc.text(e["dataset"], f"{key}.dataset", DATASETS), recordings,
                       doc.file(e["map"], f"{key}.map"), region(doc, e["start_set"], f"{key}.start_set"),
-                      None if e.get("end_set") is None else region(doc, e["end_set"], f"{key}.end_set"))
+                      None if e.get("end_set") is None else region(doc, e["end_set"], f"{key}.end_set"), held_out)
+
+
+def _ids(doc: Document, values: list, key: str) -> tuple[int, ...]:
+    ids = tuple(doc.number(r, key, checks.INDEX) for r in values)
+    if len(set(ids)) < len(ids):
+        raise ParamsError(f"{doc.where(key)}: {list(ids)} lists a recording twice")
+    return ids
 
 
 def region(doc: Document, spec, key: str) -> Mapping[str, Any]:
