@@ -458,6 +458,9 @@ stages:
     deps:
       - data/natset
       - data/trajectories
+      - data/held_out
+      - data/contexts
+      - data/tracks
       - natproj_core/__init__.py
       - natproj_core/common/__init__.py
       - natproj_core/common/checks.py
@@ -468,6 +471,7 @@ stages:
       - natproj_core/common/kept.py
       - natproj_core/common/runlog.py
       - natproj_core/data/__init__.py
+      - natproj_core/data/context.py
       - natproj_core/data/lanelet.py
       - natproj_core/data/levelx.py
       - natproj_core/data/tableio.py
@@ -478,9 +482,11 @@ stages:
       - natproj_core/projection/closed_loop.py
       - natproj_core/projection/defaults.py
       - natproj_core/projection/dynamics.py
+      - natproj_core/projection/encounters.py
       - natproj_core/projection/engine.py
       - natproj_core/projection/formulation.py
       - natproj_core/projection/grid.py
+      - natproj_core/projection/interaction.py
       - natproj_core/projection/online.py
       - natproj_core/projection/problem.py
       - natproj_core/projection/references.py
@@ -500,11 +506,13 @@ stages:
       - pipelines/__init__.py
       - pipelines/cli.py
       - pipelines/closed_loop.py
+      - pipelines/encounters.py
       - pipelines/layout.py
       - pipelines/logs.py
       - pipelines/params/__init__.py
       - pipelines/params/base.py
       - pipelines/params/closed_loop.py
+      - pipelines/params/context.py
       - pipelines/params/experiments.py
       - pipelines/params/grid.py
       - pipelines/params/logs.py
@@ -517,6 +525,7 @@ stages:
       - schemas/tables.py
     params:
       - select
+      - context
       - experiments
       - natset
       - project

@@ -122,3 +122,6 @@ closed_loop:  # stage closed_loop: the online Projector in a planning loop (READ
   also:  # more loops, with the settings above unless they say otherwise (steps: their experiment's)
     - {experiment: stop_sign, method: unimodal, references: [through], rules: road}  # the plans keep the stop line
     - {experiment: stop_sign, method: kmeans3, references: [through], rules: road}
+    # held-out humans replaced, among their recordings' road users (docs/interaction.md)
+    - {experiment: intersection, method: unimodal, references: [straight], encounters: 3}
+    - {experiment: roundabout, method: kmeans7, references: [down], encounters: 3}

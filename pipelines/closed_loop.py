@@ -32,7 +32,9 @@ from natproj_core.sets.conditioned import unconditioned
 from natproj_core.sets.natset import NatSet
 from pipelines import layout
 from pipelines.logs import lane_lines, stage_log
+from pipelines import encounters
 from pipelines.params import closed_loop as closed_loop_section
+from pipelines.params import context as context_section
 from pipelines.params import grid
 from pipelines.params.base import Document, Params
 from pipelines.params.closed_loop import ClosedLoopSpec
@@ -94,7 +96,8 @@ def planner_for(spec: ReferenceSpec, x0: np.ndarray, dt: float) -> Planner:
 def load(path: Path) -> Params:
     doc = Document.read(path)
     params = grid.read(doc)
-    return replace(params, closed_loop=closed_loop_section.read(doc, params.experiments, params.project))
+    return replace(params, closed_loop=closed_loop_section.read(doc, params.experiments, params.project),
+                   context=context_section.read(doc))
 
 
 def run(params: Params) -> None:
@@ -173,8 +176,11 @@ class _Loop:
         return cls(spec, s, names, loop)
 
     def offline_problems(self, cfg: ProjectConfig) -> dict[str, ProjectionProblem]:
-        """Each reference's offline projection problem: the steps the loop drives, the loop's rules."""
+        """Each reference's offline projection problem: the steps the loop drives, the loop's rules
+        (none for encounters, whose drives start where their humans did)."""
         s, spec, out = self.setup, self.spec, {}
+        if spec.encounters:
+            return out
         dyn = DoubleIntegrator(cfg.dt, cfg.mass)
         for name in self.names:
             reference = s.references[name][1].reference
@@ -202,6 +208,8 @@ class _Loop:
         result = {"experiment": spec.experiment, "method": spec.method, "frame_skip": spec.frame_skip,
                   "rules": spec.rules.value, "rate_hz": loop.rate, "horizon_steps": loop.horizon, "steps": loop.steps,
                   "disturbance": loop.disturbance, "seed": loop.seed, "gap_target": cfg.gap, "runs": {}}
+        if spec.encounters:
+            return result | self._encounters(params, open_log)
         progress = Progress("closed-loop", len(self.names))
         with open_log() as log:
             log.log_map(lane_lines(params.experiments[spec.experiment].map))
@@ -211,6 +219,19 @@ class _Loop:
                 progress.step(f"{name}: latency p99 {r['latency_ms']['p99']:.1f} ms, gap p50 {r['gap']['p50']:.1e}")
         progress.done()
         return result
+
+
+    def _encounters(self, params: Params, open_log: Callable[[], RunLog]) -> dict:
+        """The experiment's held-out humans replaced in turn (pipelines/encounters.py)."""
+        spec, s, cfg = self.spec, self.setup, params.project
+        hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
+        hs = hs[(hs["experiment"] == spec.experiment) & (hs["method"] == spec.method)]
+        ref_spec = s.references[self.names[0]][0]
+        with open_log() as log:
+            log.log_map(lane_lines(params.experiments[spec.experiment].map))
+            out = encounters.drive(params, spec, s.natset, hs, lambda x0: planner_for(ref_spec, x0, cfg.dt), self.config, log)
+        out["reference"] = self.names[0]
+        return {"runs": {}, **out}
 
 
 def _drive_one(s: LoopSetup, spec: ClosedLoopSpec, name: str, loop: LoopConfig, cfg: ProjectConfig, log: RunLog) -> dict:

@@ -13,7 +13,7 @@ ALLOWED = {
     "natproj_core.sets": {"natproj_core.common"},
     "natproj_core.twin": {"natproj_core.common", "natproj_core.data"},
     "natproj_core.rules": {"natproj_core.common", "natproj_core.data"},
-    "natproj_core.projection": {"natproj_core.common", "natproj_core.sets"},
+    "natproj_core.projection": {"natproj_core.common", "natproj_core.data", "natproj_core.sets"},
     "schemas": {"natproj_core.projection"},  # the Status enum, for the doc of the status column
 }
 

@@ -28,7 +28,8 @@ def test_the_shipped_params_load(tmp_path, monkeypatch):
     assert set(p.experiments) == {"curved_road", "intersection", "roundabout", "stop_sign"}
     assert p.project.formulation == "scip" and p.select.rate == 2
     assert p.closed_loop.method == "kmeans7" and p.closed_loop.loop.steps == p.project.steps
-    stop, _ = p.closed_loop.also
+    stop, _, crosswalk, entry = p.closed_loop.also
+    assert crosswalk.encounters and entry.encounters and entry.name == "roundabout-kmeans7-encounters"
     assert stop.experiment == "stop_sign" and stop.rules == "road" and stop.loop.steps == p.experiments["stop_sign"].steps
     assert stop.loop.rate == p.closed_loop.loop.rate and stop.name == "stop_sign-unimodal-road"
 
@@ -100,6 +101,12 @@ def _drop(path: str):
     (_set("experiments.roundabout.recordings", []), "experiments.roundabout.recordings: a non-empty list"),
     (_set("experiments.roundabout.map", "maps/nowhere.xml"), "experiments.roundabout.map: 'maps/nowhere.xml' is not a file"),
     (_set("experiments.roundabout.start_set", None), "experiments.roundabout.start_set: a start set is required"),
+    (_set("experiments.roundabout.held_out", [0]), "experiments.roundabout.held_out: recording 0 is also in recordings"),
+    (_set("experiments.roundabout.held_out", 1), "experiments.roundabout.held_out: a list of recording ids"),
+    (_set("natset.coverage_methods", ["kmeans9"]), "natset.coverage_methods: no experiment has a method 'kmeans9'"),
+    (_set("closed_loop.also", [{"experiment": "curved_road", "method": "unimodal", "encounters": 2}]),
+     "closed_loop.also[0].encounters: experiment curved_road holds no recording out"),
+    (_set("closed_loop.also", [{"experiment": "roundabout", "encounters": -1}]), "closed_loop.also[0].encounters: -1"),
     (_set("experiments.roundabout.start_set", {"square": 1}), "experiments.roundabout.start_set: a region is"),
     (_set("simulate.recordings", [{"dataset": "inD", "recording_id": 1, "location_id": 4, "map": "maps/DEU_AachenAseag-1.xml",
                                    "duration": -5}]), "simulate.recordings[0].duration: -5 is not a finite number > 0"),

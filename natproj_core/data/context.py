@@ -74,6 +74,7 @@ class _Track:
     heading: np.ndarray  # (n,) rad
     speed: np.ndarray  # (n,) m/s
     length: float
+    beyond: np.ndarray | None = None  # (m, 2) the way on past the track's end, if known (a plan's)
 
     def at(self, frame: int) -> int | None:
         k = frame - self.frame0
@@ -122,13 +123,16 @@ class Scene:
     """One recording as the labels look at it: every vehicle's recorded path and the
     pedestrians frame by frame."""
 
-    def __init__(self, tracks: pd.DataFrame, frame_rate: float, rules: ContextRules = ContextRules()):
+    def __init__(self, tracks: pd.DataFrame, frame_rate: float, rules: ContextRules = ContextRules(),
+                 beyond: dict[int, np.ndarray] | None = None):
+        """`beyond`: for some tracks, the way they go on past their last frame (else a straight line)."""
         self.rules, self.frame_rate = rules, frame_rate
         t = tracks.sort_values(["track_id", "frame"])
         vehicles = t[t["agent_class"].isin(ROAD_VEHICLES)]
+        beyond = beyond or {}
         self.vehicles = {int(k): _Track(int(g["frame"].iloc[0]), g[["x", "y"]].to_numpy(float), np.radians(g["heading"].to_numpy(float)),
                                         np.hypot(g["vx"].to_numpy(float), g["vy"].to_numpy(float)),
-                                        float(g["length"].iloc[0]))
+                                        float(g["length"].iloc[0]), beyond.get(int(k)))
                          for k, g in vehicles.groupby("track_id")}
         self._peds = _by_frame(t[t["agent_class"] == "pedestrian"], ["track_id", "x", "y", "vx", "vy"])
         self._present = {f: rows[:, 0].astype(int) for f, rows in _by_frame(vehicles, ["track_id"]).items()}
@@ -171,15 +175,17 @@ class Scene:
 
     def _path_ahead(self, me: _Track, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The centre points the ego drives over from frame k on, up to conflict_ahead past its
-        front, with their arc length from its centre and the frames after k it gets there (inf on
-        the straight line that continues a track ending first)."""
+        front, with their arc length from its centre and the frames after k it gets there (inf past
+        the track's end: on its `beyond`, then on a straight line)."""
         later = me.xy[k:]
-        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(later, axis=0), axis=1))])
         arrive = np.arange(len(later), dtype=float)
+        if me.beyond is not None and len(me.beyond):
+            later, arrive = np.vstack([later, me.beyond]), np.concatenate([arrive, np.full(len(me.beyond), np.inf)])
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(later, axis=0), axis=1))])
         reach = self.rules.conflict_ahead + 0.5 * me.length
         if s[-1] < reach:
             more = np.arange(0.5, reach - s[-1] + 0.5, 0.5)
-            h = me.heading[-1]
+            h = me.heading[-1] if me.beyond is None or len(me.beyond) < 2 else np.arctan2(*(me.beyond[-1] - me.beyond[-2])[::-1])
             later = np.vstack([later, later[-1] + more[:, None] * np.array([np.cos(h), np.sin(h)])])
             s, arrive = np.concatenate([s, s[-1] + more]), np.concatenate([arrive, np.full(len(more), np.inf)])
         keep = s <= reach

@@ -7,17 +7,21 @@ dt = 0.08 s the vehicle executes one or two steps of each plan (1.25 on average)
 cycle starts at the vehicle's state at that step; the projection's wall time is measured against
 the deadline (one cycle), and the simulated vehicle waits for it, as if the answer were instant.
 A cycle without a trajectory (no incumbent by the deadline) keeps executing the previous plan.
+Given the other road users at each step (`others`, e.g. a recording's replayed), every call
+gets those of its step.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 if TYPE_CHECKING:  # params.yaml's reader imports LoopConfig: keep it light
+    from natproj_core.projection.interaction import RoadUser
     from natproj_core.projection.online import Projector
     from natproj_core.projection.problem import ProjectionResult
     from natproj_core.projection.references import Planner
@@ -69,7 +73,10 @@ def cycle_starts(config: LoopConfig, dt: float) -> list[int]:
     return starts
 
 
-def drive(projector: Projector, planner: Planner, x0: np.ndarray, config: LoopConfig) -> LoopRun:
+def drive(projector: Projector, planner: Planner, x0: np.ndarray, config: LoopConfig,
+          others: Callable[[int], list[RoadUser]] | None = None) -> LoopRun:
+    """The loop from x0 over config.steps; `others(step)`: the road users at a step, for a
+    projector with the contexts' sets."""
     dyn = projector.dynamics
     rng = np.random.default_rng(config.seed)
     run = LoopRun(config, driven=[np.asarray(x0, dtype=float)])
@@ -81,7 +88,8 @@ def drive(projector: Projector, planner: Planner, x0: np.ndarray, config: LoopCo
         state = run.driven[-1]
         n = min(config.horizon, projector.natset.horizon - 1 - step)
         reference = planner(state, step, n)
-        result = projector.project(reference, state, step, deadline=config.deadline)
+        result = projector.project(reference, state, step, deadline=config.deadline,
+                                   others=None if others is None else others(step))
         if result.controls is not None:
             plan = result.controls
         executed = until - step

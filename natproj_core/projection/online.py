@@ -17,11 +17,16 @@ factor and covariance (`projection.cost_structure`, one per horizon) and the set
 
 With rules (docs/rules.md, "In the planning loop") the projector also remembers the stops made:
 the standstill before the stop line ahead, across calls, until it has lasted the dwell.
+
+Given the other road users (`others`) and the sets of the interaction contexts
+(`Projector.with_contexts`), each step of the window is held to the set of the ego's context
+at that step among the others, predicted (`natproj_core.projection.interaction`).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -31,9 +36,11 @@ from natproj_core.common.errors import InputError
 from natproj_core.projection import defaults
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.engine import solve_engine
+from natproj_core.projection.interaction import ContextSelector, InteractionSets, RoadUser, headings
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.rules import STOP_MARGIN, ProjectionRules, SetRules, StopLine
 from natproj_core.projection.stops import solve_with_stop
+from natproj_core.data.context import Context, ContextRules
 from natproj_core.sets.conditioned import UNCONDITIONED
 from natproj_core.sets.natset import NatSet
 
@@ -49,10 +56,11 @@ RULES_RESERVE = 0.25  # share of a call's time kept for the rules alone, should 
 
 @dataclass(frozen=True)
 class Plan:
-    """A previous answer: the set step its window started at and its result."""
+    """A previous answer: the set step its window started at, its window's hulls and its result."""
 
     t0: int
     result: ProjectionResult
+    window: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -74,17 +82,19 @@ class Projector:
 
     `warm=False` solves every call from scratch, with neither the shifted incumbent nor the
     regions of earlier calls (to measure what warm starts buy). `rules`: the rules of the road
-    over the set's steps, kept by every answer."""
+    over the set's steps, kept by every answer. `interaction`: the sets of the interaction
+    contexts, for calls given the other road users."""
 
     def __init__(self, natset: NatSet, dynamics: DoubleIntegrator = DoubleIntegrator(), *, frame_skip: int = 1,
                  gamma: float = defaults.GAMMA, gap: float = defaults.GAP, warm: bool = True,
-                 rules: SetRules | None = None):
+                 rules: SetRules | None = None, interaction: InteractionSets | None = None):
         if frame_skip < 1:
             raise InputError(f"frame skip must be >= 1, got {frame_skip}")
         if natset.horizon < 2:
             raise InputError(f"the set has {natset.horizon} step(s): nothing to project into")
         self.natset, self.dynamics = natset, dynamics
         self.frame_skip, self.gamma, self.gap, self.warm, self.rules = frame_skip, gamma, gap, warm, rules
+        self.interaction = interaction
         self.last: Plan | None = None
         self.regions: dict = {}  # the relaxed regions of the set's steps, shared by every call (engine.HullSearch)
         self.standing: dict[StopLine, int] = {}  # stop line -> the call's step from which the vehicle stood before it
@@ -105,6 +115,22 @@ class Projector:
                 raise InputError(f"the half-space table holds several sets (column '{key}': "
                                  f"{', '.join(map(str, sorted(halfspaces[key].unique())[:5]))}); pass one")
         return cls(NatSet.from_tables(halfspaces), dynamics, **options)
+
+    @classmethod
+    def with_contexts(cls, halfspaces: pd.DataFrame, dynamics: DoubleIntegrator = DoubleIntegrator(),
+                      context_rules: ContextRules = ContextRules(), paths: Sequence[np.ndarray] = (),
+                      **options) -> "Projector":
+        """From one set's half-space table with its contexts' sets (the natset stage's rows of
+        one experiment and method): the unconditioned set, and per call given `others` the set
+        of each step's context. `paths`: the set's humans' recorded paths (`ContextSelector`)."""
+        if "context" not in halfspaces.columns or not (halfspaces["context"] != UNCONDITIONED).any():
+            raise InputError("the half-space table holds no context's set (written before contexts?): "
+                             "run the natset stage again")
+        base = cls.from_table(halfspaces, dynamics, **options)
+        known = {c.value for c in Context}
+        sets = {str(c): NatSet.from_tables(rows) for c, rows in halfspaces.groupby("context") if c in known}
+        base.interaction = InteractionSets(sets, ContextSelector(dynamics.dt, context_rules, paths=paths))
+        return base
 
     def reset(self) -> None:
         """Forget the previous answer and the stops made (a new drive)."""
@@ -127,12 +153,16 @@ class Projector:
         self.stopped.add(line)
         return self.rules.stop_ahead(state[[0, 2]], self.stopped)
 
-    def problem(self, reference: np.ndarray, t0: int, stop: StopLine | None = None) -> ProjectionProblem:
+    def problem(self, reference: np.ndarray, t0: int, stop: StopLine | None = None,
+                contexts: list[Context] | None = None) -> ProjectionProblem:
         """The projection of `reference` (its row 0 at step t0) into the window of the set from
-        t0, keeping the rules' speed limits and the stop line `stop`."""
+        t0 (each step from its context's set, given `contexts`), keeping the rules' speed limits
+        and the stop line `stop`."""
         if not 0 <= t0 < self.natset.horizon - 1:
             raise InputError(f"t0 = {t0} is outside the set's steps 0..{self.natset.horizon - 2} that have a next step")
-        window = NatSet(self.natset.steps[t0:t0 + len(reference)])
+        n = min(len(reference), self.natset.horizon - t0)
+        window = (self.interaction.window(self.natset, t0, contexts[:n]) if contexts is not None
+                  else NatSet(self.natset.steps[t0:t0 + n]))
         problem = ProjectionProblem(reference, window, self.frame_skip, self.gamma, self.dynamics, enforce_from=FIRST_ENFORCED)
         if self.rules is None:
             return problem
@@ -153,19 +183,27 @@ class Projector:
         return replace(plan, must_stand=line.in_zone(p0))
 
     def project(self, reference: np.ndarray, x0: np.ndarray | None = None, t0: int = 0,
-                deadline: float | None = None, gap: float | None = None) -> ProjectionResult:
+                deadline: float | None = None, gap: float | None = None,
+                others: list[RoadUser] | None = None) -> ProjectionResult:
         """Project `reference` ((Ta + 1, 4) states [px, vx, py, vy]; row 0 is replaced by `x0` if
         given) for a vehicle at step `t0` of the set. `deadline`: seconds this call may take, from
         its start (the setup counts); the answer is the best found by then, its `lower_bound` and
         `gap` what is proven. States, controls and hulls are indexed from the window's start.
-        `stats`: t0, whether a warm incumbent was offered and its cost."""
+        `others`: the other road users now (an empty list: nobody there), each step then held
+        to its context's set. `stats`: t0, whether a warm incumbent was offered and its cost,
+        and given others, each step's context."""
         started = time.perf_counter()
         ref = np.array(reference, dtype=float)
         if x0 is not None:
             if ref.ndim != 2 or ref.shape[1] != 4:
                 raise InputError(f"reference must be (Ta + 1, 4), got shape {ref.shape}")
             ref[0] = np.asarray(x0, dtype=float)
-        problem = self.problem(ref, t0, self.observe(ref[0], t0))
+        contexts = None
+        if others is not None:
+            if self.interaction is None:
+                raise InputError("a call given the other road users needs the contexts' sets (Projector.with_contexts)")
+            contexts = self.interaction.selector.contexts(self.expected(ref, t0), others, headings(ref)[0])
+        problem = self.problem(ref, t0, self.observe(ref[0], t0), contexts)
         seq = self.shifted(problem, t0) if self.warm and self.last is not None else None
         warm = [seq] if seq else []
         limit = NO_DEADLINE if deadline is None else float(deadline)
@@ -177,8 +215,10 @@ class Projector:
         if result.states is None and problem.rules:
             result = self.keep_rules(problem, result, limit, gap, started)
         result.stats.update(t0=t0, warm=bool(warm))
+        if contexts is not None:
+            result.stats["contexts"] = [c.value for c in contexts]
         if result.states is not None:  # an answer without a trajectory leaves the last one to be warm from
-            self.last = Plan(t0, result)
+            self.last = Plan(t0, result, problem.natset.steps)
         return result
 
     @staticmethod
@@ -202,6 +242,23 @@ class Projector:
         result.stats["set_left"] = True
         return result
 
+    def expected(self, reference: np.ndarray, t0: int) -> np.ndarray:
+        """The states the vehicle is expected to drive over the reference's rows: the previous
+        plan from now on (it keeps the set; the reference may not), held at its last velocity
+        past its end; the reference where there is no previous plan."""
+        last = self.last
+        if last is None or not 0 <= t0 - last.t0 < len(last.result.states):
+            return reference
+        plan = last.result.states[t0 - last.t0:][: len(reference)].copy()
+        plan[0] = reference[0]
+        if len(plan) < len(reference):
+            end = plan[-1]
+            k = np.arange(1, len(reference) - len(plan) + 1)[:, None] * self.dynamics.dt
+            more = np.column_stack([end[0] + k[:, 0] * end[1], np.full(len(k), end[1]), end[2] + k[:, 0] * end[3],
+                                    np.full(len(k), end[3])])
+            plan = np.vstack([plan, more])
+        return plan
+
     def shifted(self, problem: ProjectionProblem, t0: int) -> dict[int, int]:
         """The previous answer's hull sequence moved to the window starting at t0 ({} if it
         cannot be: the vehicle went back in time or past the previous plan)."""
@@ -214,7 +271,7 @@ class Projector:
         end = len(states) - 1  # the previous plan's last step (its own indexing)
         seq = {}
         for t in problem.enforced:
-            if t + elapsed in previous:  # the same step of the set, so the same hull list
+            if t + elapsed in previous and last.window[t + elapsed] is problem.hulls(t):  # the same step of one set
                 seq[t] = previous[t + elapsed]
             else:  # past the previous plan: the hull nearest to where it was heading
                 y = states[end, [0, 2]] + (t + elapsed - end) * problem.dynamics.dt * states[end, [1, 3]]

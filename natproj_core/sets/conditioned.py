@@ -9,8 +9,8 @@ depends on when the pedestrian came, so the humans in a context at one step are 
 positions say little about another recording's (docs/interaction.md, "Why a support").
 
 Where no human at t was in the support (the ego waits longer than any of them did), the step
-is the support itself; where a context has too few positions for a support, every step is the
-unconditioned set's (`fallback`). Each step stays a union of convex polygons, so the solvers
+keeps the step before it (the support itself at step 0); where a context has too few positions
+for a support, every step is the unconditioned set's (`fallback`). Each step stays a union of convex polygons, so the solvers
 stay as they are.
 """
 
@@ -87,8 +87,10 @@ def build_conditioned(slices: pd.DataFrame, contexts: pd.DataFrame, base: NatSet
         if not places:
             out[str(context)] = ConditionedSet(str(context), base, (True,) * base.horizon, points)
             continue
-        steps = tuple(cut(base.steps[t], places, min_width) or places for t in range(base.horizon))
-        out[str(context)] = ConditionedSet(str(context), NatSet(steps, base.horizon_reason), (False,) * base.horizon,
+        steps: list[tuple[Hull, ...]] = []
+        for t in range(base.horizon):
+            steps.append(cut(base.steps[t], places, min_width) or (steps[-1] if steps else places))
+        out[str(context)] = ConditionedSet(str(context), NatSet(tuple(steps), base.horizon_reason), (False,) * base.horizon,
                                            points, places)
     return out
 

@@ -24,16 +24,21 @@ class ClosedLoopSpec:
     loop: LoopConfig = LoopConfig()
     compare_cold: bool = False  # also drive each loop with warm starts off
     rules: RuleSet = RuleSet.NONE  # the rules of the road every plan keeps (road: the map's, as project.rules)
+    # > 0: instead of the references from the set's start, this many humans of the experiment's
+    # held-out recordings replaced in turn, among their recording's road users (pipelines/encounters.py)
+    encounters: int = 0
     also: tuple[ClosedLoopSpec, ...] = ()  # more loops the stage drives after this one
 
     @property
     def name(self) -> str:
-        return f"{self.experiment}-{self.method}" + ("" if self.rules is RuleSet.NONE else f"-{self.rules}")
+        return (f"{self.experiment}-{self.method}" + ("" if self.rules is RuleSet.NONE else f"-{self.rules}")
+                + ("-encounters" if self.encounters else ""))
 
 
 LOOP_NUMBERS = {"rate": checks.POSITIVE, "horizon": checks.COUNT, "steps": checks.COUNT,
                 "disturbance": checks.NON_NEGATIVE, "seed": checks.ANY_INT}
 LOOP_KEYS = frozenset({f.name for f in fields(ClosedLoopSpec)} - {"loop", "also"} | set(LOOP_NUMBERS))
+
 KEYS = LOOP_KEYS | {"also"}
 
 
@@ -52,7 +57,7 @@ def read(doc: Document, experiments: Mapping[str, Experiment], project: ProjectC
         where = f"closed_loop.also[{i}]"
         entry = keys(entry, LOOP_KEYS, doc.where(where))
         # the section's settings, but the loop's own experiment's set, references and steps
-        inherited = replace(main, method=ClosedLoopSpec.method, references=(), rules=RuleSet.NONE)
+        inherited = replace(main, method=ClosedLoopSpec.method, references=(), rules=RuleSet.NONE, encounters=0)
         more.append(_loop(doc, entry, where, inherited, experiments, project,
                           inherit_steps="steps" in spec))
     names = [main.name] + [m.name for m in more]
@@ -87,7 +92,13 @@ def _loop(doc: Document, spec: Mapping[str, Any], where: str, default: ClosedLoo
     if not exp.references:
         raise ParamsError(f"{doc.where(where)}: experiment {experiment} has no references to drive")
     rules = RuleSet(doc.text(spec.get("rules", default.rules.value), f"{where}.rules", tuple(r.value for r in RuleSet)))
+    encounters = doc.number(spec.get("encounters", default.encounters), f"{where}.encounters", checks.INDEX)
+    if encounters and not exp.held_out:
+        raise ParamsError(f"{doc.where(f'{where}.encounters')}: experiment {experiment} holds no recording out of its "
+                          f"sets to replay (experiments.{experiment}.held_out)")
+    if encounters and rules is not RuleSet.NONE:
+        raise ParamsError(f"{doc.where(f'{where}.encounters')}: encounters drive without rules (rules: none)")
     return ClosedLoopSpec(experiment, method,
                           doc.number(spec.get("frame_skip", default.frame_skip), f"{where}.frame_skip", checks.COUNT),
                           refs, loop, doc.flag(spec.get("compare_cold", default.compare_cold), f"{where}.compare_cold"),
-                          rules)
+                          rules, encounters=int(encounters))

@@ -1,0 +1,173 @@
+"""The closed loop among other road users (docs/interaction.md, "The closed loop among others"):
+the driven vehicle takes the place of a human of a recording the experiment holds out of its
+sets, among that recording's other road users replayed, projected by the context-aware
+Projector. Beside each such drive, the same start with nobody there, and the projector blind
+to others (the unconditioned set): the free trip it should not be slower than."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import pyarrow.dataset as ds
+
+import schemas
+from natproj_core.common.errors import InputError
+from natproj_core.common.runlog import RunLog
+from natproj_core.data.context import Context
+from natproj_core.data.lanelet import load_map
+from natproj_core.data.tableio import read_table
+from natproj_core.projection.closed_loop import LoopConfig, LoopRun, summary
+from natproj_core.projection.closed_loop import drive as drive_loop
+from natproj_core.projection.dynamics import DoubleIntegrator
+from natproj_core.projection.encounters import MapPriority, Replay, conflicts, crossing_check
+from natproj_core.projection.online import Projector
+from natproj_core.projection.references import Planner
+from natproj_core.sets.natset import NatSet
+from pipelines import layout
+from pipelines.params.base import Params
+from pipelines.params.closed_loop import ClosedLoopSpec
+
+YIELDS = (Context.YIELDING_PEDESTRIAN.value, Context.YIELDING_VEHICLE.value)
+KEYS = ["dataset", "recording_id", "track_id"]
+CONTEXT_CODES = {c.value: k for k, c in enumerate(Context)}  # the context series of the run log
+OTHERS_RGB = {"pedestrian": (255, 127, 14), "bicycle": (148, 103, 189)}
+VEHICLES_RGB = (120, 120, 120)
+
+
+@dataclass(frozen=True)
+class Encounter:
+    """A held-out human the driven vehicle replaces: where and when it started, and its state."""
+
+    dataset: str
+    recording_id: int
+    track_id: int
+    start_frame: int
+    x0: np.ndarray
+    yield_steps: int  # the human's steps in a yielding context
+
+    @property
+    def name(self) -> str:
+        return f"{self.dataset}{self.recording_id:02d}-{self.track_id}"
+
+
+def choose(held: pd.DataFrame, labels: pd.DataFrame, count: int) -> list[Encounter]:
+    """The `count` held-out humans that yielded longest (to a pedestrian or a vehicle), in that order."""
+    mine = labels[labels["held_out"]]
+    if mine.empty:
+        raise InputError("no held-out humans to replace: list recordings under experiments.<name>.held_out")
+    yields = mine.assign(y=mine["context"].isin(YIELDS)).groupby(KEYS)["y"].sum().sort_values(ascending=False, kind="stable")
+    first = mine[mine["step"] == 0].set_index(KEYS)["frame"]
+    start = held[held["step"] == 0].set_index(KEYS)
+    out = []
+    for key, n in yields.head(count).items():
+        row = start.loc[key]
+        out.append(Encounter(key[0], int(key[1]), int(key[2]), int(first.loc[key]),
+                             row[["x", "vx", "y", "vy"]].to_numpy(float), int(n)))
+    return out
+
+
+def trip_seconds(run: LoopRun, distance: float, dt: float) -> float:
+    """How long the drive took to cover `distance` along its path, or would at its last speed
+    past its end (inf if it stood at the end)."""
+    path = run.path[:, [0, 2]]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    reached = np.flatnonzero(s >= distance)
+    if len(reached):
+        return float(reached[0] * dt)
+    speed = float(np.hypot(*run.path[-1, [1, 3]]))
+    return (len(s) - 1) * dt + (distance - s[-1]) / speed if speed > 0 else float("inf")
+
+
+def _covered(run: LoopRun) -> float:
+    return float(np.linalg.norm(np.diff(run.path[:, [0, 2]], axis=0), axis=1).sum())
+
+
+def drive(params: Params, spec: ClosedLoopSpec, natset: NatSet, halfspaces: pd.DataFrame, planner_of,
+          loop: LoopConfig, log: RunLog) -> dict:
+    """Spec.encounters held-out humans of the experiment replaced in turn; `planner_of(x0)`
+    plans the loop's reference from a start state."""
+    exp, cfg = params.experiments[spec.experiment], params.project
+    held = read_table(layout.HELD_OUT, schemas.TRAJECTORIES)
+    labels = read_table(layout.CONTEXTS, schemas.CONTEXTS)
+    held, labels = held[held["experiment"] == exp.name], labels[labels["experiment"] == exp.name]
+    chosen = choose(held, labels, spec.encounters)
+    where = ds.field("dataset") == exp.dataset
+    tracks = read_table(layout.TRACKS, schemas.TRACKS,
+                        filters=where & ds.field("recording_id").isin(sorted({e.recording_id for e in chosen})))
+    dyn = DoubleIntegrator(cfg.dt, cfg.mass)
+    options = dict(frame_skip=spec.frame_skip, gamma=cfg.gamma, gap=cfg.gap)
+    priority = MapPriority(load_map(exp.map))
+    own = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
+    paths = [g.sort_values("step")[["x", "y"]].to_numpy() for _, g in own[own["experiment"] == exp.name].groupby(KEYS)]
+    runs = {}
+    for e in chosen:
+        replay = Replay.of(tracks[tracks["recording_id"] == e.recording_id], e.track_id, e.start_frame,
+                           params.select.rate, loop.steps, cfg.dt)
+        planner: Planner = planner_of(e.x0)
+        aware = Projector.with_contexts(halfspaces, dyn, params.context, paths, **options)
+        among = drive_loop(aware, planner, e.x0, loop, others=replay.users)
+        alone = drive_loop(aware, planner, e.x0, loop, others=lambda step: [])
+        blind = drive_loop(Projector(natset, dyn, **options), planner, e.x0, loop)
+        runs[e.name] = _figures(e, replay, among, alone, blind, priority, params, cfg.dt)
+        _log(log, e, replay, among, cfg.dt)
+    return {"encounters": runs, "summary": _summary(runs, loop)}
+
+
+def _figures(e: Encounter, replay: Replay, among: LoopRun, alone: LoopRun, blind: LoopRun, priority: MapPriority,
+             params: Params, dt: float) -> dict:
+    path = among.path[:, [0, 2]]
+    crossing = crossing_check(path, replay, params.context)
+    found = conflicts(path, replay, priority, params.context)
+    with_priority = [c for c in found if c.priority]
+    free_distance = _covered(blind)
+    contexts = [c.result.stats["contexts"][0] for c in among.cycles]
+    return {
+        "human": {"dataset": e.dataset, "recording_id": e.recording_id, "track_id": e.track_id,
+                  "start_frame": e.start_frame, "yield_steps": e.yield_steps},
+        "calls_by_context": {c: contexts.count(c) for c in sorted(set(contexts))},
+        "pedestrians_on_path": crossing.pedestrians,
+        "crossing_entries_while_occupied": crossing.entries,
+        "least_gap_to_a_pedestrian_on_path_m": None if not np.isfinite(crossing.least_gap) else round(crossing.least_gap, 2),
+        "conflicts": [{"other": c.other, "pet_s": round(c.pet, 2), "other_first": c.other_first, "priority": c.priority}
+                      for c in found],
+        "least_pet_with_priority_s": min((c.pet for c in with_priority), default=None),
+        "latency_ms": summary(among)["latency_ms"],
+        "latency_alone_ms": summary(alone)["latency_ms"],
+        "calls_over_deadline_10ms": summary(among)["calls_over_deadline_10ms"],
+        "free_trip": {"distance_m": round(free_distance, 1), "blind_s": round(trip_seconds(blind, free_distance, dt), 2),
+                      "alone_s": round(trip_seconds(alone, free_distance, dt), 2)},
+        "distance_m": {"among": round(_covered(among), 1), "alone": round(_covered(alone), 1), "blind": round(free_distance, 1)},
+    }
+
+
+def _summary(runs: dict, loop: LoopConfig) -> dict:
+    pets = [r["least_pet_with_priority_s"] for r in runs.values() if r["least_pet_with_priority_s"] is not None]
+    ratios = [r["free_trip"]["alone_s"] / r["free_trip"]["blind_s"] for r in runs.values() if r["free_trip"]["blind_s"] > 0]
+    return {"drives": len(runs), "crossing_entries_while_occupied": sum(r["crossing_entries_while_occupied"] for r in runs.values()),
+            "pedestrians_on_path": sum(r["pedestrians_on_path"] for r in runs.values()),
+            "least_pet_with_priority_s": min(pets, default=None),
+            "conflicts_with_priority": sum(sum(c["priority"] for c in r["conflicts"]) for r in runs.values()),
+            "free_trip_ratio_max": round(max(ratios), 4) if ratios else None,
+            "latency_p99_ms_max": max(r["latency_ms"]["p99"] for r in runs.values()) if runs else None,
+            "deadline_ms": 1e3 * loop.deadline}
+
+
+def _log(log: RunLog, e: Encounter, replay: Replay, run: LoopRun, dt: float) -> None:
+    """The replayed road users step by step, the driven path and the context of each call."""
+    name = e.name
+    rows = pd.concat([r.assign(step=k) for k, r in enumerate(replay.by_step)], ignore_index=True)
+    for cls, g in rows.groupby("agent_class"):
+        log.log_positions(f"world/{name}/others/{cls}", f"/{name}/others/{cls}", g["step"].to_numpy(), g["step"].to_numpy() * dt,
+                          g[["x", "y"]].to_numpy(), OTHERS_RGB.get(str(cls), VEHICLES_RGB), size=1.0)
+    path = run.path
+    steps = np.arange(len(path))
+    log.log_positions(f"world/{name}/vehicle", f"/{name}/vehicle", steps, steps * dt, path[:, [0, 2]], (40, 200, 60), size=1.5)
+    log.log_path(f"world/{name}/driven", path[:, [0, 2]], (40, 200, 60), f"/{name}/driven")
+    at = np.array([c.step for c in run.cycles])
+    log.log_series(f"metrics/{name}/context", at, at * dt, [CONTEXT_CODES[c.result.stats["contexts"][0]] for c in run.cycles],
+                   f"/{name}/metrics")
+    log.log_series(f"metrics/{name}/latency_ms", at, at * dt, [c.result.solve_seconds * 1e3 for c in run.cycles], f"/{name}/metrics")
+
+
