@@ -22,7 +22,7 @@ select:
 # The interaction labels (stage `context`, docs/interaction.md). Each key overrides the default of
 # the field of that name of ContextRules (natproj_core/data/context.py), which says what it means:
 # queue_gap, headway, path_half_width, lane_half_width, same_way, crossing_ahead, crossing_reach,
-# walking, critical_gap, conflict_ahead, conflict_clearance, step.
+# walking, critical_gap, conflict_ahead, conflict_clearance, plan_lag, step.
 context: {}
 
 experiments:

@@ -10,7 +10,8 @@ In the order they are tested:
 * `yielding_pedestrian` — a pedestrian on the ego's path ahead, or walking into it from the
   side, within `crossing_ahead` of the ego's front;
 * `yielding_vehicle` — a vehicle that reaches a conflict area of the ego's path ahead (within
-  `conflict_clearance` of it) within `critical_gap` seconds, and before the ego gets there;
+  `conflict_clearance` of it, its centre or its rear end) within `critical_gap` seconds, and
+  before the ego gets there;
 * `free` — none of these.
 
 Nothing here reads a simulator's record; the twin's stop causes are checked against it
@@ -58,7 +59,11 @@ class ContextRules:
     # two-way major road, HCM 2010); roundabout entries need less (docs/twin.md).
     critical_gap: float = 7.0  # s
     conflict_ahead: float = 50.0  # m of the ego's path ahead past its front where conflict areas lie
-    conflict_clearance: float = 2.0  # m from the ego's path within which another vehicle is in the conflict area
+    conflict_clearance: float = 2.0  # m from the ego's path to another vehicle's centre or rear within which it is in the conflict area
+    # s: online only (a planned drive's labels, natproj_core.projection.interaction): a plan's
+    # arrival is not a recorded one, so a vehicle arriving up to this much after the plan still
+    # counts as first; a recording's labels compare the arrivals as they were (0)
+    plan_lag: float = 1.5
     step: float = 0.2  # s between the compared positions of another vehicle's way
 
 
@@ -124,9 +129,10 @@ class Scene:
     pedestrians frame by frame."""
 
     def __init__(self, tracks: pd.DataFrame, frame_rate: float, rules: ContextRules = ContextRules(),
-                 beyond: dict[int, np.ndarray] | None = None):
-        """`beyond`: for some tracks, the way they go on past their last frame (else a straight line)."""
-        self.rules, self.frame_rate = rules, frame_rate
+                 beyond: dict[int, np.ndarray] | None = None, lag: float = 0.0):
+        """`beyond`: for some tracks, the way they go on past their last frame (else a straight
+        line); `lag`: s after the ego's arrival that another's still counts as first (a plan's)."""
+        self.rules, self.frame_rate, self.lag = rules, frame_rate, lag
         t = tracks.sort_values(["track_id", "frame"])
         vehicles = t[t["agent_class"].isin(ROAD_VEHICLES)]
         beyond = beyond or {}
@@ -252,19 +258,23 @@ class Scene:
             return None
         width = n // step + 1
         ways = np.full((len(keep), width, 2), np.nan)
+        rears = np.full((len(keep), width, 2), np.nan)  # its rear end: one that has just passed is still there
         for row, i in enumerate(keep):
-            way = others.tracks[i].xy[others.at[i]:others.at[i] + n + 1:step]
+            track, at = others.tracks[i], others.at[i]
+            way = track.xy[at:at + n + 1:step]
+            h = track.heading[at:at + n + 1:step]
             ways[row, :len(way)] = way
+            rears[row, :len(way)] = way - 0.5 * track.length * np.column_stack([np.cos(h), np.sin(h)])
         front_s = 0.5 * me.length
         on_path = s >= front_s
-        d = cdist(ways.reshape(-1, 2), path[on_path]).reshape(len(keep), width, -1)
+        d = np.fmin(*(cdist(p.reshape(-1, 2), path[on_path]).reshape(len(keep), width, -1) for p in (ways, rears)))
         close = (d < r.conflict_clearance).any(axis=2)  # (others, times); nan positions are never close
         hit = close.any(axis=1)
         t_idx = np.argmax(close, axis=1)
         p_idx = np.argmin(np.nan_to_num(d[np.arange(len(keep)), t_idx], nan=np.inf), axis=1)
         t_other = t_idx * step / self.frame_rate
         t_ego = arrive[on_path][p_idx] / self.frame_rate
-        ok = hit & (t_other < t_ego)  # else the ego gets there first
+        ok = hit & (t_other < t_ego + self.lag)  # else the ego gets there first
         if not ok.any():
             return None
         i = np.flatnonzero(ok)[np.argmin(t_other[ok])]

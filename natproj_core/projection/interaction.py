@@ -118,7 +118,7 @@ class ContextSelector:
                                np.full(n, u.direction()), u.size))
         beyond = self.beyond(xy[-1], float(heading[-1]))
         return Scene(pd.concat(parts, ignore_index=True), 1.0 / self.dt, self.rules,
-                     None if beyond is None else {EGO: beyond})
+                     None if beyond is None else {EGO: beyond}, lag=self.rules.plan_lag)
 
     def contexts(self, reference: np.ndarray, others: Sequence[RoadUser], hint: float | None = None) -> list[Context]:
         """The context at each row of `reference` ((n, 4) expected states, row 0 now; `hint`:
@@ -153,18 +153,43 @@ class ContextSelector:
         return later <= held.time_to_arrive + (other.size + 2 * self.rules.conflict_clearance) / speed
 
 
-@dataclass(frozen=True)
+BEHIND = 1.0  # m: a context's hull wholly this far behind the ego (along its heading) is a place it has passed
+
+
 class InteractionSets:
     """The sets a projector picks from per step: each context's set over the unconditioned
-    set's steps (a context without one uses the unconditioned set), and the labels' rules."""
+    set's steps (a context without one uses the unconditioned set), and the labels' rules.
 
-    sets: Mapping[str, NatSet]
-    selector: ContextSelector
+    A context's hulls wholly behind the ego are left out of a call: the humans in that context
+    at that time stood where the ego has already passed (it is on the ring while they still
+    waited at the entry), and holding it there would pull it back. Where none is left, the step
+    is the unconditioned set's."""
 
-    def window(self, base: NatSet, t0: int, contexts: Sequence[Context]) -> NatSet:
-        """The steps t0 .. t0 + len(contexts) - 1, each from its context's set."""
+    def __init__(self, sets: Mapping[str, NatSet], selector: ContextSelector):
+        self.sets, self.selector = dict(sets), selector
+        # Each kept subset of a step's hulls is one tuple for good: the engine caches relaxed
+        # regions by the identity of a step's hull tuple, and warm starts compare it.
+        self._kept: dict[tuple[str, int, bytes], tuple] = {}
+
+    def window(self, base: NatSet, t0: int, contexts: Sequence[Context], position: np.ndarray,
+               heading: float) -> NatSet:
+        """The steps t0 .. t0 + len(contexts) - 1, each from its context's set, for an ego at
+        `position` heading `heading` (rad)."""
+        d = np.array([np.cos(heading), np.sin(heading)])
         steps = []
         for k, c in enumerate(contexts):
+            t = t0 + k
             own = self.sets.get(c.value)
-            steps.append((own if own is not None and t0 + k < own.horizon else base).steps[t0 + k])
+            if own is None or t >= own.horizon:
+                steps.append(base.steps[t])
+                continue
+            hulls = own.steps[t]
+            ahead = np.array([float(((h.vertices - position) @ d).max()) >= -BEHIND for h in hulls])
+            if ahead.all():
+                steps.append(hulls)
+            elif not ahead.any():
+                steps.append(base.steps[t])
+            else:
+                key = (c.value, t, ahead.tobytes())
+                steps.append(self._kept.setdefault(key, tuple(h for h, a in zip(hulls, ahead) if a)))
         return NatSet(tuple(steps))

@@ -161,8 +161,8 @@ class Projector:
         if not 0 <= t0 < self.natset.horizon - 1:
             raise InputError(f"t0 = {t0} is outside the set's steps 0..{self.natset.horizon - 2} that have a next step")
         n = min(len(reference), self.natset.horizon - t0)
-        window = (self.interaction.window(self.natset, t0, contexts[:n]) if contexts is not None
-                  else NatSet(self.natset.steps[t0:t0 + n]))
+        window = (self.interaction.window(self.natset, t0, contexts[:n], reference[0, [0, 2]], float(headings(reference)[0]))
+                  if contexts is not None else NatSet(self.natset.steps[t0:t0 + n]))
         problem = ProjectionProblem(reference, window, self.frame_skip, self.gamma, self.dynamics, enforce_from=FIRST_ENFORCED)
         if self.rules is None:
             return problem
