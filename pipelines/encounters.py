@@ -53,19 +53,26 @@ class Encounter:
 
 
 def choose(held: pd.DataFrame, labels: pd.DataFrame, count: int) -> list[Encounter]:
-    """The `count` held-out humans that yielded longest (to a pedestrian or a vehicle), in that order."""
+    """`count` held-out humans, by turns the one that yielded longest to a pedestrian and to a
+    vehicle (of those not chosen yet; a context nobody yielded in gives its turn up)."""
     mine = labels[labels["held_out"]]
     if mine.empty:
         raise InputError("no held-out humans to replace: list recordings under experiments.<name>.held_out")
-    yields = mine.assign(y=mine["context"].isin(YIELDS)).groupby(KEYS)["y"].sum().sort_values(ascending=False, kind="stable")
+    ranked = [mine.assign(y=mine["context"] == c).groupby(KEYS)["y"].sum().sort_values(ascending=False, kind="stable")
+              for c in YIELDS]
+    ranked = [r[r > 0] for r in ranked]
+    picked: list[tuple] = []
+    while len(picked) < count and any(len(r) for r in ranked):
+        for r in ranked:
+            left = [k for k in r.index if k not in picked]
+            if left and len(picked) < count:
+                picked.append(left[0])
+            ranked = [x[[k not in picked for k in x.index]] for x in ranked]
     first = mine[mine["step"] == 0].set_index(KEYS)["frame"]
     start = held[held["step"] == 0].set_index(KEYS)
-    out = []
-    for key, n in yields.head(count).items():
-        row = start.loc[key]
-        out.append(Encounter(key[0], int(key[1]), int(key[2]), int(first.loc[key]),
-                             row[["x", "vx", "y", "vy"]].to_numpy(float), int(n)))
-    return out
+    steps = mine.assign(y=mine["context"].isin(YIELDS)).groupby(KEYS)["y"].sum()
+    return [Encounter(k[0], int(k[1]), int(k[2]), int(first.loc[k]), start.loc[k][["x", "vx", "y", "vy"]].to_numpy(float),
+                      int(steps.loc[k])) for k in picked]
 
 
 def trip_seconds(run: LoopRun, distance: float, dt: float) -> float:

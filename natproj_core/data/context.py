@@ -73,7 +73,9 @@ LABEL_COLUMNS = ("context", "other_id", "distance", "time_to_arrive")
 
 
 @dataclass(frozen=True)
-class _Track:
+class Track:
+    """A vehicle as the labels see it: its poses frame by frame from frame0."""
+
     frame0: int
     xy: np.ndarray  # (n, 2) centre per frame from frame0
     heading: np.ndarray  # (n,) rad
@@ -91,7 +93,7 @@ class _Others:
     """The other vehicles on the map at one frame: their tracks, rows and poses."""
 
     ids: np.ndarray
-    tracks: list[_Track]
+    tracks: list[Track]
     at: list[int]
     xy: np.ndarray  # (m, 2)
     heading: np.ndarray  # (m,) rad
@@ -136,12 +138,27 @@ class Scene:
         t = tracks.sort_values(["track_id", "frame"])
         vehicles = t[t["agent_class"].isin(ROAD_VEHICLES)]
         beyond = beyond or {}
-        self.vehicles = {int(k): _Track(int(g["frame"].iloc[0]), g[["x", "y"]].to_numpy(float), np.radians(g["heading"].to_numpy(float)),
+        self.vehicles = {int(k): Track(int(g["frame"].iloc[0]), g[["x", "y"]].to_numpy(float), np.radians(g["heading"].to_numpy(float)),
                                         np.hypot(g["vx"].to_numpy(float), g["vy"].to_numpy(float)),
                                         float(g["length"].iloc[0]), beyond.get(int(k)))
                          for k, g in vehicles.groupby("track_id")}
         self._peds = _by_frame(t[t["agent_class"] == "pedestrian"], ["track_id", "x", "y", "vx", "vy"])
         self._present = {f: rows[:, 0].astype(int) for f, rows in _by_frame(vehicles, ["track_id"]).items()}
+
+    @classmethod
+    def planned(cls, vehicles: dict[int, Track], pedestrians: dict[int, np.ndarray], frame_rate: float,
+                rules: ContextRules = ContextRules(), lag: float = 0.0) -> Scene:
+        """A scene made up, not recorded (a planned drive among predicted road users), from
+        its vehicles and, per frame, its pedestrians' rows [track_id, x, y, vx, vy]."""
+        scene = cls.__new__(cls)
+        scene.rules, scene.frame_rate, scene.lag = rules, frame_rate, lag
+        scene.vehicles, scene._peds = dict(vehicles), pedestrians
+        ids = np.array(list(vehicles), dtype=int)
+        first = np.array([t.frame0 for t in vehicles.values()])
+        last = first + np.array([len(t.xy) for t in vehicles.values()])
+        frames = range(int(first.min()), int(last.max())) if len(ids) else range(0)
+        scene._present = {f: ids[(first <= f) & (f < last)] for f in frames}
+        return scene
 
     def label(self, ego: int, frame: int) -> Label:
         me = self.vehicles[ego]
@@ -179,7 +196,15 @@ class Scene:
         moving = np.flatnonzero(me.speed[:k] > UNDER_WAY)
         return me.frame0 + int(moving[-1]) if len(moving) else None
 
-    def _path_ahead(self, me: _Track, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def way_ahead(self, track: int, frame: int) -> np.ndarray:
+        """The centre points a vehicle drives over from `frame` on, as its labels see them."""
+        me = self.vehicles[track]
+        k = me.at(frame)
+        if k is None:
+            raise KeyError(f"track {track} is not in the recording at frame {frame}")
+        return self._path_ahead(me, k)[0]
+
+    def _path_ahead(self, me: Track, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The centre points the ego drives over from frame k on, up to conflict_ahead past its
         front, with their arc length from its centre and the frames after k it gets there (inf past
         the track's end: on its `beyond`, then on a straight line)."""
@@ -207,7 +232,7 @@ class Scene:
         return _Others(ids, tracks, at, np.array([t.xy[j] for t, j in zip(tracks, at)]).reshape(-1, 2),
                        np.array([t.heading[j] for t, j in zip(tracks, at)]), np.array([t.length for t in tracks]))
 
-    def _leader(self, me: _Track, k: int, others: _Others, near: _Nearest, s: np.ndarray) -> Label | None:
+    def _leader(self, me: Track, k: int, others: _Others, near: _Nearest, s: np.ndarray) -> Label | None:
         r = self.rules
         # Across or into the ego's path (a ring vehicle passing an entry) is yielded to, not followed.
         ok = (near.distance <= r.lane_half_width) & (s[near.index] > 0.0) & (np.cos(others.heading - me.heading[k]) >= np.cos(np.radians(r.same_way)))
@@ -219,7 +244,7 @@ class Scene:
         i = np.flatnonzero(ok)[np.argmin(gap[ok])]
         return Label(Context.FOLLOWING, int(others.ids[i]), max(float(gap[i]), 0.0), float(headway[i]))
 
-    def _pedestrian(self, me: _Track, k: int, frame: int) -> Label | None:
+    def _pedestrian(self, me: Track, k: int, frame: int) -> Label | None:
         r = self.rules
         peds = self._peds.get(frame)
         if peds is None:
@@ -239,7 +264,7 @@ class Scene:
         return Label(Context.YIELDING_PEDESTRIAN, int(peds[i, 0]), float(max(along[i], 0.0)),
                       float(max(abs(side[i]) - r.path_half_width, 0.0) / speed) if speed > 0 else np.inf)
 
-    def _yield_to(self, me: _Track, k: int, others: _Others, near: _Nearest, path: np.ndarray, s: np.ndarray,
+    def _yield_to(self, me: Track, k: int, others: _Others, near: _Nearest, path: np.ndarray, s: np.ndarray,
                   arrive: np.ndarray) -> Label | None:
         """The vehicle that comes within conflict_clearance of the ego's path ahead soonest
         within the critical gap, before the ego gets to that place; a follower behind the ego on

@@ -14,15 +14,18 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 
 from natproj_core.common.errors import InputError
-from natproj_core.data.context import UNDER_WAY, Context, ContextRules, Label, Scene
+from natproj_core.data.context import ROAD_VEHICLES, UNDER_WAY, Context, ContextRules, Label, Scene, Track
 from natproj_core.sets.natset import NatSet
 
 EGO = -1  # the ego's track id in the scene of a call
 EGO_LENGTH = 4.5  # m: a passenger car, as long as most of the recordings' vehicles
 YIELDS = (Context.YIELDING_PEDESTRIAN, Context.YIELDING_VEHICLE)
+LABEL_EVERY = 0.25  # s between the labelled rows of a plan; a row between takes the label before it
+STANDSTILL_GAP = 2.0  # m bumper to bumper behind a leader: the gap people keep in a queue
+PEDESTRIAN_ROOM = 1.0  # m between a pedestrian's side of the ego's path and its front
+HOLD_SLACK = 0.1  # m an ego past a line, short of what it keeps clear of, may still creep (its disturbance)
 DEFAULT_LENGTH = {"pedestrian": 0.5, "bicycle": 1.8}  # m, for road users given without one; else EGO_LENGTH
 
 
@@ -56,9 +59,63 @@ class RoadUser:
         return float(np.arctan2(vy, vx)) if np.hypot(vx, vy) > 0 else (self.heading or 0.0)
 
 
-def _rows(track: int, agent_class: str, xy: np.ndarray, v: np.ndarray, heading: np.ndarray, length: float) -> pd.DataFrame:
-    return pd.DataFrame({"track_id": track, "frame": np.arange(len(xy)), "agent_class": agent_class, "x": xy[:, 0],
-                         "y": xy[:, 1], "vx": v[:, 0], "vy": v[:, 1], "heading": np.degrees(heading), "length": length})
+@dataclass(frozen=True)
+class Limit:
+    """A line across the ego's way its centre keeps behind at one step: normal . y <= offset;
+    `edge` is the normal's offset of what it keeps clear of (the conflict area's near edge, the
+    pedestrian's side of the path, the leader's rear)."""
+
+    normal: np.ndarray
+    offset: float
+    edge: float
+    clears: bool = True  # an ego already at the edge goes on (a conflict); a leader's rear is never passed
+
+    @classmethod
+    def behind(cls, edge: np.ndarray, ahead: np.ndarray, room: float, clears: bool = True) -> "Limit":
+        at = float(edge @ ahead)
+        return cls(ahead, at - room, at, clears)
+
+    def keeps(self, y: np.ndarray) -> bool:
+        return float(self.normal @ y) <= self.offset
+
+    def from_here(self, y: np.ndarray, half: float) -> "Limit | None":
+        """This line for an ego at `y` (centre; `half` its half length): itself if the ego is
+        behind it; where the ego is if it is past the line but its front is not yet at the edge,
+        or behind a leader at all (it stands); None once its front is at a conflict's edge (it
+        is in the conflict: it clears it)."""
+        here = float(self.normal @ y)
+        if here <= self.offset:
+            return self
+        if here + half < self.edge or not self.clears:
+            return Limit(self.normal, here + HOLD_SLACK, self.edge, self.clears)
+        return None
+
+
+@dataclass(frozen=True)
+class Situation:
+    """One step of a planned drive: its context, and the line the ego keeps behind (None: none)."""
+
+    context: Context
+    limit: Limit | None = None
+
+
+def _unit(heading: float) -> np.ndarray:
+    return np.array([np.cos(heading), np.sin(heading)])
+
+
+def _arc(way: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(way, axis=0), axis=1))])
+
+
+def _along(way: np.ndarray, s: np.ndarray, at: float) -> tuple[np.ndarray, np.ndarray]:
+    """The point of the polyline `way` (arc lengths `s`) at arc length `at` (clamped), and its direction."""
+    at = float(np.clip(at, 0.0, s[-1]))
+    i = int(np.clip(np.searchsorted(s, at, side="right") - 1, 0, len(way) - 2))
+    seg = way[i + 1] - way[i]
+    length = float(np.linalg.norm(seg))
+    if length == 0:
+        return way[i], np.array([1.0, 0.0])
+    return way[i] + (at - s[i]) / length * seg, seg / length
 
 
 def headings(states: np.ndarray, hint: float | None = None) -> np.ndarray:
@@ -110,26 +167,37 @@ class ContextSelector:
         n = len(reference) + int(np.ceil(self.rules.critical_gap / self.dt))
         xy, v = reference[:, [0, 2]], reference[:, [1, 3]]
         heading = headings(reference, hint)
-        parts = [_rows(EGO, "car", xy, v, heading, self.ego_length)]
+        beyond = self.beyond(xy[-1], float(heading[-1]))
+        vehicles = {EGO: Track(0, xy, heading, np.hypot(v[:, 0], v[:, 1]), self.ego_length, beyond)}
         t = np.arange(n)[:, None] * self.dt
+        walkers = []
         for u in others:
             p, vel = u.state[[0, 2]], u.state[[1, 3]]
-            parts.append(_rows(u.id, u.agent_class, p + t * vel, np.repeat(vel[None], n, axis=0),
-                               np.full(n, u.direction()), u.size))
-        beyond = self.beyond(xy[-1], float(heading[-1]))
-        return Scene(pd.concat(parts, ignore_index=True), 1.0 / self.dt, self.rules,
-                     None if beyond is None else {EGO: beyond}, lag=self.rules.plan_lag)
+            if u.agent_class in ROAD_VEHICLES:
+                vehicles[u.id] = Track(0, p + t * vel, np.full(n, u.direction()), np.full(n, float(np.hypot(*vel))), u.size)
+            elif u.agent_class == "pedestrian":
+                walkers.append(np.column_stack([np.full(n, u.id), p + t * vel, np.repeat(vel[None], n, axis=0)]))
+        pedestrians = {f: rows for f, rows in enumerate(np.stack(walkers, axis=1))} if walkers else {}
+        return Scene.planned(vehicles, pedestrians, 1.0 / self.dt, self.rules, lag=self.rules.plan_lag)
 
     def contexts(self, reference: np.ndarray, others: Sequence[RoadUser], hint: float | None = None) -> list[Context]:
         """The context at each row of `reference` ((n, 4) expected states, row 0 now; `hint`:
-        the heading where none of them moves). A yield holds on the rows after it while its road
-        user is still in the way: a way that runs on past a pedestrian the ego would stop for
-        would call it free there."""
+        the heading where none of them moves)."""
+        return [s.context for s in self.situations(reference, others, hint)]
+
+    def situations(self, reference: np.ndarray, others: Sequence[RoadUser], hint: float | None = None) -> list[Situation]:
+        """Each row's context and the line the ego keeps behind then. A yield holds on the rows
+        after it while its road user is still in the way: a way that runs on past a pedestrian
+        the ego would stop for would call it free there."""
         if not others:
-            return [Context.FREE] * len(reference)
+            return [Situation(Context.FREE)] * len(reference)
         scene = self.scene(reference, others, hint)
-        labels = [scene.label(EGO, k) for k in range(len(reference))]
+        way = scene.way_ahead(EGO, 0)
+        every = max(int(round(LABEL_EVERY / self.dt)), 1)
+        labelled = {k: scene.label(EGO, k) for k in range(0, len(reference), every)}
+        labels = [labelled[k - k % every] for k in range(len(reference))]
         by_id = {u.id: u for u in others}
+        half = 0.5 * self.ego_length
         out, held, since = [], None, 0
         for k, label in enumerate(labels):
             if label.context in YIELDS:
@@ -138,8 +206,34 @@ class ContextSelector:
                 label = held
             else:
                 held = None
-            out.append(label.context)
+            limit = self._limit(label, by_id.get(label.other), reference, way, since if label is held else k, k)
+            out.append(Situation(label.context, None if limit is None else limit.from_here(reference[0, [0, 2]], half)))
         return out
+
+    def _limit(self, label: Label, other: RoadUser | None, reference: np.ndarray, way: np.ndarray, at: int,
+               k: int) -> Limit | None:
+        """The line the ego's centre keeps behind at row k for the road user of `label` (as
+        labelled at row `at`): a leader's rear and the standstill gap; a pedestrian's place and
+        room for them; the conflict area (where the other's way comes within the clearance of
+        the ego's) with the ego's front."""
+        if other is None or label.context is Context.FREE:
+            return None
+        half = 0.5 * self.ego_length
+        if label.context is Context.FOLLOWING:
+            d = _unit(other.direction())
+            p = other.state[[0, 2]] + (k * self.dt) * other.state[[1, 3]]
+            return Limit.behind(p - 0.5 * other.size * d, d, STANDSTILL_GAP + half, clears=False)
+        s = _arc(way)
+        here = float(s[int(np.argmin(np.linalg.norm(way - reference[at, [0, 2]], axis=1)))])
+        if label.context is Context.YIELDING_PEDESTRIAN:
+            p = other.state[[0, 2]] + (k * self.dt) * other.state[[1, 3]]
+            c, d = _along(way, s, float(s[int(np.argmin(np.linalg.norm(way - p, axis=1)))]))
+            return Limit.behind(c - self.rules.path_half_width * d, d, PEDESTRIAN_ROOM + half)
+        at_conflict = here + half + label.distance  # the first point of its way the other comes near
+        if at_conflict > s[-1]:
+            return None  # past the way the labels looked at: far off
+        c, d = _along(way, s, at_conflict)
+        return Limit.behind(c, d, half)
 
     def _in_the_way(self, held: Label, other: RoadUser, reference: np.ndarray, since: int, k: int) -> bool:
         """Whether the road user the ego yielded to at row `since` is still in its way at row k:
@@ -151,7 +245,6 @@ class ContextSelector:
             return bool(np.min(np.linalg.norm(reference[since:, [0, 2]] - at, axis=1)) <= self.rules.path_half_width)
         speed = max(float(np.hypot(other.state[1], other.state[3])), UNDER_WAY)
         return later <= held.time_to_arrive + (other.size + 2 * self.rules.conflict_clearance) / speed
-
 
 BEHIND = 1.0  # m: a context's hull wholly this far behind the ego (along its heading) is a place it has passed
 
@@ -171,25 +264,33 @@ class InteractionSets:
         # regions by the identity of a step's hull tuple, and warm starts compare it.
         self._kept: dict[tuple[str, int, bytes], tuple] = {}
 
-    def window(self, base: NatSet, t0: int, contexts: Sequence[Context], position: np.ndarray,
-               heading: float) -> NatSet:
-        """The steps t0 .. t0 + len(contexts) - 1, each from its context's set, for an ego at
-        `position` heading `heading` (rad)."""
+    def window(self, base: NatSet, t0: int, situations: Sequence[Situation], position: np.ndarray,
+               heading: float) -> tuple[NatSet, bool]:
+        """The steps t0 .. t0 + len(situations) - 1, each from its context's set and cut to the
+        side of its line the ego keeps (where nothing is left, the step before's), for an ego at
+        `position` heading `heading` (rad); and whether any step was cut (its hulls are this
+        call's own)."""
         d = np.array([np.cos(heading), np.sin(heading)])
-        steps = []
-        for k, c in enumerate(contexts):
-            t = t0 + k
-            own = self.sets.get(c.value)
-            if own is None or t >= own.horizon:
-                steps.append(base.steps[t])
-                continue
-            hulls = own.steps[t]
-            ahead = np.array([float(((h.vertices - position) @ d).max()) >= -BEHIND for h in hulls])
-            if ahead.all():
-                steps.append(hulls)
-            elif not ahead.any():
-                steps.append(base.steps[t])
-            else:
-                key = (c.value, t, ahead.tobytes())
-                steps.append(self._kept.setdefault(key, tuple(h for h, a in zip(hulls, ahead) if a)))
-        return NatSet(tuple(steps))
+        steps: list[tuple] = []
+        cut = False
+        for k, situation in enumerate(situations):
+            hulls = self._hulls(base, t0 + k, situation.context, position, d)
+            if situation.limit is not None:
+                kept = tuple(c for h in hulls if (c := h.clipped(situation.limit.normal, situation.limit.offset)) is not None)
+                if len(kept) != len(hulls) or any(a is not b for a, b in zip(kept, hulls)):
+                    cut = True
+                    hulls = kept or (steps[-1] if steps else hulls)
+            steps.append(hulls)
+        return NatSet(tuple(steps)), cut
+
+    def _hulls(self, base: NatSet, t: int, context: Context, position: np.ndarray, d: np.ndarray) -> tuple:
+        own = self.sets.get(context.value)
+        if own is None or t >= own.horizon:
+            return base.steps[t]
+        hulls = own.steps[t]
+        ahead = np.array([float(((h.vertices - position) @ d).max()) >= -BEHIND for h in hulls])
+        if ahead.all():
+            return hulls
+        if not ahead.any():
+            return base.steps[t]
+        return self._kept.setdefault((context.value, t, ahead.tobytes()), tuple(h for h, a in zip(hulls, ahead) if a))

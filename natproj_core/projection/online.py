@@ -36,7 +36,7 @@ from natproj_core.common.errors import InputError
 from natproj_core.projection import defaults
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.engine import solve_engine
-from natproj_core.projection.interaction import ContextSelector, InteractionSets, RoadUser, headings
+from natproj_core.projection.interaction import ContextSelector, InteractionSets, RoadUser, Situation, headings
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.rules import STOP_MARGIN, ProjectionRules, SetRules, StopLine
 from natproj_core.projection.stops import solve_with_stop
@@ -95,6 +95,7 @@ class Projector:
         self.natset, self.dynamics = natset, dynamics
         self.frame_skip, self.gamma, self.gap, self.warm, self.rules = frame_skip, gamma, gap, warm, rules
         self.interaction = interaction
+        self._cut = False  # the last problem's window holds hulls cut for that call alone
         self.last: Plan | None = None
         self.regions: dict = {}  # the relaxed regions of the set's steps, shared by every call (engine.HullSearch)
         self.standing: dict[StopLine, int] = {}  # stop line -> the call's step from which the vehicle stood before it
@@ -154,15 +155,18 @@ class Projector:
         return self.rules.stop_ahead(state[[0, 2]], self.stopped)
 
     def problem(self, reference: np.ndarray, t0: int, stop: StopLine | None = None,
-                contexts: list[Context] | None = None) -> ProjectionProblem:
+                situations: list[Situation] | None = None) -> ProjectionProblem:
         """The projection of `reference` (its row 0 at step t0) into the window of the set from
-        t0 (each step from its context's set, given `contexts`), keeping the rules' speed limits
-        and the stop line `stop`."""
+        t0 (each step from its context's set and behind its line, given `situations`), keeping
+        the rules' speed limits and the stop line `stop`."""
         if not 0 <= t0 < self.natset.horizon - 1:
             raise InputError(f"t0 = {t0} is outside the set's steps 0..{self.natset.horizon - 2} that have a next step")
         n = min(len(reference), self.natset.horizon - t0)
-        window = (self.interaction.window(self.natset, t0, contexts[:n], reference[0, [0, 2]], float(headings(reference)[0]))
-                  if contexts is not None else NatSet(self.natset.steps[t0:t0 + n]))
+        if situations is not None:
+            window, self._cut = self.interaction.window(self.natset, t0, situations[:n], reference[0, [0, 2]],
+                                                        float(headings(reference)[0]))
+        else:
+            window, self._cut = NatSet(self.natset.steps[t0:t0 + n]), False
         problem = ProjectionProblem(reference, window, self.frame_skip, self.gamma, self.dynamics, enforce_from=FIRST_ENFORCED)
         if self.rules is None:
             return problem
@@ -198,16 +202,17 @@ class Projector:
             if ref.ndim != 2 or ref.shape[1] != 4:
                 raise InputError(f"reference must be (Ta + 1, 4), got shape {ref.shape}")
             ref[0] = np.asarray(x0, dtype=float)
-        contexts = None
+        situations = None
         if others is not None:
             if self.interaction is None:
                 raise InputError("a call given the other road users needs the contexts' sets (Projector.with_contexts)")
-            contexts = self.interaction.selector.contexts(self.expected(ref, t0), others, headings(ref)[0])
-        problem = self.problem(ref, t0, self.observe(ref[0], t0), contexts)
+            situations = self.interaction.selector.situations(self.expected(ref, t0), others, headings(ref)[0])
+        problem = self.problem(ref, t0, self.observe(ref[0], t0), situations)
         seq = self.shifted(problem, t0) if self.warm and self.last is not None else None
         warm = [seq] if seq else []
         limit = NO_DEADLINE if deadline is None else float(deadline)
-        engine = _Engine(warm, self.regions if self.warm else None)
+        # A call's cut hulls are its own: the shared regions are keyed by the identity of a step's hulls.
+        engine = _Engine(warm, self.regions if self.warm and not self._cut else None)
         gap = self.gap if gap is None else gap
         # With rules, a share of the call's time stays for the rules alone (`keep_rules`).
         own = limit * (1.0 - RULES_RESERVE) if problem.rules else limit
@@ -215,8 +220,9 @@ class Projector:
         if result.states is None and problem.rules:
             result = self.keep_rules(problem, result, limit, gap, started)
         result.stats.update(t0=t0, warm=bool(warm))
-        if contexts is not None:
-            result.stats["contexts"] = [c.value for c in contexts]
+        if situations is not None:
+            result.stats["contexts"] = [s.context.value for s in situations]
+            result.stats["limited_steps"] = sum(s.limit is not None for s in situations)
         if result.states is not None:  # an answer without a trajectory leaves the last one to be warm from
             self.last = Plan(t0, result, problem.natset.steps)
         return result

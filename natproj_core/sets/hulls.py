@@ -32,6 +32,30 @@ class Hull:
         """max_i (G y - h)_i for each point of y (..., 2): <= 0 inside."""
         return (np.asarray(y) @ self.G.T - self.h).max(axis=-1)
 
+    def clipped(self, normal: np.ndarray, offset: float, min_area: float = 1e-6) -> Hull | None:
+        """The part of the polygon where normal . y <= offset (Sutherland-Hodgman against one
+        half-plane: a convex polygon stays convex); None if less than `min_area` is left."""
+        v = self.vertices
+        f = v @ normal - offset
+        if (f <= 0).all():
+            return self
+        if (f > 0).all():
+            return None
+        nxt, fn = np.roll(v, -1, axis=0), np.roll(f, -1)
+        out = []
+        for a, b, fa, fb in zip(v, nxt, f, fn):
+            if fa <= 0:
+                out.append(a)
+            if (fa <= 0) != (fb <= 0):
+                out.append(a + (fa / (fa - fb)) * (b - a))
+        pts = np.array(out)
+        keep = np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1) > 1e-9
+        pts = pts[keep]
+        if len(pts) < 3:
+            return None
+        hull = from_vertices(pts)
+        return hull if hull.area >= min_area else None
+
     def distance(self, y: np.ndarray) -> float:
         """Euclidean distance from the point y to the polygon (0 inside)."""
         y = np.asarray(y, dtype=float)
