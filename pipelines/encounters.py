@@ -28,6 +28,7 @@ from natproj_core.sets.natset import NatSet
 from pipelines import layout
 from pipelines.params.base import Params
 from pipelines.params.closed_loop import ClosedLoopSpec
+from pipelines.progress import Progress
 
 YIELDS = (Context.YIELDING_PEDESTRIAN.value, Context.YIELDING_VEHICLE.value)
 KEYS = ["dataset", "recording_id", "track_id"]
@@ -109,6 +110,7 @@ def drive(params: Params, spec: ClosedLoopSpec, natset: NatSet, halfspaces: pd.D
     own = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
     paths = [g.sort_values("step")[["x", "y"]].to_numpy() for _, g in own[own["experiment"] == exp.name].groupby(KEYS)]
     runs = {}
+    progress = Progress("closed-loop", len(chosen))
     for e in chosen:
         replay = Replay.of(tracks[tracks["recording_id"] == e.recording_id], e.track_id, e.start_frame,
                            params.select.rate, loop.steps, cfg.dt)
@@ -119,6 +121,11 @@ def drive(params: Params, spec: ClosedLoopSpec, natset: NatSet, halfspaces: pd.D
         blind = drive_loop(Projector(natset, dyn, **options), planner, e.x0, loop)
         runs[e.name] = _figures(e, replay, among, alone, blind, priority, params, cfg.dt)
         _log(log, e, replay, among, cfg.dt)
+        r = runs[e.name]
+        progress.step(f"{spec.experiment} in place of {e.name}: {r['crossing_entries_while_occupied']} crossing entries "
+                      f"while occupied, least PET with priority {r['least_pet_with_priority_s']} s, latency p99 "
+                      f"{r['latency_ms']['p99']:.1f} ms")
+    progress.done()
     return {"encounters": runs, "summary": _summary(runs, loop)}
 
 
@@ -143,8 +150,8 @@ def _figures(e: Encounter, replay: Replay, among: LoopRun, alone: LoopRun, blind
         "latency_ms": summary(among)["latency_ms"],
         "latency_alone_ms": summary(alone)["latency_ms"],
         "calls_over_deadline_10ms": summary(among)["calls_over_deadline_10ms"],
-        "free_trip": {"distance_m": round(free_distance, 1), "blind_s": round(trip_seconds(blind, free_distance, dt), 2),
-                      "alone_s": round(trip_seconds(alone, free_distance, dt), 2)},
+        "free_trip": {"distance_m": round(free_distance, 1), "blind_s": round(float(trip_seconds(blind, free_distance, dt)), 2),
+                      "alone_s": round(float(trip_seconds(alone, free_distance, dt)), 2)},
         "distance_m": {"among": round(_covered(among), 1), "alone": round(_covered(alone), 1), "blind": round(free_distance, 1)},
     }
 

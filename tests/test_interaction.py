@@ -101,3 +101,52 @@ def test_a_table_without_contexts_cannot_give_them():
 def test_a_road_user_with_a_bad_state_is_refused():
     with pytest.raises(InputError, match="road user 3: state must be 4 finite numbers"):
         RoadUser(3, "car", np.array([1.0, np.nan, 0.0, 0.0]))
+
+
+def test_a_hull_clipped_by_a_half_plane_keeps_its_side():
+    from natproj_core.sets.hulls import from_vertices
+
+    square = from_vertices(np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 2.0], [0.0, 2.0]]))
+    ahead = np.array([1.0, 0.0])
+    half = square.clipped(ahead, 1.0)
+    assert half.area == pytest.approx(2.0) and half.vertices[:, 0].max() == pytest.approx(1.0)
+    assert square.clipped(ahead, 5.0) is square and square.clipped(ahead, -1.0) is None
+    slanted = square.clipped(np.array([1.0, 1.0]) / np.sqrt(2), 2.0 / np.sqrt(2))  # x + y <= 2
+    assert slanted.area == pytest.approx(2.0) and (slanted.vertices.sum(axis=1) <= 2 + 1e-9).all()
+
+
+def _ahead_of_ego(x: float, vx: float, agent_class: str = "car", vy: float = 0.0, y: float = 0.0) -> RoadUser:
+    return RoadUser(9, agent_class, np.array([x, vx, y, vy]))
+
+
+def test_a_slow_leader_ahead_is_followed_at_the_standstill_gap():
+    from natproj_core.projection.interaction import STANDSTILL_GAP
+
+    leader = _ahead_of_ego(14.0, 1.0)
+    situations = ContextSelector(DT).situations(_reference(40), [leader])
+    assert {s.context for s in situations} == {Context.FOLLOWING}
+    for k, s in enumerate(situations):
+        rear = 14.0 + k * DT * 1.0 - 0.5 * 4.5
+        assert s.limit.offset == pytest.approx(rear - STANDSTILL_GAP - 0.5 * 4.5)
+
+
+def test_the_projection_keeps_behind_a_slow_leader(projector):
+    leader = _ahead_of_ego(12.0, 1.0)
+    r = projector.project(_reference(), t0=0, others=[leader])
+    projector.reset()
+    assert r.status == "optimal"
+    t = np.arange(len(r.states)) * DT
+    gap = (12.0 + t * 1.0 - 2.25) - (r.states[:, 0] + 2.25)
+    assert gap[2:].min() >= 2.0 - 1e-6, "bumper to bumper, the standstill gap or more"
+
+
+def test_a_car_with_priority_crossing_ahead_is_waited_for():
+    """A car from the right crossing the ego's road at x = 20 within the critical gap: the ego's
+    rows before it passes are yielding and their line keeps the ego's front before its way."""
+    crossing = RoadUser(5, "car", np.array([20.0, 0.0, -25.0, 6.0]))  # reaches y = 0 in about 4 s
+    situations = ContextSelector(DT).situations(_reference(40), [crossing])
+    assert situations[0].context is Context.YIELDING_VEHICLE and situations[0].limit is not None
+    line = situations[0].limit
+    front = line.offset + 2.25
+    # Its way is looked at every 0.2 s (1.2 m apart here): the clearance's edge is met within that.
+    assert 20.0 - 2.0 - 0.1 <= front <= 20.0 - 2.0 + 0.6, "the front stops at the clearance round its way"

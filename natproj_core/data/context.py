@@ -124,6 +124,9 @@ class Label:
     other: int = -1
     distance: float = np.nan  # m: the gap to the leader, or the ego's way to the conflict
     time_to_arrive: float = np.nan  # s: the leader's time headway, or the other's time to the conflict
+    # m: a vehicle yielded to: the ego's way from its front to where the other's way (over the
+    # critical gap) first comes within the clearance, the conflict area's near edge
+    entry: float = np.nan
 
 
 class Scene:
@@ -264,12 +267,27 @@ class Scene:
         return Label(Context.YIELDING_PEDESTRIAN, int(peds[i, 0]), float(max(along[i], 0.0)),
                       float(max(abs(side[i]) - r.path_half_width, 0.0) / speed) if speed > 0 else np.inf)
 
+    def yields(self, ego: int, frame: int) -> list[Label]:
+        """Every vehicle the ego would yield to at `frame` (`_yield_to`'s candidates), soonest first."""
+        me = self.vehicles[ego]
+        k = me.at(frame)
+        if k is None:
+            raise KeyError(f"track {ego} is not in the recording at frame {frame}")
+        path, s, arrive = self._path_ahead(me, k)
+        others = self._others(ego, frame)
+        return self._candidates(me, k, others, _Nearest.of(others.xy, path), path, s, arrive)
+
     def _yield_to(self, me: Track, k: int, others: _Others, near: _Nearest, path: np.ndarray, s: np.ndarray,
                   arrive: np.ndarray) -> Label | None:
         """The vehicle that comes within conflict_clearance of the ego's path ahead soonest
         within the critical gap, before the ego gets to that place; a follower behind the ego on
         its lane and a vehicle ahead driving its way are left out (they are behind it or ahead of
         it in one queue, not across its path)."""
+        found = self._candidates(me, k, others, near, path, s, arrive)
+        return found[0] if found else None
+
+    def _candidates(self, me: Track, k: int, others: _Others, near: _Nearest, path: np.ndarray, s: np.ndarray,
+                    arrive: np.ndarray) -> list[Label]:
         r = self.rules
         n, step = round(r.critical_gap * self.frame_rate), max(round(r.step * self.frame_rate), 1)
         h = me.heading[k]
@@ -280,7 +298,7 @@ class Scene:
         along = (near.distance <= r.lane_half_width) & (np.cos(others.heading - np.arctan2(ahead[:, 1], ahead[:, 0])) > same_way)
         keep = np.flatnonzero(~in_lane & ~along)  # the ego's lane and the stream ahead on its path: a queue, not a conflict
         if not len(keep):
-            return None
+            return []
         width = n // step + 1
         ways = np.full((len(keep), width, 2), np.nan)
         rears = np.full((len(keep), width, 2), np.nan)  # its rear end: one that has just passed is still there
@@ -300,10 +318,10 @@ class Scene:
         t_other = t_idx * step / self.frame_rate
         t_ego = arrive[on_path][p_idx] / self.frame_rate
         ok = hit & (t_other < t_ego + self.lag)  # else the ego gets there first
-        if not ok.any():
-            return None
-        i = np.flatnonzero(ok)[np.argmin(t_other[ok])]
-        return Label(Context.YIELDING_VEHICLE, int(others.ids[keep[i]]), float(s[on_path][p_idx[i]] - front_s), float(t_other[i]))
+        entry = np.argmax((d < r.conflict_clearance).any(axis=1), axis=1)  # (others,) the first path point near its way
+        ahead_s = s[on_path] - front_s
+        return [Label(Context.YIELDING_VEHICLE, int(others.ids[keep[i]]), float(ahead_s[p_idx[i]]), float(t_other[i]),
+                      float(ahead_s[entry[i]])) for i in sorted(np.flatnonzero(ok), key=lambda i: (t_other[i], i))]
 
 
 def _by_frame(rows: pd.DataFrame, columns: list[str]) -> dict[int, np.ndarray]:

@@ -195,27 +195,41 @@ class ContextSelector:
         way = scene.way_ahead(EGO, 0)
         every = max(int(round(LABEL_EVERY / self.dt)), 1)
         labelled = {k: scene.label(EGO, k) for k in range(0, len(reference), every)}
+        # Every vehicle the ego yields to keeps it out of its conflict area, not the soonest alone.
+        entries = {k: min(c.entry for c in scene.yields(EGO, k)) for k, lb in labelled.items()
+                   if lb.context is Context.YIELDING_VEHICLE}
         labels = [labelled[k - k % every] for k in range(len(reference))]
         by_id = {u.id: u for u in others}
         half = 0.5 * self.ego_length
-        out, held, since = [], None, 0
-        for k, label in enumerate(labels):
-            if label.context in YIELDS:
-                held, since = label, k
-            elif held is not None and self._in_the_way(held, by_id[held.other], reference, since, k):
-                label = held
-            else:
-                held = None
-            limit = self._limit(label, by_id.get(label.other), reference, way, since if label is held else k, k)
+        out, hold = [], None  # hold: the label that holds, the row it was made at, the yield's entry
+        for k, raw in enumerate(labels):
+            if raw.context in YIELDS:
+                if hold is None or hold[0] is not raw:
+                    hold = (raw, k, entries.get(k - k % every, raw.entry))
+            elif raw.context is Context.FOLLOWING:
+                if hold is None or (hold[0] is not raw and not self._holds(hold, by_id, reference, k, yields_only=True)):
+                    hold = (raw, k, np.nan)
+            elif hold is not None and not self._holds(hold, by_id, reference, k):
+                hold = None
+            label, at, entry = hold if hold is not None else (raw, k, np.nan)
+            limit = self._limit(label, by_id.get(label.other), reference, way, at, k, entry)
             out.append(Situation(label.context, None if limit is None else limit.from_here(reference[0, [0, 2]], half)))
         return out
 
+    def _holds(self, hold: tuple, by_id: dict, reference: np.ndarray, k: int, yields_only: bool = False) -> bool:
+        """Whether a label made at an earlier row still holds at row k: a leader for the rest of
+        the plan (the reference may run past it), a yield while its road user is in the way."""
+        label, at, _ = hold
+        if label.context is Context.FOLLOWING:
+            return not yields_only
+        return self._in_the_way(label, by_id[label.other], reference, at, k)
+
     def _limit(self, label: Label, other: RoadUser | None, reference: np.ndarray, way: np.ndarray, at: int,
-               k: int) -> Limit | None:
+               k: int, entry: float) -> Limit | None:
         """The line the ego's centre keeps behind at row k for the road user of `label` (as
         labelled at row `at`): a leader's rear and the standstill gap; a pedestrian's place and
         room for them; the conflict area (where the other's way comes within the clearance of
-        the ego's) with the ego's front."""
+        the ego's; of every vehicle yielded to, `entry` the nearest) with the ego's front."""
         if other is None or label.context is Context.FREE:
             return None
         half = 0.5 * self.ego_length
@@ -229,7 +243,7 @@ class ContextSelector:
             p = other.state[[0, 2]] + (k * self.dt) * other.state[[1, 3]]
             c, d = _along(way, s, float(s[int(np.argmin(np.linalg.norm(way - p, axis=1)))]))
             return Limit.behind(c - self.rules.path_half_width * d, d, PEDESTRIAN_ROOM + half)
-        at_conflict = here + half + label.distance  # the first point of its way the other comes near
+        at_conflict = here + half + (entry if np.isfinite(entry) else label.distance)  # the conflict area's near edge
         if at_conflict > s[-1]:
             return None  # past the way the labels looked at: far off
         c, d = _along(way, s, at_conflict)
