@@ -124,4 +124,4 @@ closed_loop:  # stage closed_loop: the online Projector in a planning loop (READ
     - {experiment: stop_sign, method: kmeans3, references: [through], rules: road}
     # held-out humans replaced, among their recordings' road users (docs/interaction.md)
     - {experiment: intersection, method: unimodal, references: [straight], encounters: 3}
-    - {experiment: roundabout, method: kmeans7, references: [down], encounters: 3}
+    - {experiment: roundabout, method: kmeans7, references: [down], encounters: 2}

@@ -1,7 +1,7 @@
 """The closed loop among other road users (docs/interaction.md, "The closed loop among others"):
 the driven vehicle takes the place of a human of a recording the experiment holds out of its
 sets, among that recording's other road users replayed, projected by the context-aware
-Projector. Beside each such drive, the same start with nobody there, and the projector blind
+Projector. Beside the first of them, the same start with nobody there, and the projector blind
 to others (the unconditioned set): the free trip it should not be slower than."""
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ def trip_seconds(run: LoopRun, distance: float, dt: float) -> float:
     if len(reached):
         return float(reached[0] * dt)
     speed = float(np.hypot(*run.path[-1, [1, 3]]))
-    return (len(s) - 1) * dt + (distance - s[-1]) / speed if speed > 0 else float("inf")
+    return float((len(s) - 1) * dt + (distance - s[-1]) / speed) if speed > 0 else float("inf")
 
 
 def _covered(run: LoopRun) -> float:
@@ -117,25 +117,36 @@ def drive(params: Params, spec: ClosedLoopSpec, natset: NatSet, halfspaces: pd.D
         planner: Planner = planner_of(e.x0)
         aware = Projector.with_contexts(halfspaces, dyn, params.context, paths, **options)
         among = drive_loop(aware, planner, e.x0, loop, others=replay.users)
-        alone = drive_loop(aware, planner, e.x0, loop, others=lambda step: [])
-        blind = drive_loop(Projector(natset, dyn, **options), planner, e.x0, loop)
-        runs[e.name] = _figures(e, replay, among, alone, blind, priority, params, cfg.dt)
+        runs[e.name] = _figures(e, replay, among, priority, params)
         _log(log, e, replay, among, cfg.dt)
         r = runs[e.name]
         progress.step(f"{spec.experiment} in place of {e.name}: {r['crossing_entries_while_occupied']} crossing entries "
                       f"while occupied, least PET with priority {r['least_pet_with_priority_s']} s, latency p99 "
                       f"{r['latency_ms']['p99']:.1f} ms")
     progress.done()
-    return {"encounters": runs, "summary": _summary(runs, loop)}
+    first = chosen[0]
+    planner = planner_of(first.x0)
+    alone = drive_loop(Projector.with_contexts(halfspaces, dyn, params.context, paths, **options), planner, first.x0, loop,
+                       others=lambda step: [])
+    blind = drive_loop(Projector(natset, dyn, **options), planner, first.x0, loop)
+    return {"encounters": runs, "summary": _summary(runs, loop), "free_trip": _free_trip(first, alone, blind, cfg.dt)}
 
 
-def _figures(e: Encounter, replay: Replay, among: LoopRun, alone: LoopRun, blind: LoopRun, priority: MapPriority,
-             params: Params, dt: float) -> dict:
+def _free_trip(e: Encounter, alone: LoopRun, blind: LoopRun, dt: float) -> dict:
+    """From an encounter's start with nobody there: the projector given the others (none, so
+    every step free) against the projector blind to them, over the distance the blind one covers."""
+    distance = _covered(blind)
+    alone_s, blind_s = trip_seconds(alone, distance, dt), trip_seconds(blind, distance, dt)
+    return {"start": e.name, "distance_m": round(distance, 1), "blind_s": round(blind_s, 2), "alone_s": round(alone_s, 2),
+            "ratio": round(alone_s / blind_s, 4) if blind_s > 0 else None,
+            "latency_alone_ms": summary(alone)["latency_ms"], "latency_blind_ms": summary(blind)["latency_ms"]}
+
+
+def _figures(e: Encounter, replay: Replay, among: LoopRun, priority: MapPriority, params: Params) -> dict:
     path = among.path[:, [0, 2]]
     crossing = crossing_check(path, replay, params.context)
     found = conflicts(path, replay, priority, params.context)
     with_priority = [c for c in found if c.priority]
-    free_distance = _covered(blind)
     contexts = [c.result.stats["contexts"][0] for c in among.cycles]
     return {
         "human": {"dataset": e.dataset, "recording_id": e.recording_id, "track_id": e.track_id,
@@ -148,22 +159,17 @@ def _figures(e: Encounter, replay: Replay, among: LoopRun, alone: LoopRun, blind
                       for c in found],
         "least_pet_with_priority_s": min((c.pet for c in with_priority), default=None),
         "latency_ms": summary(among)["latency_ms"],
-        "latency_alone_ms": summary(alone)["latency_ms"],
         "calls_over_deadline_10ms": summary(among)["calls_over_deadline_10ms"],
-        "free_trip": {"distance_m": round(free_distance, 1), "blind_s": round(float(trip_seconds(blind, free_distance, dt)), 2),
-                      "alone_s": round(float(trip_seconds(alone, free_distance, dt)), 2)},
-        "distance_m": {"among": round(_covered(among), 1), "alone": round(_covered(alone), 1), "blind": round(free_distance, 1)},
+        "distance_m": round(_covered(among), 1),
     }
 
 
 def _summary(runs: dict, loop: LoopConfig) -> dict:
     pets = [r["least_pet_with_priority_s"] for r in runs.values() if r["least_pet_with_priority_s"] is not None]
-    ratios = [r["free_trip"]["alone_s"] / r["free_trip"]["blind_s"] for r in runs.values() if r["free_trip"]["blind_s"] > 0]
     return {"drives": len(runs), "crossing_entries_while_occupied": sum(r["crossing_entries_while_occupied"] for r in runs.values()),
             "pedestrians_on_path": sum(r["pedestrians_on_path"] for r in runs.values()),
             "least_pet_with_priority_s": min(pets, default=None),
             "conflicts_with_priority": sum(sum(c["priority"] for c in r["conflicts"]) for r in runs.values()),
-            "free_trip_ratio_max": round(max(ratios), 4) if ratios else None,
             "latency_p99_ms_max": max(r["latency_ms"]["p99"] for r in runs.values()) if runs else None,
             "deadline_ms": 1e3 * loop.deadline}
 

@@ -13,6 +13,7 @@ import yaml
 import schemas
 from natproj_core.data.context import Context
 from natproj_core.data.levelx import VEHICLE_CLASSES
+from natproj_core.projection.closed_loop import LoopConfig, cycle_starts
 from natproj_core.sets.conditioned import UNCONDITIONED, unconditioned
 from natproj_core.data.tableio import read_table
 from pipelines import layout
@@ -49,7 +50,7 @@ def test_every_trajectory_step_has_its_interaction_context(project):
     traj = read_table(project / layout.TRAJECTORIES, schemas.TRAJECTORIES)
     ctx = read_table(project / layout.CONTEXTS, schemas.CONTEXTS)
     keys = ["experiment", "dataset", "recording_id", "track_id", "step"]
-    assert len(ctx) == len(traj) and not ctx[keys].duplicated().any()
+    assert len(ctx[~ctx["held_out"]]) == len(traj) and not ctx[keys].duplicated().any()
     assert set(ctx["context"]) <= {c.value for c in Context} and (ctx["context"] == Context.FREE.value).any()
     constrained = ctx[ctx["context"] != Context.FREE.value]
     assert len(constrained) and (constrained["other_id"] >= 0).all()
@@ -172,6 +173,39 @@ def test_projections_and_report(project):
     metrics = json.loads((project / "reports" / "metrics.json").read_text())
     assert metrics["roundabout"]["kmeans7"]["optimal_cells"] == 6
     assert "| roundabout | kmeans7 | 8 | left | road | optimal |" in (project / "reports" / "runtime.md").read_text()
+
+
+def test_held_out_humans_are_covered_by_their_contexts_sets(project):
+    """Each recording left out in turn: its humans are inside their context's set nearly as often
+    as inside the unconditioned set, and the yielding set lies before the crossings."""
+    coverage = json.loads((project / layout.COVERAGE_REPORT).read_text())
+    for experiment in ("intersection", "roundabout"):
+        loro = coverage[experiment]["unimodal"]["leave_one_recording_out"]
+        assert len(loro["recordings"]) == 2
+        pooled = loro["contexts"]["all"]
+        assert pooled["points"] > 1000 and pooled["ratio"] >= 0.9, (experiment, pooled)
+    past = coverage["roundabout"]["kmeans7"]["past_crosswalk"]
+    assert past["steps"] > 0 and 0 <= past["share"] <= 0.1, past
+    labels = read_table(project / layout.CONTEXTS, schemas.CONTEXTS)
+    held = read_table(project / layout.HELD_OUT, schemas.TRAJECTORIES)
+    assert labels["held_out"].sum() == len(held) > 0
+    assert set(held["recording_id"]) == {1, 23}
+
+
+def test_the_closed_loop_meets_held_out_road_users(project):
+    """In place of held-out humans, among their recordings' road users: every call has a
+    context, the drive never enters a crossing a pedestrian is on, and with nobody there it is
+    as fast as the projector blind to others."""
+    loop = json.loads((project / "reports" / "closed_loop" / "closed_loop.json").read_text())
+    met = {a["experiment"]: a for a in loop["also"] if "encounters" in a}
+    assert set(met) == {"intersection", "roundabout"}
+    for experiment, a in met.items():
+        assert a["summary"]["drives"] == {"intersection": 3, "roundabout": 2}[experiment]
+        assert a["summary"]["crossing_entries_while_occupied"] == 0
+        for e in a["encounters"].values():
+            assert sum(e["calls_by_context"].values()) == len(cycle_starts(LoopConfig(steps=a["steps"]), 0.08))
+            assert set(e["calls_by_context"]) - {"free"}, "someone was there to yield to or follow"
+        assert a["free_trip"]["alone_s"] <= 1.1 * a["free_trip"]["blind_s"], a["free_trip"]
 
 
 def test_projections_with_rules_keep_them(project):
