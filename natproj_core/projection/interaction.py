@@ -5,7 +5,9 @@ The others are predicted at constant velocity over the plan and the critical gap
 ego drives its expected way (its previous plan, or the reference at the first call), and on past
 its end along the nearest human's recorded path; and each step of the plan gets the label the
 recordings' humans got in the same situation (`natproj_core.data.context.Scene`, the same
-rules). The projection then holds that step to the set of its context.
+rules). The projection then holds that step to the set of its context, cut to the near side of
+a line before the road user behind it (`Situation`, `Limit`): the sets say where humans in that
+situation were, the line where this one road user is.
 """
 
 from __future__ import annotations
