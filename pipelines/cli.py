@@ -57,7 +57,7 @@ def _cmd_project(a: argparse.Namespace) -> int:
 
     summary = project_file(a.halfspaces, a.reference, a.out, frame_skip=a.frame_skip, gamma=a.gamma, dt=a.dt,
                            mass=a.mass, time_limit=a.time_limit, gap=a.gap, formulation=a.formulation, force=a.force,
-                           rules=RuleSet(a.rules), map_path=a.map, speed_limit=a.speed_limit)
+                           rules=RuleSet(a.rules), map_path=a.map, speed_limit=a.speed_limit, contexts=a.contexts)
     print(json.dumps(summary))
     # The status decides, wherever it was decided: error and infeasible carry no trajectory.
     found = Status(summary["status"]).has_trajectory and summary["objective"] is not None
@@ -240,6 +240,9 @@ def _data_commands(sub) -> None:
     s.add_argument("--map", type=Path, default=None, help="the set's lanelet map (CommonRoad XML), for --rules road")
     s.add_argument("--speed-limit", type=POSITIVE, default=None,
                    help="m/s wherever no sign of --map sets a limit (the recording's speedLimit); default: only the signs")
+    s.add_argument("--contexts", type=Path, default=None,
+                   help="Parquet table (step, context): each step's interaction context, projected into that context's "
+                        "set; --halfspaces then holds one set's rows of every context (docs/interaction.md)")
     s.set_defaults(func=_cmd_project)
 
 

@@ -24,7 +24,7 @@ from natproj_core.projection.references import feasible_start, polyline_referenc
 from natproj_core.projection.rules import RuleSet, SetRules, StopLine
 from natproj_core.rules.monitor import Monitor, Trajectory
 from natproj_core.rules.road_rules import read_rules
-from natproj_core.sets.conditioned import unconditioned
+from natproj_core.sets.conditioned import UNCONDITIONED, unconditioned
 from natproj_core.sets.natset import NatSet
 from pipelines import layout
 from pipelines.logs import lane_lines, stage_log
@@ -58,6 +58,55 @@ def read_set(path: Path) -> NatSet:
         raise TableError(f"{path}: {exc}") from exc
 
 
+def read_context_sets(path: Path) -> dict[str, NatSet]:
+    """The sets of a half-space table holding one (experiment, method)'s set per context, by
+    context (`all`: the unconditioned one, which must be there)."""
+    path = Path(path)
+    if not path.exists():
+        raise TableError(f"{path}: no such file")
+    try:
+        df = pd.read_parquet(path)
+    except (OSError, ValueError) as exc:
+        raise TableError(f"{path}: not a readable Parquet table ({exc})") from exc
+    for key in KEY_COLUMNS:
+        if key in df.columns and df[key].nunique() > 1:
+            values = ", ".join(map(str, sorted(df[key].unique())[:5]))
+            raise TableError(f"{path}: column '{key}' holds several sets ({values}); pass a file with one set")
+    if "context" not in df.columns or not (df["context"] == UNCONDITIONED).any():
+        raise TableError(f"{path}: --contexts needs the contexts' sets beside the unconditioned one ('{UNCONDITIONED}') "
+                         "in column 'context' (the natset stage's rows of one experiment and method)")
+    sets = {}
+    for context, rows in df.groupby("context"):
+        table = conform(rows.drop(columns="context"), schemas.HALFSPACE_SET, str(path)).to_pandas()
+        try:
+            sets[str(context)] = NatSet.from_tables(table)
+        except InputError as exc:
+            raise TableError(f"{path}: context {context!r}: {exc}") from exc
+    return sets
+
+
+def read_step_contexts(path: Path, sets: dict[str, NatSet]) -> dict[int, str]:
+    """Each listed step's context (a `step_contexts` table), checked against the sets there are."""
+    df = read_table(path, schemas.STEP_CONTEXTS)
+    horizon = sets[UNCONDITIONED].horizon
+    twice = df["step"].duplicated()
+    if twice.any():
+        raise TableError(f"{path}: row {int(np.flatnonzero(twice)[0])}: step {int(df['step'][twice].iloc[0])} is listed twice")
+    for row, (step, context) in enumerate(zip(df["step"], df["context"])):
+        if context not in sets:
+            raise TableError(f"{path}: row {row}: context {context!r} has no set in the half-space file "
+                             f"(it has: {', '.join(sorted(sets))})")
+        if not 0 <= step < horizon:
+            raise TableError(f"{path}: row {row}: step {int(step)} is outside the set's steps 0..{horizon - 1}")
+    return {int(t): str(c) for t, c in zip(df["step"], df["context"])}
+
+
+def conditioned_window(sets: dict[str, NatSet], contexts: dict[int, str]) -> NatSet:
+    """The set whose step t is its context's set's (the unconditioned set's where none is given)."""
+    base = sets[UNCONDITIONED]
+    return NatSet(tuple(sets[contexts.get(t, UNCONDITIONED)].steps[t] for t in range(base.horizon)), base.horizon_reason)
+
+
 def read_reference(path: Path) -> np.ndarray:
     df = read_table(path, schemas.REFERENCE).sort_values("step")
     steps = df["step"].to_numpy()
@@ -68,16 +117,25 @@ def read_reference(path: Path) -> np.ndarray:
 
 def project_file(halfspaces: Path, reference: Path, out: Path, *, frame_skip: int, gamma: float, dt: float,
                  mass: float, time_limit: float, gap: float, formulation: str, force: bool = False,
-                 rules: RuleSet = RuleSet.NONE, map_path: Path | None = None, speed_limit: float | None = None) -> dict:
+                 rules: RuleSet = RuleSet.NONE, map_path: Path | None = None, speed_limit: float | None = None,
+                 contexts: Path | None = None) -> dict:
     """Project one reference file into one set file, keeping the rules of `map_path` under
-    `rules` road (with `speed_limit` wherever no sign sets one). Afterwards `out` holds this
-    run's trajectory, or does not exist (no trajectory found): never a file of an earlier run."""
+    `rules` road (with `speed_limit` wherever no sign sets one); given `contexts` (a table of
+    each step's interaction context), each step into its context's set of the file. Afterwards
+    `out` holds this run's trajectory, or does not exist (no trajectory found): never a file of
+    an earlier run."""
     from natproj_core.projection.solve import project
 
     if rules is RuleSet.ROAD and map_path is None:
         raise InputError("--rules road needs the set's map (--map M.xml)")
-    check_output(out, schemas.PROJECTION, inputs=(halfspaces, reference) + ((map_path,) if map_path else ()), force=force)
-    natset, ref = read_set(halfspaces), read_reference(reference)
+    inputs = (halfspaces, reference) + ((map_path,) if map_path else ()) + ((contexts,) if contexts else ())
+    check_output(out, schemas.PROJECTION, inputs=inputs, force=force)
+    if contexts is None:
+        natset = read_set(halfspaces)
+    else:
+        sets = read_context_sets(halfspaces)
+        natset = conditioned_window(sets, read_step_contexts(contexts, sets))
+    ref = read_reference(reference)
     problem = ProjectionProblem(ref, natset, frame_skip=frame_skip, gamma=gamma, dynamics=DoubleIntegrator(dt, mass))
     if not problem.enforced:
         raise InputError(f"{halfspaces}: frame skip {frame_skip} enforces no step (the set has steps up to "

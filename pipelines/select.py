@@ -55,9 +55,8 @@ def _selected(params: Params, exp: Experiment, recordings: tuple[int, ...], key:
     """The experiment's trajectories in these recordings (its `key` in params.yaml)."""
     where = (ds.field("dataset") == exp.dataset) & ds.field("recording_id").isin(list(recordings))
     tracks = read_table(layout.TRACKS, schemas.TRACKS, filters=where)
-    missing = sorted(set(recordings) - set(tracks["recording_id"].unique().tolist()))
-    if missing:
-        raise InputError(f"experiments.{exp.name}.{key}: no {exp.dataset} recording {missing} in the tracks "
+    if tracks.empty:  # some may be missing: a refresh brings recordings in as they come
+        raise InputError(f"experiments.{exp.name}.{key}: no {exp.dataset} recording {list(recordings)} in the tracks "
                          f"(ingest.raw_dir {params.raw_dir})")
     traj = select(tracks, exp.task(params.select.rate, params.select.min_travel)).assign(experiment=exp.name)
     if traj.empty:

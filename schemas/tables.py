@@ -142,6 +142,13 @@ REFERENCE = _schema(
     *_STATE,
 )
 
+STEP_CONTEXTS = _schema(
+    "step_contexts",
+    "The interaction context of each step of a projection (`natproj project --contexts`); a step left out is unconditioned.",
+    _f("step", pa.int32()),
+    _f("context", pa.string(), doc="free, following, yielding_vehicle or yielding_pedestrian (docs/interaction.md)"),
+)
+
 HALFSPACE_SET = _schema(
     "halfspace_set",
     "One naturalistic set as half-spaces (the halfspaces table without its key columns).",
@@ -257,7 +264,7 @@ SOLVE_STATS = ("scip_status", "scip_dual_bound", "scip_gap", "qp_nodes", "relaxa
 ALL: dict[str, pa.Schema] = {
     s.metadata[b"name"].decode(): s
     for s in (TRACKS, TRAJECTORIES, SLICES, HALFSPACES, VERTICES, NATSET_STEPS, ASSIGNMENTS,
-              REFERENCE, HALFSPACE_SET, PROJECTION, PROJECTIONS, SOLVES, RULE_CHECKS, STOPS, CONTEXTS)
+              REFERENCE, STEP_CONTEXTS, HALFSPACE_SET, PROJECTION, PROJECTIONS, SOLVES, RULE_CHECKS, STOPS, CONTEXTS)
 }
 
 

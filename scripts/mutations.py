@@ -77,7 +77,7 @@ MUTATIONS = (
              '        doc.number(c.get("radius"), f"{key}.circle.radius", checks.POSITIVE)\n', "",
              ("tests/test_config.py::test_a_bad_value_names_its_key",)),
     Mutation("params-duplicates-allowed", "a recording may be listed twice",
-             "pipelines/params/experiments.py", "    if len(set(recordings)) < len(recordings):", "    if False:",
+             "pipelines/params/experiments.py", "    if len(set(ids)) < len(ids):", "    if False:",
              ("tests/test_config.py::test_a_bad_value_names_its_key",)),
 )
 

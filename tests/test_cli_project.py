@@ -74,6 +74,54 @@ def test_several_contexts_in_one_file(files, capsys):
     assert _run(tmp_path) == 0
 
 
+def _with_a_context(tmp_path, p):
+    """The file's set as the unconditioned one, and beside it a 'yielding_pedestrian' set whose
+    hulls are the left halves of its own (x at most the hull's middle)."""
+    from natproj_core.sets.hulls import Hull
+
+    def left(h: Hull) -> Hull:
+        mid = float(h.vertices[:, 0].mean())
+        return h.clipped(np.array([1.0, 0.0]), mid)
+
+    half = NatSet(tuple(tuple(left(h) for h in hulls) for hulls in p.natset.steps))
+    pd.concat([p.natset.halfspace_table().assign(context="all"),
+               half.halfspace_table().assign(context="yielding_pedestrian")]).to_parquet(tmp_path / "h.parquet")
+    return half
+
+
+def test_each_step_projects_into_its_contexts_set(files, capsys):
+    tmp_path, p = files
+    half = _with_a_context(tmp_path, p)
+    steps = np.arange(1, p.natset.horizon)
+    pd.DataFrame({"step": steps, "context": "yielding_pedestrian"}).to_parquet(tmp_path / "c.parquet")
+    assert _run(tmp_path, "--contexts", str(tmp_path / "c.parquet")) == 0
+    out = pd.read_parquet(tmp_path / "out.parquet").sort_values("step")
+    for t in steps[steps <= out["step"].max()]:
+        y = out.loc[out["step"] == t, ["x", "y"]].to_numpy()[0]
+        assert half.locate(int(t), y)[0] >= 0, t
+
+
+@pytest.mark.parametrize("rows,message", [
+    ({"step": [1, 1], "context": ["free", "free"]}, "row 1: step 1 is listed twice"),
+    ({"step": [1], "context": ["yielding_bus"]}, "row 0: context 'yielding_bus' has no set in the half-space file"),
+    ({"step": [99], "context": ["yielding_pedestrian"]}, "row 0: step 99 is outside the set's steps"),
+])
+def test_a_bad_contexts_table_is_named(files, capsys, rows, message):
+    tmp_path, p = files
+    _with_a_context(tmp_path, p)
+    pd.DataFrame(rows).astype({"step": "int32"}).to_parquet(tmp_path / "c.parquet")
+    assert _run(tmp_path, "--contexts", str(tmp_path / "c.parquet")) == 1
+    err = capsys.readouterr().err
+    assert "c.parquet" in err and message in err and not (tmp_path / "out.parquet").exists()
+
+
+def test_contexts_need_the_contexts_sets(files, capsys):
+    tmp_path, p = files
+    pd.DataFrame({"step": [1], "context": ["free"]}).to_parquet(tmp_path / "c.parquet")
+    assert _run(tmp_path, "--contexts", str(tmp_path / "c.parquet")) == 1
+    assert "--contexts needs the contexts' sets beside the unconditioned one" in capsys.readouterr().err
+
+
 def test_missing_column(files, capsys):
     tmp_path, _ = files
     pd.read_parquet(tmp_path / "h.parquet").drop(columns="g_y").to_parquet(tmp_path / "h.parquet")

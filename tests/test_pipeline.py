@@ -38,7 +38,7 @@ def test_roundabout_selection(project):
 
 def test_the_humans_rule_violations_are_a_metric(project):
     rates = json.loads((project / "reports" / "rules.json").read_text())
-    assert set(rates) == {"rounD-00", "inD-01", "inD-22", "inD-07"}
+    assert set(rates) == {"rounD-00", "inD-01", "inD-22", "inD-07", "inD-23", "rounD-01"}
     north = next(r for name, r in rates["rounD-00"].items() if "106" in name)  # the north arm's 50 km/h
     assert north["vehicles"] > 0 and 0.0 <= north["rate"] <= 1.0
     stop = rates["inD-07"]["stop (sign 28) on lanelet 5"]  # Bendplatz: some roll through, most stand
@@ -258,7 +258,7 @@ def test_a_frame_skip_change_touches_only_the_stages_reading_the_project_section
     ("natproj_core/twin/sumo_net.py", {"simulate"}),
     ("schemas/tables.py", {"simulate", "ingest", "select", "context", "slice", "natset", "coverage", "project", "report",
                            "closed_loop"}),
-    ("natproj_core/data/context.py", {"context", "coverage"}),
+    ("natproj_core/data/context.py", {"context", "coverage", "closed_loop"}),
 ])
 def test_a_code_change_shows_in_status(scratch, module, stages):
     """A comment added to a module marks the stages that run it, and only those: the twin's code

@@ -47,7 +47,7 @@ def proj(tmp_path, frankenburg):
     params["ingest"]["raw_dir"] = "raw"
     params["logs"]["enabled"] = False
     # Any vehicle of the short recordings made below is one of the experiment's.
-    params["experiments"] = {"intersection": {**params["experiments"]["intersection"], "recordings": [7, 8, 9],
+    params["experiments"] = {"intersection": {**params["experiments"]["intersection"], "recordings": [7, 8, 9], "held_out": [],
                                               "start_set": {"circle": {"center": [0.0, 0.0], "radius": 1000.0}},
                                               "end_set": None}}
     params["natset"]["methods"] = {"intersection": params["natset"]["methods"]["intersection"]}
