@@ -281,23 +281,20 @@ class InteractionSets:
         self._kept: dict[tuple[str, int, bytes], tuple] = {}
 
     def window(self, base: NatSet, t0: int, situations: Sequence[Situation], position: np.ndarray,
-               heading: float) -> tuple[NatSet, bool]:
+               heading: float) -> NatSet:
         """The steps t0 .. t0 + len(situations) - 1, each from its context's set and cut to the
         side of its line the ego keeps (where nothing is left, the step before's), for an ego at
-        `position` heading `heading` (rad); and whether any step was cut (its hulls are this
-        call's own)."""
+        `position` heading `heading` (rad)."""
         d = np.array([np.cos(heading), np.sin(heading)])
         steps: list[tuple] = []
-        cut = False
         for k, situation in enumerate(situations):
             hulls = self._hulls(base, t0 + k, situation.context, position, d)
             if situation.limit is not None:
                 kept = tuple(c for h in hulls if (c := h.clipped(situation.limit.normal, situation.limit.offset)) is not None)
                 if len(kept) != len(hulls) or any(a is not b for a, b in zip(kept, hulls)):
-                    cut = True
                     hulls = kept or (steps[-1] if steps else hulls)
             steps.append(hulls)
-        return NatSet(tuple(steps)), cut
+        return NatSet(tuple(steps))
 
     def _hulls(self, base: NatSet, t: int, context: Context, position: np.ndarray, d: np.ndarray) -> tuple:
         own = self.sets.get(context.value)

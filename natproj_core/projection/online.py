@@ -95,7 +95,6 @@ class Projector:
         self.natset, self.dynamics = natset, dynamics
         self.frame_skip, self.gamma, self.gap, self.warm, self.rules = frame_skip, gamma, gap, warm, rules
         self.interaction = interaction
-        self._cut = False  # the last problem's window holds hulls cut for that call alone
         self.last: Plan | None = None
         self.regions: dict = {}  # the relaxed regions of the set's steps, shared by every call (engine.HullSearch)
         self.standing: dict[StopLine, int] = {}  # stop line -> the call's step from which the vehicle stood before it
@@ -162,11 +161,8 @@ class Projector:
         if not 0 <= t0 < self.natset.horizon - 1:
             raise InputError(f"t0 = {t0} is outside the set's steps 0..{self.natset.horizon - 2} that have a next step")
         n = min(len(reference), self.natset.horizon - t0)
-        if situations is not None:
-            window, self._cut = self.interaction.window(self.natset, t0, situations[:n], reference[0, [0, 2]],
-                                                        float(headings(reference)[0]))
-        else:
-            window, self._cut = NatSet(self.natset.steps[t0:t0 + n]), False
+        window = (self.interaction.window(self.natset, t0, situations[:n], reference[0, [0, 2]], float(headings(reference)[0]))
+                  if situations is not None else NatSet(self.natset.steps[t0:t0 + n]))
         problem = ProjectionProblem(reference, window, self.frame_skip, self.gamma, self.dynamics, enforce_from=FIRST_ENFORCED)
         if self.rules is None:
             return problem
@@ -211,8 +207,10 @@ class Projector:
         seq = self.shifted(problem, t0) if self.warm and self.last is not None else None
         warm = [seq] if seq else []
         limit = NO_DEADLINE if deadline is None else float(deadline)
-        # A call's cut hulls are its own: the shared regions are keyed by the identity of a step's hulls.
-        engine = _Engine(warm, self.regions if self.warm and not self._cut else None)
+        # Hulls cut to a line are the call's own, and the shared regions are keyed by the identity
+        # of a step's hulls: a call with lines keeps its regions to itself.
+        own = situations is not None and any(s.limit is not None for s in situations)
+        engine = _Engine(warm, self.regions if self.warm and not own else None)
         gap = self.gap if gap is None else gap
         # With rules, a share of the call's time stays for the rules alone (`keep_rules`).
         own = limit * (1.0 - RULES_RESERVE) if problem.rules else limit

@@ -10,8 +10,8 @@ positions say little about another recording's (docs/interaction.md, "Why a supp
 
 Where no human at t was in the support (the ego waits longer than any of them did), the step
 keeps the step before it (the support itself at step 0); where a context has too few positions
-for a support, every step is the unconditioned set's (`fallback`). Each step stays a union of convex polygons, so the solvers
-stay as they are.
+for a support, every step is the unconditioned set's (`fallback`). Each step stays a union of
+convex polygons, so the solvers stay as they are.
 """
 
 from __future__ import annotations
