@@ -73,15 +73,24 @@ class CrossingCheck:
 
 def crossing_check(driven: np.ndarray, replay: Replay, rules: ContextRules = ContextRules(),
                    length: float = EGO_LENGTH) -> CrossingCheck:
-    """`driven`: (steps + 1, 2) positions of the driven vehicle, one per replay step."""
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(driven, axis=0), axis=1))])
+    """`driven`: (steps + 1, 2) positions of the driven vehicle, one per replay step. Its path
+    runs on past its last position, `crossing_ahead` along its last heading: a pedestrian it
+    stood back for stood on its way, not on where it drove."""
+    moved = np.flatnonzero(np.linalg.norm(np.diff(driven, axis=0), axis=1) > 1e-6)
+    if len(moved):
+        d = driven[moved[-1] + 1] - driven[moved[-1]]
+        more = driven[-1] + np.arange(0.5, rules.crossing_ahead + 0.5, 0.5)[:, None] * (d / np.linalg.norm(d))
+        path = np.vstack([driven, more])
+    else:
+        path = driven
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
     entries, gap, met = 0, np.inf, set()
     for k in range(len(driven)):
         rows = replay.by_step[min(k, len(replay.by_step) - 1)]
         peds = rows[rows["agent_class"] == "pedestrian"]
         if peds.empty:
             continue
-        d = cdist(peds[["x", "y"]].to_numpy(), driven)
+        d = cdist(peds[["x", "y"]].to_numpy(), path)
         on = d.min(axis=1) <= rules.path_half_width
         where = s[d.argmin(axis=1)]
         front, rear = s[k] + 0.5 * length, s[k] - 0.5 * length
@@ -108,9 +117,10 @@ class Conflict:
 def conflicts(driven: np.ndarray, replay: Replay, priority: Callable[[np.ndarray, np.ndarray], bool],
               rules: ContextRules = ContextRules()) -> list[Conflict]:
     """Every vehicle whose positions came within `conflict_clearance` of the driven vehicle's
-    (at any two times), heading across it (not its way, as a leader or follower does): the least
-    time between their passages. `priority(ego_before, other_before)` says from their positions a
-    second before the conflict whether the other had priority."""
+    (at any two times), coming from across or beside its way (not along it, as a leader or
+    follower does, in the second before): the least time between their passages.
+    `priority(ego_before, other_before)` says from their positions a second before the conflict
+    whether the other had priority."""
     out = []
     lead = max(int(round(1.0 / replay.dt)), 1)
     for other in replay.ids(ROAD_VEHICLES):
@@ -125,16 +135,24 @@ def conflicts(driven: np.ndarray, replay: Replay, priority: Callable[[np.ndarray
         i, j = close[:, 0], there[close[:, 1]]
         k = int(np.argmin(np.abs(i - j)))
         a, b = int(i[k]), int(j[k])
-        ego_dir = driven[min(a + 1, len(driven) - 1)] - driven[max(a - 1, 0)]
         o = way[there]
         jj = int(close[k, 1])
-        other_dir = o[min(jj + 1, len(o) - 1)] - o[max(jj - 1, 0)]
+        # Their directions a second before each got there: a leader or follower in the ego's lane
+        # came its way, a vehicle merging or crossing came from elsewhere.
+        ego_dir, other_dir = _heading_in(driven, a, lead), _heading_in(o, jj, lead)
         norms = np.linalg.norm(ego_dir) * np.linalg.norm(other_dir)
         if norms > 0 and ego_dir @ other_dir / norms >= np.cos(np.radians(rules.same_way)):
             continue  # its way: a leader or a follower, not a conflict
         before_ego, before_other = driven[max(a - lead, 0)], o[max(jj - lead, 0)]
         out.append(Conflict(other, abs(a - b) * replay.dt, b < a, bool(priority(before_ego, before_other))))
     return out
+
+
+def _heading_in(path: np.ndarray, at: int, lead: int) -> np.ndarray:
+    """Where a path went over the `lead` steps before index `at` (after it, near its start)."""
+    if at >= lead:
+        return path[at] - path[at - lead]
+    return path[min(at + lead, len(path) - 1)] - path[at]
 
 
 class MapPriority:

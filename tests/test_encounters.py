@@ -1,0 +1,56 @@
+"""What a drive among replayed road users did with them, on tracks written here: crossings a
+pedestrian stood on, post-encroachment times, and who had priority."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from natproj_core.projection.encounters import Replay, conflicts, crossing_check
+
+DT = 0.08
+STEPS = 100
+
+
+def _track(track_id: int, agent_class: str, xy: np.ndarray, v: np.ndarray, length: float = 4.5) -> pd.DataFrame:
+    heading = np.degrees(np.arctan2(v[:, 1], v[:, 0]))
+    return pd.DataFrame({"track_id": track_id, "frame": 2 * np.arange(len(xy)), "agent_class": agent_class,
+                         "x": xy[:, 0], "vx": v[:, 0], "y": xy[:, 1], "vy": v[:, 1], "heading": heading, "length": length})
+
+
+def _replay(*tracks: pd.DataFrame) -> Replay:
+    ego = _track(0, "car", np.zeros((STEPS + 1, 2)), np.zeros((STEPS + 1, 2)))
+    return Replay.of(pd.concat([ego, *tracks], ignore_index=True), ego=0, start=0, rate=2, steps=STEPS, dt=DT)
+
+
+def _along_x(speed: float, until: float = np.inf) -> np.ndarray:
+    x = np.minimum(speed * DT * np.arange(STEPS + 1), until)
+    return np.column_stack([x, np.zeros_like(x)])
+
+
+def test_a_crossing_car_gives_the_time_between_the_passages():
+    """The ego at 8 m/s passes x = 20 at 2.5 s; a car heading +y crosses its road there at 1.5 s."""
+    t = DT * np.arange(STEPS + 1)
+    car = _track(5, "car", np.column_stack([np.full(STEPS + 1, 20.0), 6.0 * (t - 1.5)]),
+                 np.column_stack([np.zeros(STEPS + 1), np.full(STEPS + 1, 6.0)]))
+    found = conflicts(_along_x(8.0), _replay(car), priority=lambda ego, other: True)
+    assert len(found) == 1 and found[0].other == 5 and found[0].other_first and found[0].priority
+    # Centres within the 2 m clearance at two times: less than the 1 s between the crossing point's passages.
+    assert 0.4 <= found[0].pet <= 1.0
+
+
+def test_a_leader_on_the_egos_way_is_no_conflict():
+    leader = _track(6, "car", _along_x(8.0) + [6.0, 0.0], np.tile([8.0, 0.0], (STEPS + 1, 1)))
+    assert conflicts(_along_x(8.0), _replay(leader), priority=lambda ego, other: True) == []
+
+
+def test_a_pedestrian_standing_on_the_path_is_an_entry_only_if_the_ego_drives_over_them():
+    standing = _track(7, "pedestrian", np.tile([30.0, 0.5], (STEPS + 1, 1)), np.zeros((STEPS + 1, 2)), length=0.5)
+    through = crossing_check(_along_x(8.0), _replay(standing))
+    assert through.pedestrians == 1 and through.entries > 0 and through.least_gap < 0
+    stopped = crossing_check(_along_x(8.0, until=26.0), _replay(standing))  # stands with its front 1.75 m short
+    assert stopped.pedestrians == 1 and stopped.entries == 0
+    assert stopped.least_gap == pytest.approx(30.0 - 26.0 - 2.25, abs=0.01)
+    too_far = crossing_check(_along_x(8.0, until=29.0), _replay(standing))  # its front 1.25 m past their place
+    assert too_far.entries > 0
