@@ -59,16 +59,17 @@ def choose(held: pd.DataFrame, labels: pd.DataFrame, count: int) -> list[Encount
     mine = labels[labels["held_out"]]
     if mine.empty:
         raise InputError("no held-out humans to replace: list recordings under experiments.<name>.held_out")
-    ranked = [mine.assign(y=mine["context"] == c).groupby(KEYS)["y"].sum().sort_values(ascending=False, kind="stable")
-              for c in YIELDS]
-    ranked = [r[r > 0] for r in ranked]
+    queues = []  # per yielding context, its humans longest first
+    for c in YIELDS:
+        steps = mine.assign(y=mine["context"] == c).groupby(KEYS)["y"].sum().sort_values(ascending=False, kind="stable")
+        queues.append([k for k, n in steps.items() if n > 0])
     picked: list[tuple] = []
-    while len(picked) < count and any(len(r) for r in ranked):
-        for r in ranked:
-            left = [k for k in r.index if k not in picked]
-            if left and len(picked) < count:
-                picked.append(left[0])
-            ranked = [x[[k not in picked for k in x.index]] for x in ranked]
+    while len(picked) < count and any(queues):
+        for queue in queues:
+            while queue and queue[0] in picked:
+                queue.pop(0)
+            if queue and len(picked) < count:
+                picked.append(queue.pop(0))
     first = mine[mine["step"] == 0].set_index(KEYS)["frame"]
     start = held[held["step"] == 0].set_index(KEYS)
     steps = mine.assign(y=mine["context"].isin(YIELDS)).groupby(KEYS)["y"].sum()

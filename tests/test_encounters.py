@@ -54,3 +54,18 @@ def test_a_pedestrian_standing_on_the_path_is_an_entry_only_if_the_ego_drives_ov
     assert stopped.least_gap == pytest.approx(30.0 - 26.0 - 2.25, abs=0.01)
     too_far = crossing_check(_along_x(8.0, until=29.0), _replay(standing))  # its front 1.25 m past their place
     assert too_far.entries > 0
+
+
+def test_the_encounters_are_the_longest_yielders_to_a_pedestrian_and_to_a_vehicle_by_turns():
+    from pipelines.encounters import choose
+
+    rows = []
+    for track, (peds, cars) in {1: (0, 9), 2: (5, 8), 3: (2, 0), 4: (0, 0)}.items():
+        contexts = ["yielding_pedestrian"] * peds + ["yielding_vehicle"] * cars + ["free"] * 3
+        rows += [("inD", 23, track, k, 100 + k, c, True) for k, c in enumerate(contexts)]
+    labels = pd.DataFrame(rows, columns=["dataset", "recording_id", "track_id", "step", "frame", "context", "held_out"])
+    held = labels[labels["step"] == 0][["dataset", "recording_id", "track_id", "step"]].assign(x=0.0, vx=1.0, y=0.0, vy=0.0)
+    chosen = choose(held, labels, 3)
+    assert [e.track_id for e in chosen] == [2, 1, 3], "the pedestrians' longest, the vehicles' longest, then the next"
+    assert chosen[0].start_frame == 100 and chosen[0].yield_steps == 13
+    assert [e.track_id for e in choose(held, labels, 9)] == [2, 1, 3], "nobody who never yielded"
