@@ -58,7 +58,8 @@ def crossing_regions(labels: pd.DataFrame, rules: ContextRules) -> dict[int, lis
     mine = labels[(labels["context"] == YIELDING) & ~labels["held_out"]]
     if mine.empty:
         return {}
-    where = ds.field("recording_id").isin(sorted({int(r) for r in mine["recording_id"]}))
+    where = (ds.field("dataset").isin(sorted(set(mine["dataset"])))
+             & ds.field("recording_id").isin(sorted({int(r) for r in mine["recording_id"]})))
     tracks = read_table(layout.TRACKS, schemas.TRACKS, filters=where).set_index(["dataset", "recording_id", "track_id", "frame"])
     ego = tracks.loc[list(zip(mine["dataset"], mine["recording_id"], mine["track_id"], mine["frame"])), "heading"].to_numpy()
     ped = tracks.loc[list(zip(mine["dataset"], mine["recording_id"], mine["other_id"], mine["frame"])), ["x", "y"]].to_numpy()
