@@ -38,8 +38,8 @@ KEY_COLUMNS = ("experiment", "method")
 CYAN, RED = (0, 200, 220), (220, 30, 30)  # references and projections, as in the paper's figures
 
 
-def read_set(path: Path) -> NatSet:
-    """One set from a half-space table; key columns may be present if they hold a single value."""
+def _one_set_table(path: Path, keys: tuple[str, ...]) -> pd.DataFrame:
+    """A half-space file's rows, each of the key columns there holding one value."""
     path = Path(path)
     if not path.exists():
         raise TableError(f"{path}: no such file")
@@ -47,10 +47,16 @@ def read_set(path: Path) -> NatSet:
         df = pd.read_parquet(path)
     except (OSError, ValueError) as exc:
         raise TableError(f"{path}: not a readable Parquet table ({exc})") from exc
-    for key in (*KEY_COLUMNS, "context"):
+    for key in keys:
         if key in df.columns and df[key].nunique() > 1:
             values = ", ".join(map(str, sorted(df[key].unique())[:5]))
             raise TableError(f"{path}: column '{key}' holds several sets ({values}); pass a file with one set")
+    return df
+
+
+def read_set(path: Path) -> NatSet:
+    """One set from a half-space table; key columns may be present if they hold a single value."""
+    df = _one_set_table(path, (*KEY_COLUMNS, "context"))
     table = conform(df, schemas.HALFSPACE_SET, str(path)).to_pandas()
     try:
         return NatSet.from_tables(table)
@@ -61,17 +67,7 @@ def read_set(path: Path) -> NatSet:
 def read_context_sets(path: Path) -> dict[str, NatSet]:
     """The sets of a half-space table holding one (experiment, method)'s set per context, by
     context (`all`: the unconditioned one, which must be there)."""
-    path = Path(path)
-    if not path.exists():
-        raise TableError(f"{path}: no such file")
-    try:
-        df = pd.read_parquet(path)
-    except (OSError, ValueError) as exc:
-        raise TableError(f"{path}: not a readable Parquet table ({exc})") from exc
-    for key in KEY_COLUMNS:
-        if key in df.columns and df[key].nunique() > 1:
-            values = ", ".join(map(str, sorted(df[key].unique())[:5]))
-            raise TableError(f"{path}: column '{key}' holds several sets ({values}); pass a file with one set")
+    df = _one_set_table(path, KEY_COLUMNS)
     if "context" not in df.columns or not (df["context"] == UNCONDITIONED).any():
         raise TableError(f"{path}: --contexts needs the contexts' sets beside the unconditioned one ('{UNCONDITIONED}') "
                          "in column 'context' (the natset stage's rows of one experiment and method)")

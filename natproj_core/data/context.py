@@ -163,11 +163,15 @@ class Scene:
         scene._present = {f: ids[(first <= f) & (f < last)] for f in frames}
         return scene
 
-    def label(self, ego: int, frame: int) -> Label:
-        me = self.vehicles[ego]
+    def _at(self, track: int, frame: int) -> tuple[Track, int]:
+        me = self.vehicles[track]
         k = me.at(frame)
         if k is None:
-            raise KeyError(f"track {ego} is not in the recording at frame {frame}")
+            raise KeyError(f"track {track} is not in the recording at frame {frame}")
+        return me, k
+
+    def label(self, ego: int, frame: int) -> Label:
+        me, k = self._at(ego, frame)
         path, s, arrive = self._path_ahead(me, k)
         others = self._others(ego, frame)
         near = _Nearest.of(others.xy, path)
@@ -201,11 +205,7 @@ class Scene:
 
     def way_ahead(self, track: int, frame: int) -> np.ndarray:
         """The centre points a vehicle drives over from `frame` on, as its labels see them."""
-        me = self.vehicles[track]
-        k = me.at(frame)
-        if k is None:
-            raise KeyError(f"track {track} is not in the recording at frame {frame}")
-        return self._path_ahead(me, k)[0]
+        return self._path_ahead(*self._at(track, frame))[0]
 
     def _path_ahead(self, me: Track, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The centre points the ego drives over from frame k on, up to conflict_ahead past its
@@ -269,10 +269,7 @@ class Scene:
 
     def yields(self, ego: int, frame: int) -> list[Label]:
         """Every vehicle the ego would yield to at `frame` (`_yield_to`'s candidates), soonest first."""
-        me = self.vehicles[ego]
-        k = me.at(frame)
-        if k is None:
-            raise KeyError(f"track {ego} is not in the recording at frame {frame}")
+        me, k = self._at(ego, frame)
         path, s, arrive = self._path_ahead(me, k)
         others = self._others(ego, frame)
         return self._candidates(me, k, others, _Nearest.of(others.xy, path), path, s, arrive)
