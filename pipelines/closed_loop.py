@@ -4,11 +4,11 @@ beside the offline projection of the same reference. Reads the pipeline's output
 from __future__ import annotations
 
 import sys
-from concurrent.futures import Future
+from collections.abc import Callable
+from concurrent.futures import Future, as_completed
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -30,9 +30,8 @@ from natproj_core.projection.solve import project
 from natproj_core.rules.monitor import Monitor, Trajectory
 from natproj_core.sets.conditioned import unconditioned
 from natproj_core.sets.natset import NatSet
-from pipelines import layout
+from pipelines import encounters, layout
 from pipelines.logs import lane_lines, stage_log
-from pipelines import encounters
 from pipelines.params import closed_loop as closed_loop_section
 from pipelines.params import context as context_section
 from pipelines.params import grid
@@ -102,34 +101,64 @@ def load(path: Path) -> Params:
 
 def run(params: Params) -> None:
     """Stage closed_loop: params.yaml's closed_loop section, its loop and then those it lists
-    under `also`, in one report. Every loop's inputs are checked before any of them drives, and
-    the offline projections are solved on the other core, longest first, while the loops drive
-    one after the other on this one (each loop has a core to itself: its latencies are its own)."""
+    under `also`, in one report. Every loop's inputs are checked before any of them drives.
+    The drives (a loop's references, or each encounter of one) and the offline projections are
+    jobs of a process pool, one worker per core, so each drive has a core to itself: its
+    latencies are its own."""
     if params.closed_loop is None:
         raise InputError("params.yaml has no closed_loop section (README: \"Online projection for planners\")")
     main = params.closed_loop
     loops = [_Loop.of(params, spec) for spec in (main, *main.also)]
-    with local_pool(1) as pool:
+    parts = [(k, j) for k, loop in enumerate(loops) for j in range(len(loop.parts))]
+    parts.sort(key=lambda kj: -loops[kj[0]].calls(kj[1]))  # the longest drives first
+    with local_pool(len(parts) + 1) as pool:
         offline = _submit_offline(pool, loops, params.project)
-        driven = [loop.drive(params, partial(stage_log, params, "closed_loop", loop.spec.name)) for loop in loops]
-        offline = _solve_the_rest_here(offline, params.project)
-        result, *also = [loop.beside_offline(r, offline[k]) for k, (loop, r) in enumerate(zip(loops, driven))]
+        driving = {kj: pool.submit(_drive_part, loops[kj[0]], params, kj[1]) for kj in parts}
+        try:
+            _wait(driving, loops, offline)
+        except BaseException:
+            pool.terminate_workers()  # an error says so now, not after the other drives
+            raise
+    result, *also = [loop.beside_offline(loop.report([driving[(k, j)].result() for j in range(len(loop.parts))], params.project),
+                                         {name: f.result() for name, (_, f) in offline[k].items()})
+                     for k, loop in enumerate(loops)]
     result["also"] = also
     OUT.mkdir(parents=True, exist_ok=True)
     atomic_write_text(OUT / "closed_loop.json", json_text(result))
 
 
+def _drive_part(loop: _Loop, params: Params, part: int) -> dict:
+    """One of a loop's drives, in a worker of the pool, into a run log of its own."""
+    with stage_log(params, "closed_loop", loop.log_key(part)) as log:
+        return loop.drive_part(params, part, log)
+
+
+def _wait(driving: dict[tuple[int, int], Future], loops: list[_Loop],
+          offline: list[dict[str, tuple[ProjectionProblem, Future]]]) -> None:
+    """Every job done, a line of progress each; the first failure raised as it happens."""
+    label = {f: f"{loops[k].spec.name}: {loops[k].parts[j]} driven" for (k, j), f in driving.items()}
+    label |= {f: f"{loops[k].spec.name}: {name} projected offline" for k, row in enumerate(offline)
+              for name, (_, f) in row.items()}
+    progress = Progress("closed-loop", len(label))
+    for future in as_completed(label):
+        future.result()
+        progress.step(label[future])
+    progress.done()
+
+
 def drive(params: Params, spec: ClosedLoopSpec, open_log: Callable[[], RunLog]) -> dict:
-    """Every reference of `spec` through the loop, beside its offline projection; the run log
-    `open_log()` opens (once the inputs are known to be good) gets each run."""
+    """Every reference of `spec` through the loop (or its encounters, one after the other),
+    beside its offline projection; the run log `open_log()` opens (once the inputs are known
+    to be good) gets each run."""
     loop, cfg = _Loop.of(params, spec), params.project
-    driven = loop.drive(params, open_log)
+    with open_log() as log:
+        driven = loop.report([loop.drive_part(params, j, log) for j in range(len(loop.parts))], cfg)
     offline = {name: project(problem, cfg.formulation, cfg.time_limit, cfg.gap)
                for name, problem in loop.offline_problems(cfg).items()}
     return loop.beside_offline(driven, offline)
 
 
-def _submit_offline(pool, loops: list["_Loop"], cfg: ProjectConfig) -> list[dict[str, tuple[ProjectionProblem, Future]]]:
+def _submit_offline(pool, loops: list[_Loop], cfg: ProjectConfig) -> list[dict[str, tuple[ProjectionProblem, Future]]]:
     """Every loop's offline projections, each with the future of its solve by `pool`, submitted
     the hardest kind first (rules over multimodal sets take the longest)."""
     problems = [loop.offline_problems(cfg) for loop in loops]
@@ -139,25 +168,20 @@ def _submit_offline(pool, loops: list["_Loop"], cfg: ProjectConfig) -> list[dict
     return [{name: (problem, futures[(k, name)]) for name, problem in row.items()} for k, row in enumerate(problems)]
 
 
-def _solve_the_rest_here(offline: list[dict[str, tuple[ProjectionProblem, Future]]], cfg: ProjectConfig) -> list[dict]:
-    """The loops have driven, so this core is free: the offline projections the pool has not
-    started yet are solved here instead, beside the one it is solving."""
-    return [{name: project(problem, cfg.formulation, cfg.time_limit, cfg.gap) if future.cancel() else future
-             for name, (problem, future) in row.items()} for row in offline]
-
-
 @dataclass(frozen=True)
 class _Loop:
     """One loop of the closed-loop report, its inputs checked: the set, its references, the
-    loop's settings (steps cut to the set's last)."""
+    loop's settings (steps cut to the set's last) and, for encounters, theirs. Its drives are
+    its `parts`: all its references in one, or each encounter and the free trip."""
 
     spec: ClosedLoopSpec
     setup: LoopSetup
     names: list[str]
     config: LoopConfig
+    encounters: encounters.EncounterLoop | None = None
 
     @classmethod
-    def of(cls, params: Params, spec: ClosedLoopSpec) -> "_Loop":
+    def of(cls, params: Params, spec: ClosedLoopSpec) -> _Loop:
         loop = spec.loop
         s = setup(params, spec.experiment, spec.method, spec.rules)
         names = list(spec.references) or list(s.references)
@@ -173,7 +197,42 @@ class _Loop:
             print(f"closed-loop: driving {last} steps, the last of the set {spec.experiment}/{spec.method} "
                   f"(asked for {loop.steps})", file=sys.stderr)
             loop = replace(loop, steps=last)
-        return cls(spec, s, names, loop)
+        if not spec.encounters:
+            return cls(spec, s, names, loop)
+        hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
+        hs = hs[(hs["experiment"] == spec.experiment) & (hs["method"] == spec.method)]
+        planner_of = partial(planner_for, s.references[names[0]][0], dt=params.project.dt)
+        return cls(spec, s, names[:1], loop, encounters.EncounterLoop.read(params, spec, s.natset, hs, planner_of, loop))
+
+    @property
+    def parts(self) -> list[str]:
+        return self.encounters.names() if self.encounters else ["references " + ", ".join(self.names)]
+
+    def calls(self, part: int) -> int:
+        """How many projections the part makes: its drives' length in calls, a measure of its time."""
+        if self.encounters:
+            return self.config.steps * (2 if part == len(self.encounters.chosen) else 1)
+        return self.config.steps * len(self.names) * (2 if self.spec.compare_cold else 1)
+
+    def log_key(self, part: int) -> str:
+        return f"{self.spec.name}-{self.encounters.names()[part]}" if self.encounters else self.spec.name
+
+    def drive_part(self, params: Params, part: int, log: RunLog) -> dict:
+        """Drive `part` into `log`: an encounter's figures, or every reference's run."""
+        log.log_map(lane_lines(params.experiments[self.spec.experiment].map))
+        if self.encounters:
+            return self.encounters.drive(part, log)
+        return {name: _drive_one(self.setup, self.spec, name, self.config, params.project, log) for name in self.names}
+
+    def report(self, parts: list[dict], cfg: ProjectConfig) -> dict:
+        """The loop's report from its parts' results, in the order of `parts`."""
+        spec, loop = self.spec, self.config
+        head = {"experiment": spec.experiment, "method": spec.method, "frame_skip": spec.frame_skip,
+                "rules": spec.rules.value, "rate_hz": loop.rate, "horizon_steps": loop.horizon, "steps": loop.steps,
+                "disturbance": loop.disturbance, "seed": loop.seed, "gap_target": cfg.gap}
+        if self.encounters:
+            return head | {"runs": {}, **self.encounters.report(parts), "reference": self.names[0]}
+        return head | {"runs": parts[0]}
 
     def offline_problems(self, cfg: ProjectConfig) -> dict[str, ProjectionProblem]:
         """Each reference's offline projection problem: the steps the loop drives, the loop's rules
@@ -193,45 +252,14 @@ class _Loop:
         return out
 
     def beside_offline(self, result: dict, offline: dict) -> dict:
-        """The loop's report with each reference's offline projection (`offline`: a result or
-        the future of one per reference): its summary and its distance to the humans."""
+        """The loop's report with each reference's offline projection (`offline`: a result per
+        reference): its summary and its distance to the humans."""
         for name, r in result["runs"].items():
-            solved = offline[name].result() if isinstance(offline[name], Future) else offline[name]
+            solved = offline[name]
             r["distance_to_humans_m"]["offline_projection"] = (
                 distance_to_data(solved.states[:, [0, 2]], self.setup.humans) if solved.states is not None else None)
             r["offline"] = solved.summary()
         return result
-
-    def drive(self, params: Params, open_log: Callable[[], RunLog]) -> dict:
-        """Every reference through the loop, into the run log `open_log()` opens."""
-        cfg, spec, loop = params.project, self.spec, self.config
-        result = {"experiment": spec.experiment, "method": spec.method, "frame_skip": spec.frame_skip,
-                  "rules": spec.rules.value, "rate_hz": loop.rate, "horizon_steps": loop.horizon, "steps": loop.steps,
-                  "disturbance": loop.disturbance, "seed": loop.seed, "gap_target": cfg.gap, "runs": {}}
-        if spec.encounters:
-            return result | self._encounters(params, open_log)
-        progress = Progress("closed-loop", len(self.names))
-        with open_log() as log:
-            log.log_map(lane_lines(params.experiments[spec.experiment].map))
-            for name in self.names:
-                result["runs"][name] = _drive_one(self.setup, spec, name, loop, cfg, log)
-                r = result["runs"][name]
-                progress.step(f"{name}: latency p99 {r['latency_ms']['p99']:.1f} ms, gap p50 {r['gap']['p50']:.1e}")
-        progress.done()
-        return result
-
-
-    def _encounters(self, params: Params, open_log: Callable[[], RunLog]) -> dict:
-        """The experiment's held-out humans replaced in turn (pipelines/encounters.py)."""
-        spec, s, cfg = self.spec, self.setup, params.project
-        hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
-        hs = hs[(hs["experiment"] == spec.experiment) & (hs["method"] == spec.method)]
-        ref_spec = s.references[self.names[0]][0]
-        with open_log() as log:
-            log.log_map(lane_lines(params.experiments[spec.experiment].map))
-            out = encounters.drive(params, spec, s.natset, hs, lambda x0: planner_for(ref_spec, x0, cfg.dt), self.config, log)
-        out["reference"] = self.names[0]
-        return {"runs": {}, **out}
 
 
 def _drive_one(s: LoopSetup, spec: ClosedLoopSpec, name: str, loop: LoopConfig, cfg: ProjectConfig, log: RunLog) -> dict:

@@ -6,6 +6,7 @@ to others (the unconditioned set): the free trip it should not be slower than.""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,13 +29,13 @@ from natproj_core.sets.natset import NatSet
 from pipelines import layout
 from pipelines.params.base import Params
 from pipelines.params.closed_loop import ClosedLoopSpec
-from pipelines.progress import Progress
 
 YIELDS = (Context.YIELDING_PEDESTRIAN.value, Context.YIELDING_VEHICLE.value)
 KEYS = ["dataset", "recording_id", "track_id"]
 CONTEXT_CODES = {c.value: k for k, c in enumerate(Context)}  # the context series of the run log
 OTHERS_RGB = {"pedestrian": (255, 127, 14), "bicycle": (148, 103, 189)}
 VEHICLES_RGB = (120, 120, 120)
+FREE_RGB = {"alone": (40, 200, 60), "blind": (230, 40, 40)}  # the free trip: given nobody, blind
 
 
 @dataclass(frozen=True)
@@ -93,49 +94,83 @@ def _covered(run: LoopRun) -> float:
     return float(np.linalg.norm(np.diff(run.path[:, [0, 2]], axis=0), axis=1).sum())
 
 
-def drive(params: Params, spec: ClosedLoopSpec, natset: NatSet, halfspaces: pd.DataFrame, planner_of,
-          loop: LoopConfig, log: RunLog) -> dict:
-    """Spec.encounters held-out humans of the experiment replaced in turn; `planner_of(x0)`
-    plans the loop's reference from a start state."""
-    exp, cfg = params.experiments[spec.experiment], params.project
-    held = read_table(layout.HELD_OUT, schemas.TRAJECTORIES)
-    labels = read_table(layout.CONTEXTS, schemas.CONTEXTS)
-    held, labels = held[held["experiment"] == exp.name], labels[labels["experiment"] == exp.name]
-    chosen = choose(held, labels, spec.encounters)
-    where = ds.field("dataset") == exp.dataset
-    tracks = read_table(layout.TRACKS, schemas.TRACKS,
-                        filters=where & ds.field("recording_id").isin(sorted({e.recording_id for e in chosen})))
-    dyn = DoubleIntegrator(cfg.dt, cfg.mass)
-    options = dict(frame_skip=spec.frame_skip, gamma=cfg.gamma, gap=cfg.gap)
-    priority = MapPriority(load_map(exp.map))
-    own = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
-    paths = [g.sort_values("step")[["x", "y"]].to_numpy() for _, g in own[own["experiment"] == exp.name].groupby(KEYS)]
-    runs = {}
-    progress = Progress("closed-loop", len(chosen))
-    for e in chosen:
-        replay = Replay.of(tracks[tracks["recording_id"] == e.recording_id], e.track_id, e.start_frame,
-                           params.select.rate, loop.steps, cfg.dt)
-        planner: Planner = planner_of(e.x0)
-        aware = Projector.with_contexts(halfspaces, dyn, params.context, paths, **options)
-        among = drive_loop(aware, planner, e.x0, loop, others=replay.users)
-        runs[e.name] = _figures(e, replay, among, priority, params)
+@dataclass(frozen=True)
+class EncounterLoop:
+    """An encounters loop with its inputs read: the humans it replaces, their recordings' road
+    users, the sets. Each drive (an encounter, or the free trip) is a job of its own, so the
+    drives can share the machine's cores; `report` puts them together."""
+
+    params: Params
+    spec: ClosedLoopSpec
+    chosen: tuple[Encounter, ...]
+    natset: NatSet
+    halfspaces: pd.DataFrame
+    tracks: pd.DataFrame  # the chosen humans' recordings
+    paths: tuple[np.ndarray, ...]  # the experiment's own humans' paths, to follow
+    planner_of: Callable[[np.ndarray], Planner]  # the loop's reference from a start state
+    loop: LoopConfig
+
+    @classmethod
+    def read(cls, params: Params, spec: ClosedLoopSpec, natset: NatSet, halfspaces: pd.DataFrame,
+             planner_of: Callable[[np.ndarray], Planner], loop: LoopConfig) -> EncounterLoop:
+        exp = params.experiments[spec.experiment]
+        held = read_table(layout.HELD_OUT, schemas.TRAJECTORIES)
+        labels = read_table(layout.CONTEXTS, schemas.CONTEXTS)
+        held, labels = held[held["experiment"] == exp.name], labels[labels["experiment"] == exp.name]
+        chosen = choose(held, labels, spec.encounters)
+        where = ds.field("dataset") == exp.dataset
+        tracks = read_table(layout.TRACKS, schemas.TRACKS,
+                            filters=where & ds.field("recording_id").isin(sorted({e.recording_id for e in chosen})))
+        own = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
+        paths = tuple(g.sort_values("step")[["x", "y"]].to_numpy()
+                      for _, g in own[own["experiment"] == exp.name].groupby(KEYS))
+        return cls(params, spec, tuple(chosen), natset, halfspaces, tracks, paths, planner_of, loop)
+
+    def names(self) -> list[str]:
+        """The drives, by the number `drive` takes: each encounter's, then the free trip."""
+        return [e.name for e in self.chosen] + ["free_trip"]
+
+    def drive(self, k: int, log: RunLog) -> dict:
+        """Drive k into `log`: encounter k in place of its human; the last, the free trip."""
+        if k == len(self.chosen):
+            return self._free_trip(log)
+        e, cfg, params = self.chosen[k], self.params.project, self.params
+        replay = Replay.of(self.tracks[self.tracks["recording_id"] == e.recording_id], e.track_id, e.start_frame,
+                           params.select.rate, self.loop.steps, cfg.dt)
+        among = drive_loop(self._aware(), self.planner_of(e.x0), e.x0, self.loop, others=replay.users)
         _log(log, e, replay, among, cfg.dt)
-        r = runs[e.name]
-        progress.step(f"{spec.experiment} in place of {e.name}: {r['crossing_entries_while_occupied']} crossing entries "
-                      f"while occupied, least PET with priority {r['least_pet_with_priority_s']} s, latency p99 "
-                      f"{r['latency_ms']['p99']:.1f} ms")
-    progress.done()
-    first = chosen[0]
-    planner = planner_of(first.x0)
-    alone = drive_loop(Projector.with_contexts(halfspaces, dyn, params.context, paths, **options), planner, first.x0, loop,
-                       others=lambda step: [])
-    blind = drive_loop(Projector(natset, dyn, **options), planner, first.x0, loop)
-    return {"encounters": runs, "summary": _summary(runs, loop), "free_trip": _free_trip(first, alone, blind, cfg.dt)}
+        priority = MapPriority(load_map(params.experiments[self.spec.experiment].map))
+        return _figures(e, replay, among, priority, params)
+
+    def report(self, drives: list[dict]) -> dict:
+        """The drives' figures (in the order of `drive`) as the loop's report."""
+        runs = {e.name: r for e, r in zip(self.chosen, drives)}
+        return {"encounters": runs, "summary": _summary(runs, self.loop), "free_trip": drives[-1]}
+
+    def _aware(self) -> Projector:
+        cfg = self.params.project
+        return Projector.with_contexts(self.halfspaces, DoubleIntegrator(cfg.dt, cfg.mass), self.params.context,
+                                       list(self.paths), **self._options())
+
+    def _options(self) -> dict:
+        cfg = self.params.project
+        return dict(frame_skip=self.spec.frame_skip, gamma=cfg.gamma, gap=cfg.gap)
+
+    def _free_trip(self, log: RunLog) -> dict:
+        """From the first encounter's start with nobody there: the projector given the others
+        (none, so every step free) against the projector blind to them, over the distance the
+        blind one covers. Both drives go into `log`."""
+        e, cfg = self.chosen[0], self.params.project
+        planner = self.planner_of(e.x0)
+        alone = drive_loop(self._aware(), planner, e.x0, self.loop, others=lambda step: [])
+        blind = drive_loop(Projector(self.natset, DoubleIntegrator(cfg.dt, cfg.mass), **self._options()), planner, e.x0,
+                           self.loop)
+        for name, run in (("alone", alone), ("blind", blind)):
+            log.log_path(f"world/free_trip/{name}", run.path[:, [0, 2]], FREE_RGB[name], f"/free_trip/{name}")
+        return _free_trip(e, alone, blind, cfg.dt)
 
 
 def _free_trip(e: Encounter, alone: LoopRun, blind: LoopRun, dt: float) -> dict:
-    """From an encounter's start with nobody there: the projector given the others (none, so
-    every step free) against the projector blind to them, over the distance the blind one covers."""
     distance = _covered(blind)
     alone_s, blind_s = trip_seconds(alone, distance, dt), trip_seconds(blind, distance, dt)
     return {"start": e.name, "distance_m": round(distance, 1), "blind_s": round(blind_s, 2), "alone_s": round(alone_s, 2),
