@@ -190,6 +190,7 @@ def _figures(e: Encounter, replay: Replay, among: LoopRun, priority: MapPriority
         "calls_by_context": {c: contexts.count(c) for c in sorted(set(contexts))},
         "pedestrians_on_path": crossing.pedestrians,
         "crossing_entries_while_occupied": crossing.entries,
+        "passed_ahead_of_pedestrians_walking_in": crossing.passed_ahead,
         "least_gap_to_a_pedestrian_on_path_m": None if not np.isfinite(crossing.least_gap) else round(crossing.least_gap, 2),
         "conflicts": [{"other": c.other, "pet_s": round(c.pet, 2), "other_first": c.other_first, "priority": c.priority}
                       for c in found],
@@ -204,6 +205,7 @@ def _summary(runs: dict, loop: LoopConfig) -> dict:
     pets = [r["least_pet_with_priority_s"] for r in runs.values() if r["least_pet_with_priority_s"] is not None]
     return {"drives": len(runs), "crossing_entries_while_occupied": sum(r["crossing_entries_while_occupied"] for r in runs.values()),
             "pedestrians_on_path": sum(r["pedestrians_on_path"] for r in runs.values()),
+            "passed_ahead_of_pedestrians_walking_in": sum(r["passed_ahead_of_pedestrians_walking_in"] for r in runs.values()),
             "least_pet_with_priority_s": min(pets, default=None),
             "conflicts_with_priority": sum(sum(c["priority"] for c in r["conflicts"]) for r in runs.values()),
             "latency_p99_ms_max": max(r["latency_ms"]["p99"] for r in runs.values()) if runs else None,

@@ -56,6 +56,18 @@ def test_a_pedestrian_standing_on_the_path_is_an_entry_only_if_the_ego_drives_ov
     assert too_far.entries > 0
 
 
+def test_driving_across_the_way_of_a_pedestrian_walking_in_is_counted():
+    """A pedestrian walks at 1.3 m/s from y = 4 m towards the ego's path along y = 0, at x = 30:
+    it reaches the path's half width at 1.9 s. At 16 m/s the ego's front passes x = 30 at 1.7 s,
+    across their way before they get there; an ego standing short of their way waited."""
+    t = DT * np.arange(STEPS + 1)
+    walker = _track(8, "pedestrian", np.column_stack([np.full(STEPS + 1, 30.0), 4.0 - 1.3 * t]),
+                    np.tile([0.0, -1.3], (STEPS + 1, 1)), length=0.5)
+    assert crossing_check(_along_x(16.0), _replay(walker)).passed_ahead == 1
+    waited = crossing_check(_along_x(8.0, until=25.0), _replay(walker))  # stands 2.75 m short of their way
+    assert waited.passed_ahead == 0 and waited.entries == 0 and waited.pedestrians == 1
+
+
 def test_the_encounters_are_the_longest_yielders_to_a_pedestrian_and_to_a_vehicle_by_turns():
     from pipelines.encounters import choose
 

@@ -61,46 +61,61 @@ class Replay:
         return sorted(seen)
 
 
+HEADING_OVER = 1.0  # m: the stretch of a driven path its last heading is taken over
+LANE_WIDTH = 3.5  # m: a pedestrian this far past the path's half width is on the crossing's other lane
+
+
 @dataclass(frozen=True)
 class CrossingCheck:
     """Pedestrians on the driven path: the steps the vehicle's body covered the place where one
-    of them stood on it, and the least gap from its front to such a place ahead (m)."""
+    of them stood on it, and the least gap from its front to such a place ahead (m); and the
+    pedestrians walking into its path, a lane away at most, that it passed in front of."""
 
     entries: int
     least_gap: float
     pedestrians: int  # how many stood on the driven path while the vehicle came up to them
+    passed_ahead: int = 0  # how many walking in it drove across the way of before they got there
 
 
 def crossing_check(driven: np.ndarray, replay: Replay, rules: ContextRules = ContextRules(),
                    length: float = EGO_LENGTH) -> CrossingCheck:
     """`driven`: (steps + 1, 2) positions of the driven vehicle, one per replay step. Its path
-    runs on past its last position, `crossing_ahead` along its last heading: a pedestrian it
-    stood back for stood on its way, not on where it drove."""
-    moved = np.flatnonzero(np.linalg.norm(np.diff(driven, axis=0), axis=1) > 1e-6)
-    if len(moved):
-        d = driven[moved[-1] + 1] - driven[moved[-1]]
+    runs on past its last position, `crossing_ahead` along its last heading (over its last metre
+    driven: a vehicle standing creeps either way): a pedestrian it stood back for stood on its
+    way, not on where it drove."""
+    away = np.flatnonzero(np.linalg.norm(driven - driven[-1], axis=1) >= HEADING_OVER)
+    if len(away):
+        d = driven[-1] - driven[away[-1]]
         more = driven[-1] + np.arange(0.5, rules.crossing_ahead + 0.5, 0.5)[:, None] * (d / np.linalg.norm(d))
         path = np.vstack([driven, more])
     else:
         path = driven
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
-    entries, gap, met = 0, np.inf, set()
+    entries, gap, met, passed = 0, np.inf, set(), set()
     for k in range(len(driven)):
         rows = replay.by_step[min(k, len(replay.by_step) - 1)]
         peds = rows[rows["agent_class"] == "pedestrian"]
         if peds.empty:
             continue
-        d = cdist(peds[["x", "y"]].to_numpy(), path)
-        on = d.min(axis=1) <= rules.path_half_width
-        where = s[d.argmin(axis=1)]
+        xy = peds[["x", "y"]].to_numpy()
+        d = cdist(xy, path)
+        nearest = d.argmin(axis=1)
+        dist = d[np.arange(len(xy)), nearest]
+        on = dist <= rules.path_half_width
+        where = s[nearest]
         front, rear = s[k] + 0.5 * length, s[k] - 0.5 * length
+        ids = peds["track_id"].to_numpy().astype(int)
+        to_path = (path[nearest] - xy) / np.maximum(dist, 1e-9)[:, None]
+        walking_in = (~on & (dist <= rules.path_half_width + LANE_WIDTH)
+                      & ((peds[["vx", "vy"]].to_numpy() * to_path).sum(axis=1) > rules.walking))
+        passed |= set(ids[walking_in & (where >= rear) & (where <= front)])
         ahead = on & (where >= rear)
         if not ahead.any():
             continue
-        met |= set(peds["track_id"].to_numpy()[ahead].astype(int))
+        met |= set(ids[ahead])
         entries += int(((where <= front) & ahead).any())
         gap = min(gap, float((where[ahead] - front).min()))
-    return CrossingCheck(entries, gap, len(met))
+    return CrossingCheck(entries, gap, len(met), len(passed))
 
 
 @dataclass(frozen=True)
