@@ -7,7 +7,7 @@ import sys
 from collections.abc import Callable
 from concurrent.futures import Future, as_completed
 from dataclasses import dataclass, replace
-from functools import partial
+from functools import cached_property, partial
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +21,7 @@ from natproj_core.data.tableio import FolderOutput, atomic_write_text, json_text
 from natproj_core.projection.closed_loop import LoopConfig, LoopRun, summary
 from natproj_core.projection.closed_loop import drive as drive_loop
 from natproj_core.projection.dynamics import DoubleIntegrator
-from natproj_core.projection.grid import distance_to_data
+from natproj_core.projection.grid import HumanPaths
 from natproj_core.projection.online import Projector
 from natproj_core.projection.problem import ProjectionProblem
 from natproj_core.projection.references import Planner, PolylinePlanner, StraightPlanner
@@ -56,12 +56,36 @@ class LoopSetup:
     natset: NatSet
     x0: np.ndarray
     references: dict[str, tuple[ReferenceSpec, ProjectionProblem]]
-    humans: pd.DataFrame
+    humans: HumanPaths
     rules: SetRules | None = None
     monitor: Monitor | None = None
 
 
-def setup(params: Params, experiment: str, method: str, rules: RuleSet = RuleSet.NONE) -> LoopSetup:
+class Inputs:
+    """The pipeline's tables the loops read, each read once, and each experiment's sets."""
+
+    def __init__(self) -> None:
+        self._sets: dict[str, dict[str, NatSet]] = {}
+
+    @cached_property
+    def halfspaces(self) -> pd.DataFrame:
+        return read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
+
+    @cached_property
+    def trajectories(self) -> pd.DataFrame:
+        return read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
+
+    def sets(self, exp, halfspaces: pd.DataFrame) -> dict[str, NatSet]:
+        """Each method's unconditioned set of `exp` (`halfspaces`: its rows of the table)."""
+        if exp.name not in self._sets:
+            self._sets[exp.name] = {m: NatSet.from_tables(halfspaces[halfspaces["method"] == m]) for m in exp.methods}
+        return self._sets[exp.name]
+
+
+def setup(params: Params, experiment: str, method: str, rules: RuleSet = RuleSet.NONE,
+          inputs: Inputs | None = None) -> LoopSetup:
+    """One loop's inputs, checked (`inputs`: the tables, read once for several loops)."""
+    inputs = inputs or Inputs()
     if experiment not in params.experiments:
         raise InputError(f"unknown experiment {experiment!r} (params.yaml has: {', '.join(params.experiments)})")
     exp = params.experiments[experiment]
@@ -70,19 +94,18 @@ def setup(params: Params, experiment: str, method: str, rules: RuleSet = RuleSet
                          f"{', '.join(exp.methods)})")
     if not exp.references:
         raise InputError(f"experiment {experiment!r} has no references (params.yaml project.grid)")
-    hs = unconditioned(read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES))
-    traj = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
+    hs, traj = unconditioned(inputs.halfspaces), inputs.trajectories
     hs, traj = hs[hs["experiment"] == experiment], traj[traj["experiment"] == experiment]
     if hs.empty or not (hs["method"] == method).any():
         raise InputError(f"{layout.NATSET / 'halfspaces'}: no set for {experiment}/{method}; run `dvc repro` first")
-    cells = [c for c in experiment_cells(exp, params, hs, traj, (rules,)) if c.method == method]
+    cells = [c for c in experiment_cells(exp, params, hs, traj, (rules,), sets=inputs.sets(exp, hs)) if c.method == method]
     natset = cells[0].problem.natset
     refs = {c.reference: (exp.references[c.reference], c.problem) for c in cells}
+    x0, humans = cells[0].problem.reference[0].copy(), HumanPaths.of(traj)
     if rules is RuleSet.NONE:
-        return LoopSetup(natset, cells[0].problem.reference[0].copy(), refs, traj)
+        return LoopSetup(natset, x0, refs, humans)
     monitor = road_monitor(exp, traj)
-    return LoopSetup(natset, cells[0].problem.reference[0].copy(), refs, traj, set_rules(monitor, natset, params.project.dt),
-                     monitor)
+    return LoopSetup(natset, x0, refs, humans, set_rules(monitor, natset, params.project.dt), monitor)
 
 
 def planner_for(spec: ReferenceSpec, x0: np.ndarray, dt: float) -> Planner:
@@ -107,10 +130,10 @@ def run(params: Params) -> None:
     latencies are its own."""
     if params.closed_loop is None:
         raise InputError("params.yaml has no closed_loop section (README: \"Online projection for planners\")")
-    main = params.closed_loop
-    loops = [_Loop.of(params, spec) for spec in (main, *main.also)]
+    main, inputs = params.closed_loop, Inputs()
+    loops = [_Loop.of(params, spec, inputs) for spec in (main, *main.also)]
     parts = [(k, j) for k, loop in enumerate(loops) for j in range(len(loop.parts))]
-    parts.sort(key=lambda kj: -loops[kj[0]].calls(kj[1]))  # the longest drives first
+    parts.sort(key=lambda kj: -loops[kj[0]].cost(kj[1]))  # the longest drives first
     with local_pool(len(parts) + 1) as pool:
         offline = _submit_offline(pool, loops, params.project)
         driving = {kj: pool.submit(_drive_part, loops[kj[0]], params, kj[1]) for kj in parts}
@@ -181,9 +204,9 @@ class _Loop:
     encounters: encounters.EncounterLoop | None = None
 
     @classmethod
-    def of(cls, params: Params, spec: ClosedLoopSpec) -> _Loop:
-        loop = spec.loop
-        s = setup(params, spec.experiment, spec.method, spec.rules)
+    def of(cls, params: Params, spec: ClosedLoopSpec, inputs: Inputs | None = None) -> _Loop:
+        loop, inputs = spec.loop, inputs or Inputs()
+        s = setup(params, spec.experiment, spec.method, spec.rules, inputs)
         names = list(spec.references) or list(s.references)
         unknown = [n for n in names if n not in s.references]
         if unknown:
@@ -199,20 +222,21 @@ class _Loop:
             loop = replace(loop, steps=last)
         if not spec.encounters:
             return cls(spec, s, names, loop)
-        hs = read_table(layout.NATSET / "halfspaces", schemas.HALFSPACES)
+        hs = inputs.halfspaces
         hs = hs[(hs["experiment"] == spec.experiment) & (hs["method"] == spec.method)]
         planner_of = partial(planner_for, s.references[names[0]][0], dt=params.project.dt)
-        return cls(spec, s, names[:1], loop, encounters.EncounterLoop.read(params, spec, s.natset, hs, planner_of, loop))
+        return cls(spec, s, names[:1], loop,
+                   encounters.EncounterLoop.read(params, spec, s.natset, hs, inputs.trajectories, planner_of, loop))
 
     @property
     def parts(self) -> list[str]:
         return self.encounters.names() if self.encounters else ["references " + ", ".join(self.names)]
 
-    def calls(self, part: int) -> int:
-        """How many projections the part makes: its drives' length in calls, a measure of its time."""
-        if self.encounters:
-            return self.config.steps * (2 if part == len(self.encounters.chosen) else 1)
-        return self.config.steps * len(self.names) * (2 if self.spec.compare_cold else 1)
+    def cost(self, part: int) -> int:
+        """A measure of how long the part drives: its calls, times the most hulls a step of its set
+        has (a call over a multimodal set searches longer)."""
+        calls = self.config.steps * (1 if self.encounters else len(self.names) * (2 if self.spec.compare_cold else 1))
+        return calls * max(len(hulls) for hulls in self.setup.natset.steps)
 
     def log_key(self, part: int) -> str:
         return f"{self.spec.name}-{self.encounters.names()[part]}" if self.encounters else self.spec.name
@@ -257,7 +281,7 @@ class _Loop:
         for name, r in result["runs"].items():
             solved = offline[name]
             r["distance_to_humans_m"]["offline_projection"] = (
-                distance_to_data(solved.states[:, [0, 2]], self.setup.humans) if solved.states is not None else None)
+                self.setup.humans.distance(solved.states[:, [0, 2]]) if solved.states is not None else None)
             r["offline"] = solved.summary()
         return result
 
@@ -282,8 +306,8 @@ def _drive_one(s: LoopSetup, spec: ClosedLoopSpec, name: str, loop: LoopConfig, 
     if spec.compare_cold:
         figures["cold"] = summary(drive_loop(Projector(s.natset, dyn, warm=False, **options), planner, s.x0, loop))
     figures["distance_to_humans_m"] = {
-        "driven": distance_to_data(driven.path[:, [0, 2]], s.humans),
-        "reference": distance_to_data(reference[: loop.steps + 1, [0, 2]], s.humans),
+        "driven": s.humans.distance(driven.path[:, [0, 2]]),
+        "reference": s.humans.distance(reference[: loop.steps + 1, [0, 2]]),
         "offline_projection": None,  # `_Loop.beside_offline`
     }
     _log_run(log, name, driven, cfg.dt)

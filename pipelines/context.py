@@ -14,15 +14,13 @@ from natproj_core.common.executor import in_order, local_pool
 from natproj_core.data.context import Context, ContextRules, label_contexts, stop_contexts
 from natproj_core.data.tableio import Output, json_text, read_table, write_tables
 from pipelines import layout
-from pipelines.logs import lane_lines, stage_log
+from pipelines.logs import CONTEXT_COLOURS, lane_lines, stage_log
 from pipelines.params import context, experiments, logs, select
 from pipelines.params.base import FRAME_RATE, Document, Params
 
 # The twin's stop causes and the context each should get; a stop sign's or a cautious driver's
 # stop has no road user behind it.
 MATCHING = {"leader": Context.FOLLOWING, "pedestrian": Context.YIELDING_PEDESTRIAN, "priority_vehicle": Context.YIELDING_VEHICLE}
-COLOURS = {Context.FREE: (150, 150, 150), Context.FOLLOWING: (31, 119, 180), Context.YIELDING_VEHICLE: (214, 39, 40),
-           Context.YIELDING_PEDESTRIAN: (255, 127, 14)}
 RECORDING = ["dataset", "recording_id"]
 
 
@@ -106,5 +104,5 @@ def _log(params: Params, table: pd.DataFrame, traj: pd.DataFrame) -> None:
             for c in Context:
                 sel = mine[mine["context"] == c.value]
                 log.log_positions(f"world/contexts/{c.value}", f"/contexts/{c.value}", sel["step"].to_numpy(),
-                                  sel["step"].to_numpy() * dt, sel[["x", "y"]].to_numpy(), COLOURS[c])
+                                  sel["step"].to_numpy() * dt, sel[["x", "y"]].to_numpy(), CONTEXT_COLOURS[c.value])
                 log.log_series(f"metrics/contexts/{c.value}", steps, steps * dt, counts[c.value].to_numpy(), topic="/metrics")

@@ -111,8 +111,9 @@ class EncounterLoop:
     loop: LoopConfig
 
     @classmethod
-    def read(cls, params: Params, spec: ClosedLoopSpec, natset: NatSet, halfspaces: pd.DataFrame,
+    def read(cls, params: Params, spec: ClosedLoopSpec, natset: NatSet, halfspaces: pd.DataFrame, own: pd.DataFrame,
              planner_of: Callable[[np.ndarray], Planner], loop: LoopConfig) -> EncounterLoop:
+        """The loop's inputs; `halfspaces`: its set's rows, every context's; `own`: the trajectories table."""
         exp = params.experiments[spec.experiment]
         held = read_table(layout.HELD_OUT, schemas.TRAJECTORIES)
         labels = read_table(layout.CONTEXTS, schemas.CONTEXTS)
@@ -121,19 +122,19 @@ class EncounterLoop:
         where = ds.field("dataset") == exp.dataset
         tracks = read_table(layout.TRACKS, schemas.TRACKS,
                             filters=where & ds.field("recording_id").isin(sorted({e.recording_id for e in chosen})))
-        own = read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
         paths = tuple(g.sort_values("step")[["x", "y"]].to_numpy()
                       for _, g in own[own["experiment"] == exp.name].groupby(KEYS))
         return cls(params, spec, tuple(chosen), natset, halfspaces, tracks, paths, planner_of, loop)
 
     def names(self) -> list[str]:
-        """The drives, by the number `drive` takes: each encounter's, then the free trip."""
-        return [e.name for e in self.chosen] + ["free_trip"]
+        """The drives, by the number `drive` takes: each encounter's, then the free trip's two."""
+        return [e.name for e in self.chosen] + [f"free_trip_{name}" for name in FREE_RGB]
 
-    def drive(self, k: int, log: RunLog) -> dict:
-        """Drive k into `log`: encounter k in place of its human; the last, the free trip."""
-        if k == len(self.chosen):
-            return self._free_trip(log)
+    def drive(self, k: int, log: RunLog) -> dict | LoopRun:
+        """Drive k into `log`: encounter k in place of its human (its figures); past them, the
+        free trip's drives (their runs)."""
+        if k >= len(self.chosen):
+            return self._free(list(FREE_RGB)[k - len(self.chosen)], log)
         e, cfg, params = self.chosen[k], self.params.project, self.params
         replay = Replay.of(self.tracks[self.tracks["recording_id"] == e.recording_id], e.track_id, e.start_frame,
                            params.select.rate, self.loop.steps, cfg.dt)
@@ -142,10 +143,12 @@ class EncounterLoop:
         priority = MapPriority(load_map(params.experiments[self.spec.experiment].map))
         return _figures(e, replay, among, priority, params)
 
-    def report(self, drives: list[dict]) -> dict:
-        """The drives' figures (in the order of `drive`) as the loop's report."""
+    def report(self, drives: list) -> dict:
+        """The drives' results (in the order of `drive`) as the loop's report."""
         runs = {e.name: r for e, r in zip(self.chosen, drives)}
-        return {"encounters": runs, "summary": _summary(runs, self.loop), "free_trip": drives[-1]}
+        alone, blind = drives[len(self.chosen):]
+        return {"encounters": runs, "summary": _summary(runs, self.loop),
+                "free_trip": _free_trip(self.chosen[0], alone, blind, self.params.project.dt)}
 
     def _aware(self) -> Projector:
         cfg = self.params.project
@@ -156,21 +159,24 @@ class EncounterLoop:
         cfg = self.params.project
         return dict(frame_skip=self.spec.frame_skip, gamma=cfg.gamma, gap=cfg.gap)
 
-    def _free_trip(self, log: RunLog) -> dict:
-        """From the first encounter's start with nobody there: the projector given the others
-        (none, so every step free) against the projector blind to them, over the distance the
-        blind one covers. Both drives go into `log`."""
+    def _free(self, name: str, log: RunLog) -> LoopRun:
+        """A drive of the free trip from the first encounter's start with nobody there: the
+        projector given the others (none, so every step free), or blind to them."""
         e, cfg = self.chosen[0], self.params.project
-        planner = self.planner_of(e.x0)
-        alone = drive_loop(self._aware(), planner, e.x0, self.loop, others=lambda step: [])
-        blind = drive_loop(Projector(self.natset, DoubleIntegrator(cfg.dt, cfg.mass), **self._options()), planner, e.x0,
-                           self.loop)
-        for name, run in (("alone", alone), ("blind", blind)):
-            log.log_path(f"world/free_trip/{name}", run.path[:, [0, 2]], FREE_RGB[name], f"/free_trip/{name}")
-        return _free_trip(e, alone, blind, cfg.dt)
+        dyn = DoubleIntegrator(cfg.dt, cfg.mass)
+        if name == "alone":
+            run = drive_loop(self._aware(), self.planner_of(e.x0), e.x0, self.loop, others=lambda step: [])
+        else:
+            run = drive_loop(Projector(self.natset, dyn, **self._options()), self.planner_of(e.x0), e.x0, self.loop)
+        steps = np.arange(len(run.path))
+        log.log_positions(f"world/free_trip/{name}/vehicle", f"/free_trip/{name}/vehicle", steps, steps * cfg.dt,
+                          run.path[:, [0, 2]], FREE_RGB[name], size=1.5)
+        log.log_path(f"world/free_trip/{name}/driven", run.path[:, [0, 2]], FREE_RGB[name], f"/free_trip/{name}/driven")
+        return run
 
 
 def _free_trip(e: Encounter, alone: LoopRun, blind: LoopRun, dt: float) -> dict:
+    """The free trip: the drive given nobody against the blind one, over the distance the blind one covers."""
     distance = _covered(blind)
     alone_s, blind_s = trip_seconds(alone, distance, dt), trip_seconds(blind, distance, dt)
     return {"start": e.name, "distance_m": round(distance, 1), "blind_s": round(blind_s, 2), "alone_s": round(alone_s, 2),

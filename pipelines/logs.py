@@ -12,6 +12,12 @@ from natproj_core.data.tasks import Region
 from pipelines import layout
 from pipelines.params.base import Params
 
+# Each interaction context's colour (by its name in the contexts table), wherever a log draws it:
+# its humans, its sets, its support. Not by the Context enum: every stage's log imports this
+# module, and only some stages depend on the labels' code.
+CONTEXT_COLOURS = {"free": (150, 150, 150), "following": (31, 119, 180), "yielding_vehicle": (214, 39, 40),
+                   "yielding_pedestrian": (255, 127, 14)}
+
 
 def stage_log(params: Params, stage: str, key: str, **metadata) -> RunLog:
     folder = layout.LOGS / stage

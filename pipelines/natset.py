@@ -20,7 +20,7 @@ from natproj_core.sets.clustering import make_strategy
 from natproj_core.sets.conditioned import UNCONDITIONED, ConditionedSet, build_conditioned
 from natproj_core.sets.natset import NatSetBuild, build_natset
 from pipelines import layout
-from pipelines.logs import lane_lines, stage_log
+from pipelines.logs import CONTEXT_COLOURS, lane_lines, stage_log
 from pipelines.params import experiments, logs, select
 from pipelines.params import natset as natset_section
 from pipelines.params.base import Document, Params
@@ -91,8 +91,7 @@ def _conditioned_tables(sets: dict[str, ConditionedSet]) -> dict[str, list[pd.Da
     return out
 
 
-def _collect(params: Params, builds: list[Future], slices: dict[str, pd.DataFrame],
-             contexts: dict[str, pd.DataFrame]) -> tuple[dict, dict]:
+def _collect(params: Params, builds: list[Future], slices: dict[str, pd.DataFrame]) -> tuple[dict, dict]:
     """Each build's tables, summary and log, as the builds finish; `builds` holds one future per
     (experiment, method) in the order of params.yaml."""
     tables: dict[str, list[pd.DataFrame]] = {"halfspaces": [], "vertices": [], "natset_steps": [], "assignments": []}
@@ -120,21 +119,21 @@ def _collect(params: Params, builds: list[Future], slices: dict[str, pd.DataFram
                       + ", ".join(f"{c} {cs.own_steps} steps of its own" for c, cs in done.conditioned.items()))
                 _log_natset(log, method, built, sl, params.select.dt)
                 for c, cs in done.conditioned.items():
-                    _log_conditioned(log, f"{method}/{c}", cs, sl, contexts[exp.name], params.select.dt)
+                    _log_conditioned(log, method, c, cs, params.select.dt, support=method == next(iter(exp.methods)))
     return tables, summary
 
 
-def _log_conditioned(log, name: str, cs: ConditionedSet, slices: pd.DataFrame, contexts: pd.DataFrame, dt: float) -> None:
-    """A conditioned set beside the unconditioned one: its hulls at the steps of its own and the
-    humans in its context there."""
-    keys = ["step", "dataset", "recording_id", "track_id"]
-    mine = slices.merge(contexts[contexts["context"] == cs.context][keys], on=keys)
-    by_step = dict(tuple(mine.groupby("step")))
+def _log_conditioned(log, method: str, context: str, cs: ConditionedSet, dt: float, support: bool) -> None:
+    """A conditioned set beside the unconditioned one: its hulls at the steps of its own, and
+    (once per experiment, `support`) its context's support. The humans in each context are in
+    the context stage's log."""
+    rgb = CONTEXT_COLOURS[context]
+    if support and cs.support:
+        log.log_hulls(f"world/support/{context}", f"/support/{context}", None, 0.0, [h.vertices for h in cs.support], rgb)
     for t, hulls in enumerate(cs.natset.steps):
-        if cs.fallback[t] or t not in by_step:
-            continue
-        xy = by_step[t][["x", "y"]].to_numpy()
-        log.log_natset_step(name, t, t * dt, xy, np.zeros(len(xy), int), [h.vertices for h in hulls])
+        if not cs.fallback[t]:
+            log.log_hulls(f"world/natset/{method}/{context}", f"/natset/{method}/{context}", t, t * dt,
+                          [h.vertices for h in hulls], rgb)
 
 
 def load(path: Path) -> Params:
@@ -154,7 +153,7 @@ def run(params: Params) -> None:
         builds = [pool.submit(_build, f"natset.methods.{exp.name}.{method}", slices[exp.name], contexts[exp.name],
                               exp.methods[method], params.natset.seed, params.natset.min_width) for exp, method in jobs]
         try:
-            tables, summary = _collect(params, builds, slices, contexts)
+            tables, summary = _collect(params, builds, slices)
         except BaseException:
             pool.terminate_workers()  # an error says so now, not after the other builds
             raise

@@ -18,7 +18,7 @@ from natproj_core.common.executor import make_executor
 from natproj_core.data.lanelet import load_map
 from natproj_core.data.tableio import Output, TableError, check_output, conform, read_table, write_table, write_tables
 from natproj_core.projection.dynamics import DoubleIntegrator
-from natproj_core.projection.grid import Cell, distance_to_data, solve_cell, trajectory_table
+from natproj_core.projection.grid import Cell, HumanPaths, solve_cell, trajectory_table
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.references import feasible_start, polyline_reference, straight_reference
 from natproj_core.projection.rules import RuleSet, SetRules, StopLine
@@ -189,10 +189,11 @@ def set_rules(monitor: Monitor, natset: NatSet, dt: float) -> SetRules:
 
 
 def experiment_cells(exp: Experiment, params: Params, halfspaces: pd.DataFrame, traj: pd.DataFrame,
-                     rule_sets: tuple[RuleSet, ...] | None = None) -> list[Cell]:
-    """The experiment's cells, once per rule set (`project.rules` unless given)."""
+                     rule_sets: tuple[RuleSet, ...] | None = None, sets: dict[str, NatSet] | None = None) -> list[Cell]:
+    """The experiment's cells, once per rule set (`project.rules` unless given); `sets`: its
+    methods' sets from `halfspaces`, if the caller has them."""
     cfg = params.project
-    sets = {m: NatSet.from_tables(halfspaces[halfspaces["method"] == m]) for m in exp.methods}
+    sets = sets or {m: NatSet.from_tables(halfspaces[halfspaces["method"] == m]) for m in exp.methods}
     start = traj[traj["step"] == 0][["x", "vx", "y", "vy"]].mean().to_numpy()
     # The data's mean initial state, its velocity nudged so that p_1 lies in a hull of every set.
     x0 = feasible_start(start, [s.steps[1] for s in sets.values() if s.horizon > 1], cfg.dt)
@@ -257,8 +258,9 @@ def run(params: Params) -> None:
         for cell in cells:
             logs[cell.experiment].log_path(f"world/projection/{cell.reference}/reference", cell.problem.reference[:, [0, 2]],
                                            CYAN, f"/projection/{cell.reference}")
+        humans = {exp.name: HumanPaths.of(traj[traj["experiment"] == exp.name]) for exp in params.experiments.values()}
         for cell, result in pool.map(solve_cell, cells):
-            data = traj[traj["experiment"] == cell.experiment]
+            data = humans[cell.experiment]
             table = trajectory_table(cell.problem, result)
             ref = cell.problem.reference
             table = table.assign(**cell.key, ref_x=ref[:, 0], ref_y=ref[:, 2],
@@ -267,8 +269,8 @@ def run(params: Params) -> None:
             solves.append({
                 **cell.key, **result.summary(), **{k: result.stats.get(k) for k in schemas.SOLVE_STATS},
                 "horizon": cell.problem.natset.horizon, "enforced_steps": len(cell.problem.enforced),
-                "reference_to_data": distance_to_data(ref[:horizon, [0, 2]], data),
-                "projection_to_data": (distance_to_data(result.states[:horizon, [0, 2]], data)
+                "reference_to_data": data.distance(ref[:horizon, [0, 2]]),
+                "projection_to_data": (data.distance(result.states[:horizon, [0, 2]])
                                        if result.states is not None else np.nan),
             })
             if result.states is not None:  # a cell without a trajectory has its status in the solves table only

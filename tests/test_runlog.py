@@ -57,7 +57,10 @@ def test_rrd_files_verify_and_hold_the_expected_entities(project):
         "slice-roundabout.rrd": ["/world/map", "/world/slices", "/metrics/hull_states"],
         "ingest-rounD-00.rrd": ["/world/map", "/world/tracks/car", "/world/tracks/pedestrian"],
         "select-roundabout.rrd": ["/world/map", "/world/selected", "/world/regions/start_set"],
-        "natset-roundabout.rrd": ["/world/natset/kmeans7/hulls", "/world/natset/hdbscan/noise", "/metrics/kmeans7/area"],
+        "natset-roundabout.rrd": ["/world/natset/kmeans7/hulls", "/world/natset/hdbscan/noise", "/metrics/kmeans7/area",
+                                  "/world/natset/kmeans7/yielding_vehicle", "/world/support/yielding_vehicle"],
+        "closed_loop-roundabout-kmeans7-encounters-free_trip_blind.rrd": ["/world/free_trip/blind/vehicle",
+                                                                         "/world/free_trip/blind/driven"],
         "closed_loop-roundabout-kmeans7.rrd": ["/world/map", "/world/left/reference", "/world/left/projection",
                                                "/world/left/driven", "/world/left/vehicle", "/metrics/left/latency_ms"],
         "closed_loop-stop_sign-unimodal-road.rrd": ["/world/map", "/world/through/driven", "/world/rules/stop/lanelet_5"],
@@ -68,6 +71,12 @@ def test_rrd_files_verify_and_hold_the_expected_entities(project):
         "project-stop_sign.rrd": ["/world/rules/stop/lanelet_5", "/world/violations"],
     }
     assert set(expected) <= {p.name for p in rrds}
+    # each encounter's log: the driven vehicle among the others, and the context of every call
+    met = [p for p in rrds if "-encounters-" in p.name and "free_trip" not in p.name]
+    assert len(met) == 5, met
+    for rrd in met:
+        name = rrd.stem.rsplit("-encounters-", 1)[1]
+        expected[rrd.name] = [f"/world/{name}/vehicle", f"/world/{name}/others/car", f"/metrics/{name}/context"]
     for rrd in rrds:
         printed = _rerun("rrd", "print", "-v", str(rrd))
         for entity in expected.get(rrd.name, []):
@@ -134,3 +143,10 @@ def test_logging_switch(tmp_path):
     with RunLog(tmp_path, "x") as log:
         log.log_map([np.zeros((2, 2))])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.mcap", "x.rrd"]
+
+
+def test_every_context_has_its_colour():
+    from natproj_core.data.context import Context
+    from pipelines.logs import CONTEXT_COLOURS
+
+    assert set(CONTEXT_COLOURS) == {c.value for c in Context}

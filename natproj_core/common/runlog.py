@@ -285,6 +285,18 @@ class RunLog:
         self.rec.log(path, rr.LineStrips2D([points], colors=[rgb], radii=0.1))
         self._scene(topic, seconds, [_entity(path, seconds, lines=[_line(points, np.asarray(rgb), 0.2)])])
 
+    def log_hulls(self, path: str, topic: str, step: int | None, seconds: float, polygons: list[np.ndarray], rgb) -> None:
+        """Polygons in one colour, outlines only: at a step, or static (`step` None)."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        if step is not None:
+            self._at(step, seconds)
+        rings = [np.vstack([p, p[:1]]) for p in polygons]
+        self.rec.log(path, rr.LineStrips2D(rings, colors=[rgb], radii=0.1), static=step is None)
+        self._scene(topic, seconds, [_entity(path, seconds, lines=[_line(p, np.asarray(rgb), 0.2, closed=True) for p in polygons])])
+
     def log_path(self, name: str, path: np.ndarray, rgb, topic: str) -> None:
         """A whole trajectory as a static line, e.g. a reference or a projection."""
         if not self.enabled:

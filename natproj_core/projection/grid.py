@@ -49,14 +49,33 @@ def trajectory_table(problem: ProjectionProblem, result: ProjectionResult) -> pd
                          "vy": x[:, 3], "ux": u[:, 0], "uy": u[:, 1], "cluster": cluster, "enforced": enforced})
 
 
+@dataclass(frozen=True)
+class HumanPaths:
+    """Human trajectories as one (tracks, steps, 2) array of positions by step (nan where a
+    track has none), to measure paths against."""
+
+    xy: np.ndarray
+
+    @classmethod
+    def of(cls, data: pd.DataFrame) -> HumanPaths:
+        """`data`: trajectory rows (dataset, recording_id, track_id, step, x, y)."""
+        if data.empty:
+            return cls(np.full((0, 0, 2), np.nan))
+        track = data.groupby(["dataset", "recording_id", "track_id"], sort=True, observed=True).ngroup().to_numpy()
+        step = data["step"].to_numpy()
+        xy = np.full((int(track.max()) + 1, int(step.max()) + 1, 2), np.nan)
+        xy[track, step] = data[["x", "y"]].to_numpy(float)
+        return cls(xy)
+
+    def distance(self, path: np.ndarray) -> float:
+        """Mean distance of positions path[t] to the nearest human trajectory (over their common steps)."""
+        n = min(len(path), self.xy.shape[1])
+        d = np.linalg.norm(self.xy[:, :n] - np.asarray(path, float)[None, :n], axis=2)
+        counts = np.isfinite(d).sum(axis=1)
+        seen = counts > 0
+        return float((np.nansum(d, axis=1)[seen] / counts[seen]).min()) if seen.any() else float("inf")
+
+
 def distance_to_data(path: np.ndarray, data: pd.DataFrame) -> float:
     """Mean distance of positions path[t] to the nearest human trajectory (over their common steps)."""
-    best = np.inf
-    for _, g in data.groupby(["dataset", "recording_id", "track_id"]):
-        steps = g["step"].to_numpy()
-        steps = steps[steps < len(path)]
-        if len(steps) == 0:
-            continue
-        d = np.hypot(path[steps, 0] - g["x"].to_numpy()[: len(steps)], path[steps, 1] - g["y"].to_numpy()[: len(steps)])
-        best = min(best, float(d.mean()))
-    return best
+    return HumanPaths.of(data).distance(path)
