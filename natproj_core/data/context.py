@@ -138,6 +138,7 @@ class Scene:
         """`beyond`: for some tracks, the way they go on past their last frame (else a straight
         line); `lag`: s after the ego's arrival that another's still counts as first (a plan's)."""
         self.rules, self.frame_rate, self.lag = rules, frame_rate, lag
+        self._yields: dict[tuple[int, int], list[Label]] = {}
         t = tracks.sort_values(["track_id", "frame"])
         vehicles = t[t["agent_class"].isin(ROAD_VEHICLES)]
         beyond = beyond or {}
@@ -155,6 +156,7 @@ class Scene:
         its vehicles and, per frame, its pedestrians' rows [track_id, x, y, vx, vy]."""
         scene = cls.__new__(cls)
         scene.rules, scene.frame_rate, scene.lag = rules, frame_rate, lag
+        scene._yields = {}
         scene.vehicles, scene._peds = dict(vehicles), pedestrians
         ids = np.array(list(vehicles), dtype=int)
         first = np.array([t.frame0 for t in vehicles.values()])
@@ -181,9 +183,9 @@ class Scene:
         pedestrian = self._pedestrian(me, k, frame)
         if pedestrian is not None:
             return pedestrian
-        vehicle = self._yield_to(me, k, others, near, path, s, arrive)
-        if vehicle is not None:
-            return vehicle
+        found = self._found(ego, frame, me, k, others, near, path, s, arrive)
+        if found:
+            return found[0]
         return leader if leader is not None else Label(Context.FREE)
 
     def stop_label(self, ego: int, frame: int) -> Label:
@@ -268,23 +270,27 @@ class Scene:
                       float(max(abs(side[i]) - r.path_half_width, 0.0) / speed) if speed > 0 else np.inf)
 
     def yields(self, ego: int, frame: int) -> list[Label]:
-        """Every vehicle the ego would yield to at `frame` (`_yield_to`'s candidates), soonest first."""
+        """Every vehicle the ego would yield to at `frame` (`_candidates`), soonest first."""
+        if (ego, frame) in self._yields:
+            return self._yields[(ego, frame)]
         me, k = self._at(ego, frame)
         path, s, arrive = self._path_ahead(me, k)
         others = self._others(ego, frame)
-        return self._candidates(me, k, others, _Nearest.of(others.xy, path), path, s, arrive)
+        return self._found(ego, frame, me, k, others, _Nearest.of(others.xy, path), path, s, arrive)
 
-    def _yield_to(self, me: Track, k: int, others: _Others, near: _Nearest, path: np.ndarray, s: np.ndarray,
-                  arrive: np.ndarray) -> Label | None:
-        """The vehicle that comes within conflict_clearance of the ego's path ahead soonest
-        within the critical gap, before the ego gets to that place; a follower behind the ego on
-        its lane and a vehicle ahead driving its way are left out (they are behind it or ahead of
-        it in one queue, not across its path)."""
-        found = self._candidates(me, k, others, near, path, s, arrive)
-        return found[0] if found else None
+    def _found(self, ego: int, frame: int, *args) -> list[Label]:
+        """`_candidates(*args)` for the ego at `frame`, once: a label and the yields of a
+        planned drive both ask for them."""
+        if (ego, frame) not in self._yields:
+            self._yields[(ego, frame)] = self._candidates(*args)
+        return self._yields[(ego, frame)]
 
     def _candidates(self, me: Track, k: int, others: _Others, near: _Nearest, path: np.ndarray, s: np.ndarray,
                     arrive: np.ndarray) -> list[Label]:
+        """The vehicles that come within conflict_clearance of the ego's path ahead within the
+        critical gap, before the ego gets to that place, soonest first; a follower behind the ego
+        on its lane and a vehicle ahead driving its way are left out (they are behind it or ahead
+        of it in one queue, not across its path)."""
         r = self.rules
         n, step = round(r.critical_gap * self.frame_rate), max(round(r.step * self.frame_rate), 1)
         h = me.heading[k]

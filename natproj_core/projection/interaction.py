@@ -203,6 +203,9 @@ class ContextSelector:
         labels = [labelled[k - k % every] for k in range(len(reference))]
         by_id = {u.id: u for u in others}
         half = 0.5 * self.ego_length
+        s = _arc(way)
+        # A yield to a vehicle keeps one line while it holds (its conflict area's edge): made once.
+        lines: dict[tuple[int, int], Limit | None] = {}
         out, hold = [], None  # hold: the label that holds, the row it was made at, the yield's entry
         for k, raw in enumerate(labels):
             if raw.context in YIELDS:
@@ -214,7 +217,13 @@ class ContextSelector:
             elif hold is not None and not self._holds(hold, by_id, reference, k):
                 hold = None
             label, at, entry = hold if hold is not None else (raw, k, np.nan)
-            limit = self._limit(label, by_id.get(label.other), reference, way, at, k, entry)
+            if label.context is Context.YIELDING_VEHICLE:
+                key = (id(label), at)
+                if key not in lines:
+                    lines[key] = self._limit(label, by_id.get(label.other), reference, way, s, at, k, entry)
+                limit = lines[key]
+            else:
+                limit = self._limit(label, by_id.get(label.other), reference, way, s, at, k, entry)
             out.append(Situation(label.context, None if limit is None else limit.from_here(reference[0, [0, 2]], half)))
         return out
 
@@ -226,12 +235,13 @@ class ContextSelector:
             return not yields_only
         return self._in_the_way(label, by_id[label.other], reference, at, k)
 
-    def _limit(self, label: Label, other: RoadUser | None, reference: np.ndarray, way: np.ndarray, at: int,
-               k: int, entry: float) -> Limit | None:
+    def _limit(self, label: Label, other: RoadUser | None, reference: np.ndarray, way: np.ndarray, s: np.ndarray,
+               at: int, k: int, entry: float) -> Limit | None:
         """The line the ego's centre keeps behind at row k for the road user of `label` (as
-        labelled at row `at`): a leader's rear and the standstill gap; a pedestrian's place and
-        room for them; the conflict area (where the other's way comes within the clearance of
-        the ego's; of every vehicle yielded to, `entry` the nearest) with the ego's front."""
+        labelled at row `at`; `s`: the arc length along `way`): a leader's rear and the
+        standstill gap; a pedestrian's place and room for them; the conflict area (where the
+        other's way comes within the clearance of the ego's; of every vehicle yielded to,
+        `entry` the nearest) with the ego's front, the same at every row."""
         if other is None or label.context is Context.FREE:
             return None
         half = 0.5 * self.ego_length
@@ -239,7 +249,6 @@ class ContextSelector:
             d = _unit(other.direction())
             p = other.state[[0, 2]] + (k * self.dt) * other.state[[1, 3]]
             return Limit.behind(p - 0.5 * other.size * d, d, STANDSTILL_GAP + half, clears=False)
-        s = _arc(way)
         here = float(s[int(np.argmin(np.linalg.norm(way - reference[at, [0, 2]], axis=1)))])
         if label.context is Context.YIELDING_PEDESTRIAN:
             p = other.state[[0, 2]] + (k * self.dt) * other.state[[1, 3]]
