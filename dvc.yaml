@@ -533,6 +533,7 @@ stages:
       - logs
     outs:
       - logs/closed_loop
+      - reports/closed_loop/encounters.png
     metrics:
       - reports/closed_loop/closed_loop.json:
           cache: false

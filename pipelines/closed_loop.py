@@ -42,8 +42,9 @@ from pipelines.progress import Progress
 from pipelines.project import CYAN, RED, experiment_cells, log_rules, reference_speed, road_monitor, set_rules
 
 OUT = layout.REPORTS / "closed_loop"
-OUTPUT = FolderOutput("closed-loop report folder", ("closed_loop.json", "closed_loop-*.rrd", "closed_loop-*.mcap",
-                                                    ".closed_loop*"))
+ENCOUNTERS_FIGURE = "encounters.png"  # each encounter's drive among the others, a row per experiment
+OUTPUT = FolderOutput("closed-loop report folder", ("closed_loop.json", ENCOUNTERS_FIGURE, "closed_loop-*.rrd",
+                                                    "closed_loop-*.mcap", ".closed_loop*", ".encounters*"))
 GREEN = (40, 200, 60)  # the driven trajectory
 
 
@@ -147,6 +148,10 @@ def run(params: Params) -> None:
                      for k, loop in enumerate(loops)]
     result["also"] = also
     OUT.mkdir(parents=True, exist_ok=True)
+    encounters.draw(OUT / ENCOUNTERS_FIGURE, [
+        (params.experiments[loop.spec.experiment].map,
+         [driving[(k, j)].result().panel for j in range(len(loop.encounters.chosen))])
+        for k, loop in enumerate(loops) if loop.encounters])
     atomic_write_text(OUT / "closed_loop.json", json_text(result))
 
 

@@ -8,17 +8,19 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pyarrow.dataset as ds
+from scipy.spatial.distance import cdist
 
 import schemas
 from natproj_core.common.errors import InputError
 from natproj_core.common.runlog import RunLog
 from natproj_core.data.context import Context
 from natproj_core.data.lanelet import load_map
-from natproj_core.data.tableio import read_table
+from natproj_core.data.tableio import atomic_path, read_table
 from natproj_core.projection.closed_loop import LoopConfig, LoopRun, summary
 from natproj_core.projection.closed_loop import drive as drive_loop
 from natproj_core.projection.dynamics import DoubleIntegrator
@@ -27,6 +29,7 @@ from natproj_core.projection.online import Projector
 from natproj_core.projection.references import Planner
 from natproj_core.sets.natset import NatSet
 from pipelines import layout
+from pipelines.logs import lane_lines
 from pipelines.params.base import Params
 from pipelines.params.closed_loop import ClosedLoopSpec
 
@@ -94,6 +97,95 @@ def _covered(run: LoopRun) -> float:
     return float(np.linalg.norm(np.diff(run.path[:, [0, 2]], axis=0), axis=1).sum())
 
 
+PEDESTRIAN_NEAR = 10.0  # m from the driven path: the pedestrians an encounter's picture shows
+
+
+@dataclass(frozen=True)
+class Panel:
+    """An encounter's picture: the driven path, the recorded one of the human it replaced, the
+    pedestrians that came near it and the vehicles whose ways crossed or merged into it."""
+
+    name: str
+    title: str
+    driven: np.ndarray
+    human: np.ndarray
+    pedestrians: tuple[np.ndarray, ...]
+    vehicles: tuple[np.ndarray, ...]
+
+    @classmethod
+    def of(cls, e: Encounter, driven: np.ndarray, human: np.ndarray, replay: Replay, figures: dict) -> Panel:
+        peds = []
+        for pid in replay.ids(frozenset({"pedestrian"})):
+            way = replay.track(pid)
+            way = way[np.isfinite(way[:, 0])]
+            if len(way) and cdist(way, driven).min() <= PEDESTRIAN_NEAR:
+                peds.append(way)
+        vehicles = tuple(w[np.isfinite(w[:, 0])] for w in (replay.track(c["other"]) for c in figures["conflicts"]))
+        pet = figures["least_pet_with_priority_s"]
+        title = (f"{e.name}: {figures['crossing_entries_while_occupied']} entries while occupied, "
+                 f"{figures['passed_ahead_of_pedestrians_walking_in']} passed ahead\n"
+                 f"least PET with priority {'-' if pet is None else f'{pet:.2f} s'}")
+        return cls(e.name, title, driven, human, tuple(peds), vehicles)
+
+
+@dataclass(frozen=True)
+class Driven:
+    """An encounter driven: its figures for the report, and its picture."""
+
+    figures: dict
+    panel: Panel
+
+
+def draw(path: Path, rows: list[tuple[str, list[Panel]]]) -> None:
+    """One row of pictures per experiment (`rows`: its map file and its encounters' panels)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not rows:  # the stage's output all the same, saying why it is empty
+        fig, ax = plt.subplots(figsize=(5, 1.2))
+        ax.axis("off")
+        ax.text(0.5, 0.5, "no encounters: closed_loop.also in params.yaml lists none", ha="center", va="center")
+    else:
+        width = max(len(panels) for _, panels in rows)
+        fig, axes = plt.subplots(len(rows), width, figsize=(4.2 * width, 4.2 * len(rows)), squeeze=False)
+        for r, (map_path, panels) in enumerate(rows):
+            for c, ax in enumerate(axes[r]):
+                if c < len(panels):
+                    _draw_panel(ax, panels[c], lane_lines(map_path))
+                else:
+                    ax.axis("off")
+        fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+
+
+def _draw_panel(ax, panel: Panel, lanes: list[np.ndarray]) -> None:
+    green = tuple(c / 255 for c in FREE_RGB["alone"])
+    for lane in lanes:
+        ax.plot(lane[:, 0], lane[:, 1], color="0.82", lw=0.6, zorder=0)
+    for way in panel.vehicles:
+        ax.plot(way[:, 0], way[:, 1], color="0.35", lw=1.2, label="vehicle met")
+    for way in panel.pedestrians:
+        ax.plot(way[:, 0], way[:, 1], color="tab:orange", lw=1.6, label="pedestrian")
+    ax.plot(panel.driven[:, 0], panel.driven[:, 1], color=green, lw=2.6, label="driven")
+    if len(panel.human):  # over the driven path, thin: where the two part is where the drive did otherwise
+        ax.plot(panel.human[:, 0], panel.human[:, 1], "k--", lw=0.9, label="human replaced")
+    ax.plot(*panel.driven[0], "o", color=green)
+    shown = np.vstack([panel.driven, panel.human]) if len(panel.human) else panel.driven
+    lo, hi = shown.min(axis=0) - 12.0, shown.max(axis=0) + 12.0
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_title(panel.title, fontsize=8)
+    ax.tick_params(labelsize=7)
+    handles, labels = ax.get_legend_handles_labels()
+    unique = dict(zip(labels, handles))
+    ax.legend(unique.values(), unique.keys(), fontsize=7, loc="best")
+
+
 @dataclass(frozen=True)
 class EncounterLoop:
     """An encounters loop with its inputs read: the humans it replaces, their recordings' road
@@ -130,9 +222,9 @@ class EncounterLoop:
         """The drives, by the number `drive` takes: each encounter's, then the free trip's two."""
         return [e.name for e in self.chosen] + [f"free_trip_{name}" for name in FREE_RGB]
 
-    def drive(self, k: int, log: RunLog) -> dict | LoopRun:
-        """Drive k into `log`: encounter k in place of its human (its figures); past them, the
-        free trip's drives (their runs)."""
+    def drive(self, k: int, log: RunLog) -> Driven | LoopRun:
+        """Drive k into `log`: encounter k in place of its human; past them, the free trip's
+        drives (their runs)."""
         if k >= len(self.chosen):
             return self._free(list(FREE_RGB)[k - len(self.chosen)], log)
         e, cfg, params = self.chosen[k], self.params.project, self.params
@@ -141,11 +233,15 @@ class EncounterLoop:
         among = drive_loop(self._aware(), self.planner_of(e.x0), e.x0, self.loop, others=replay.users)
         _log(log, e, replay, among, cfg.dt)
         priority = MapPriority(load_map(params.experiments[self.spec.experiment].map))
-        return _figures(e, replay, among, priority, params)
+        figures = _figures(e, replay, among, priority, params)
+        human = self.tracks[(self.tracks["recording_id"] == e.recording_id) & (self.tracks["track_id"] == e.track_id)]
+        human = human[(human["frame"] >= e.start_frame) & (human["frame"] <= e.start_frame + params.select.rate * self.loop.steps)]
+        return Driven(figures, Panel.of(e, among.path[:, [0, 2]], human.sort_values("frame")[["x", "y"]].to_numpy(),
+                                        replay, figures))
 
     def report(self, drives: list) -> dict:
         """The drives' results (in the order of `drive`) as the loop's report."""
-        runs = {e.name: r for e, r in zip(self.chosen, drives)}
+        runs = {e.name: r.figures for e, r in zip(self.chosen, drives)}
         alone, blind = drives[len(self.chosen):]
         return {"encounters": runs, "summary": _summary(runs, self.loop),
                 "free_trip": _free_trip(self.chosen[0], alone, blind, self.params.project.dt)}

@@ -3,6 +3,8 @@ pedestrian stood on, post-encroachment times, and who had priority."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -10,6 +12,7 @@ import pytest
 from natproj_core.projection.encounters import Replay, conflicts, crossing_check
 
 DT = 0.08
+MAPS = Path(__file__).resolve().parents[1] / "maps"
 STEPS = 100
 
 
@@ -81,3 +84,20 @@ def test_the_encounters_are_the_longest_yielders_to_a_pedestrian_and_to_a_vehicl
     assert [e.track_id for e in chosen] == [2, 1, 3], "the pedestrians' longest, the vehicles' longest, then the next"
     assert chosen[0].start_frame == 100 and chosen[0].yield_steps == 13
     assert [e.track_id for e in choose(held, labels, 9)] == [2, 1, 3], "nobody who never yielded"
+
+
+def test_an_encounter_is_drawn_with_the_pedestrians_near_its_path(tmp_path):
+    from pipelines.encounters import Encounter, Panel, draw
+
+    near = _track(8, "pedestrian", np.tile([30.0, 4.0], (STEPS + 1, 1)), np.zeros((STEPS + 1, 2)), length=0.5)
+    far = _track(9, "pedestrian", np.tile([30.0, 40.0], (STEPS + 1, 1)), np.zeros((STEPS + 1, 2)), length=0.5)
+    driven = _along_x(8.0)
+    e = Encounter("inD", 1, 0, 0, np.zeros(4), 3)
+    figures = {"conflicts": [], "least_pet_with_priority_s": None, "crossing_entries_while_occupied": 0,
+               "passed_ahead_of_pedestrians_walking_in": 0}
+    panel = Panel.of(e, driven, driven[::2], _replay(near, far), figures)
+    assert len(panel.pedestrians) == 1 and panel.pedestrians[0][0] == pytest.approx([30.0, 4.0])
+    assert panel.name == "inD01-0" and "0 entries while occupied" in panel.title
+    draw(tmp_path / "one.png", [(str(MAPS / "DEU_AachenFrankenburg-1.xml"), [panel])])
+    draw(tmp_path / "none.png", [])  # no encounters: a picture that says so
+    assert all((tmp_path / f).read_bytes()[:4] == b"\x89PNG" for f in ("one.png", "none.png"))
