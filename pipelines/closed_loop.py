@@ -37,6 +37,7 @@ from pipelines.params import context as context_section
 from pipelines.params import grid
 from pipelines.params.base import Document, Params
 from pipelines.params.closed_loop import ClosedLoopSpec
+from pipelines.params.experiments import Experiment
 from pipelines.params.project import ProjectConfig, ReferenceKind, ReferenceSpec
 from pipelines.progress import Progress
 from pipelines.project import CYAN, RED, experiment_cells, log_rules, reference_speed, road_monitor, set_rules
@@ -76,7 +77,7 @@ class Inputs:
     def trajectories(self) -> pd.DataFrame:
         return read_table(layout.TRAJECTORIES, schemas.TRAJECTORIES)
 
-    def sets(self, exp, halfspaces: pd.DataFrame) -> dict[str, NatSet]:
+    def sets(self, exp: Experiment, halfspaces: pd.DataFrame) -> dict[str, NatSet]:
         """Each method's unconditioned set of `exp` (`halfspaces`: its rows of the table)."""
         if exp.name not in self._sets:
             self._sets[exp.name] = {m: NatSet.from_tables(halfspaces[halfspaces["method"] == m]) for m in exp.methods}

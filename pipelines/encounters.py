@@ -38,7 +38,8 @@ KEYS = ["dataset", "recording_id", "track_id"]
 CONTEXT_CODES = {c.value: k for k, c in enumerate(Context)}  # the context series of the run log
 OTHERS_RGB = {"pedestrian": (255, 127, 14), "bicycle": (148, 103, 189)}
 VEHICLES_RGB = (120, 120, 120)
-FREE_RGB = {"alone": (40, 200, 60), "blind": (230, 40, 40)}  # the free trip: given nobody, blind
+FREE_DRIVES = ("alone", "blind")  # the free trip's: the projector given nobody, and blind to others
+FREE_RGB = dict(zip(FREE_DRIVES, ((40, 200, 60), (230, 40, 40))))
 
 
 @dataclass(frozen=True)
@@ -220,13 +221,13 @@ class EncounterLoop:
 
     def names(self) -> list[str]:
         """The drives, by the number `drive` takes: each encounter's, then the free trip's two."""
-        return [e.name for e in self.chosen] + [f"free_trip_{name}" for name in FREE_RGB]
+        return [e.name for e in self.chosen] + [f"free_trip_{name}" for name in FREE_DRIVES]
 
     def drive(self, k: int, log: RunLog) -> Driven | LoopRun:
         """Drive k into `log`: encounter k in place of its human; past them, the free trip's
         drives (their runs)."""
         if k >= len(self.chosen):
-            return self._free(list(FREE_RGB)[k - len(self.chosen)], log)
+            return self._free(FREE_DRIVES[k - len(self.chosen)], log)
         e, cfg, params = self.chosen[k], self.params.project, self.params
         replay = Replay.of(self.tracks[self.tracks["recording_id"] == e.recording_id], e.track_id, e.start_frame,
                            params.select.rate, self.loop.steps, cfg.dt)
