@@ -74,8 +74,3 @@ class HumanPaths:
         counts = np.isfinite(d).sum(axis=1)
         seen = counts > 0
         return float((np.nansum(d, axis=1)[seen] / counts[seen]).min()) if seen.any() else float("inf")
-
-
-def distance_to_data(path: np.ndarray, data: pd.DataFrame) -> float:
-    """Mean distance of positions path[t] to the nearest human trajectory (over their common steps)."""
-    return HumanPaths.of(data).distance(path)

@@ -209,8 +209,8 @@ class Projector:
         limit = NO_DEADLINE if deadline is None else float(deadline)
         # Hulls cut to a line are the call's own, and the shared regions are keyed by the identity
         # of a step's hulls: a call with lines keeps its regions to itself.
-        own = situations is not None and any(s.limit is not None for s in situations)
-        engine = _Engine(warm, self.regions if self.warm and not own else None)
+        cut = situations is not None and any(s.limit is not None for s in situations)
+        engine = _Engine(warm, self.regions if self.warm and not cut else None)
         gap = self.gap if gap is None else gap
         # With rules, a share of the call's time stays for the rules alone (`keep_rules`).
         own = limit * (1.0 - RULES_RESERVE) if problem.rules else limit
