@@ -301,6 +301,8 @@ def _figures(e: Encounter, replay: Replay, among: LoopRun, priority: MapPriority
         "latency_ms": summary(among)["latency_ms"],
         "calls_over_deadline_10ms": summary(among)["calls_over_deadline_10ms"],
         "distance_m": round(_covered(among), 1),
+        # The projection bounds no acceleration: a plan held to a set it cannot reach leaps (docs/interaction.md).
+        "peak_speed_mps": round(float(np.hypot(among.path[:, 1], among.path[:, 3]).max()), 2),
     }
 
 
@@ -312,6 +314,7 @@ def _summary(runs: dict, loop: LoopConfig) -> dict:
             "least_pet_with_priority_s": min(pets, default=None),
             "conflicts_with_priority": sum(sum(c["priority"] for c in r["conflicts"]) for r in runs.values()),
             "latency_p99_ms_max": max(r["latency_ms"]["p99"] for r in runs.values()) if runs else None,
+            "peak_speed_mps": max((r["peak_speed_mps"] for r in runs.values()), default=None),
             "deadline_ms": 1e3 * loop.deadline}
 
 

@@ -150,3 +150,100 @@ def test_a_car_with_priority_crossing_ahead_is_waited_for():
     front = line.offset + 2.25
     # Its way is looked at every 0.2 s (1.2 m apart here): the clearance's edge is met within that.
     assert 20.0 - 2.0 - 0.1 <= front <= 20.0 - 2.0 + 0.6, "the front stops at the clearance round its way"
+
+
+def test_the_braking_rows_allow_what_braking_takes_off_before_the_line():
+    """The rows' least allowed speed towards a line d ahead is sqrt(2 a d) where they touch the
+    curve, and never less (they are its tangents): never more than a little above it either."""
+    from natproj_core.projection.interaction import BRAKING, BRAKING_TANGENTS, Limit
+
+    line = Limit(np.array([0.6, 0.8]), 10.0, 12.0)
+    pos, vel, rhs = line.braking_rows()
+    assert pos[0] @ (10.0 * line.normal) == pytest.approx(rhs[0]) and not vel[0].any(), "behind the line itself"
+    pos, vel, rhs = pos[1:], vel[1:], rhs[1:]
+    for d in np.linspace(0.0, 40.0, 401):
+        p = (10.0 - d) * line.normal
+        allowed = float(((rhs - pos @ p) / (vel @ line.normal)).min())  # n . v at most, along the normal
+        curve = np.sqrt(2 * BRAKING * d)
+        assert allowed >= curve - 1e-9 and allowed <= curve + 0.5 * BRAKING_TANGENTS[0] + 0.25 * curve
+    touch = BRAKING_TANGENTS[2] ** 2 / (2 * BRAKING)
+    p = (10.0 - touch) * line.normal
+    assert float(((rhs - pos @ p) / (vel @ line.normal)).min()) == pytest.approx(BRAKING_TANGENTS[2])
+    moving = Limit(line.normal, 10.0, 12.0, clears=False, speed=3.0)  # a leader's rear moving away
+    assert moving.braking_rows()[2][1:] == pytest.approx(rhs + 3.0)
+
+
+def test_a_line_passed_by_the_next_step_holds_the_ego_there_not_behind_it():
+    """The current state fixes the next step's position: a line the ego passes by then moves to
+    it (standing there), so that no plan has to drive backwards to keep it."""
+    from natproj_core.projection.interaction import HOLD_SLACK, Limit
+
+    line = Limit(np.array([1.0, 0.0]), 10.0, 14.0)
+    now, next_step = np.array([9.9, 0.0]), np.array([10.4, 0.0])
+    held = line.from_here(np.vstack([now, next_step]), 2.25)
+    assert held.offset == pytest.approx(10.4 + HOLD_SLACK)
+    assert line.from_here(now, 2.25) is line
+    assert line.from_here(np.vstack([now, [11.8, 0.0]]), 2.25) is None, "its front is at the edge: it clears it"
+
+
+def test_the_projection_brakes_for_a_pedestrian_in_time(projector):
+    """Coming at 8 m/s to a pedestrian on the crossing, every state of the plan keeps its speed
+    towards the line within what braking at BRAKING takes off before it."""
+    from natproj_core.projection.interaction import BRAKING, BRAKING_TANGENTS
+
+    r = projector.project(_reference(), t0=0, others=[PEDESTRIAN])
+    projector.reset()
+    assert r.status == "optimal"
+    situations = projector.interaction.selector.situations(_reference(), [PEDESTRIAN])
+    lines = [(k, s.limit) for k, s in enumerate(situations) if k >= 1 and s.limit is not None]
+    assert lines, "the pedestrian gives the plan a line"
+    for k, line in lines:
+        d = line.offset - float(line.normal @ r.states[k, [0, 2]])
+        toward = float(line.normal @ r.states[k, [1, 3]])
+        assert d >= -1e-6 and toward <= np.sqrt(2 * BRAKING * max(d, 0.0)) + 0.5 * BRAKING_TANGENTS[0] + 1e-6
+
+
+def _parting_paths():
+    """Two recorded paths that share an entry and part after it: straight on, and a right turn."""
+    x = np.arange(0.0, 60.0, 0.5)
+    straight = np.column_stack([x, np.zeros_like(x)])
+    turn = np.vstack([np.column_stack([np.arange(0.0, 20.0, 0.5), np.full(40, 0.5)]),
+                      np.column_stack([np.full(40, 20.0), 0.5 - np.arange(0.5, 20.5, 0.5)])])
+    return straight, turn
+
+
+def test_a_drive_keeps_to_its_route_where_the_recorded_paths_part():
+    from natproj_core.projection.interaction import ContextSelector
+
+    straight, turn = _parting_paths()
+    selector = ContextSelector(0.08, paths=[straight, turn])
+    way = selector.beyond(np.array([10.0, -0.3]), 0.0)  # nearest the straight path: its route
+    assert np.abs(way[:, 1]).max() < 1e-9
+    way = selector.beyond(np.array([10.0, 0.4]), 0.0)  # now nearer the turn, still by the route
+    assert np.abs(way[:, 1]).max() < 1e-9, "the way goes on along the route, not the nearest path"
+    selector.reset()
+    assert selector.beyond(np.array([10.0, 0.4]), 0.0)[:, 1].min() < -5.0, "a new drive takes the nearest"
+
+
+def test_no_way_on_along_a_path_further_than_a_lane_away():
+    from natproj_core.projection.interaction import ContextSelector
+
+    straight, _ = _parting_paths()
+    selector = ContextSelector(0.08, paths=[straight + [0.0, 10.0]])
+    assert selector.beyond(np.array([10.0, 0.0]), 0.0) is None
+    assert selector.route is None
+
+
+def test_the_plan_gains_speed_towards_a_line_at_pull_away_at_most():
+    """A line far ahead allows any speed by the braking curve; the last row of each state still
+    holds the speed towards it to now's plus PULL_AWAY per second."""
+    from natproj_core.data.context import Context
+    from natproj_core.projection.interaction import BRAKING_TANGENTS, PULL_AWAY, Limit, Situation, braking_rows
+
+    line = Limit(np.array([1.0, 0.0]), 500.0, 502.0)
+    x0 = np.array([0.0, 4.0, 0.0, 1.0])
+    rows = braking_rows([Situation(Context.YIELDING_VEHICLE, line)] * 5, x0, 0.1)
+    per_state = len(BRAKING_TANGENTS) + 2
+    assert len(rows) == 4 * per_state and set(rows.step) == {1, 2, 3, 4}, "states 1..4, none for state 0"
+    last = rows.rhs[per_state - 1::per_state]
+    assert last == pytest.approx(4.0 + PULL_AWAY * 0.1 * np.arange(1, 5))

@@ -19,6 +19,7 @@ import numpy as np
 
 from natproj_core.common.errors import InputError
 from natproj_core.data.context import ROAD_VEHICLES, UNDER_WAY, Context, ContextRules, Label, Scene, Track
+from natproj_core.projection.rules import StateRows
 from natproj_core.sets.natset import NatSet
 
 EGO = -1  # the ego's track id in the scene of a call
@@ -29,6 +30,12 @@ STANDSTILL_GAP = 2.0  # m bumper to bumper behind a leader: the gap people keep 
 PEDESTRIAN_ROOM = 1.0  # m between a pedestrian's side of the ego's path and its front
 HOLD_SLACK = 0.1  # m an ego past a line, short of what it keeps clear of, may still creep (its disturbance)
 DEFAULT_LENGTH = {"pedestrian": 0.5, "bicycle": 1.8}  # m, for road users given without one; else EGO_LENGTH
+BRAKING = 3.0  # m/s^2 the ego brakes at, at most, to stop behind a line: a comfortable stop, as people make at a crossing
+# m/s: the speeds at which the braking rows touch the curve v = sqrt(2 BRAKING d); between and
+# below them the rows allow a little more (at the line itself, half the least of them).
+BRAKING_TANGENTS = (0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
+MIN_ROOM = 0.05  # m: the least distance to a line the braking to it is reckoned over
+PULL_AWAY = 3.0  # m/s^2 the ego speeds up at, at most, where it keeps behind a line: as people pull away
 
 
 @dataclass(frozen=True)
@@ -71,26 +78,50 @@ class Limit:
     offset: float
     edge: float
     clears: bool = True  # an ego already at the edge goes on (a conflict); a leader's rear is never passed
+    speed: float = 0.0  # m/s the line itself moves along its normal (a leader's rear moves with it)
 
     @classmethod
-    def behind(cls, edge: np.ndarray, ahead: np.ndarray, room: float, clears: bool = True) -> "Limit":
+    def behind(cls, edge: np.ndarray, ahead: np.ndarray, room: float, clears: bool = True, speed: float = 0.0) -> "Limit":
         at = float(edge @ ahead)
-        return cls(ahead, at - room, at, clears)
+        return cls(ahead, at - room, at, clears, speed)
 
     def keeps(self, y: np.ndarray) -> bool:
         return float(self.normal @ y) <= self.offset
 
     def from_here(self, y: np.ndarray, half: float) -> "Limit | None":
-        """This line for an ego at `y` (centre; `half` its half length): itself if the ego is
-        behind it; where the ego is if it is past the line but its front is not yet at the edge,
-        or behind a leader at all (it stands); None once its front is at a conflict's edge (it
-        is in the conflict: it clears it)."""
-        here = float(self.normal @ y)
+        """This line for an ego at the positions `y` ((m, 2): now, and at the next step, which
+        the current state fixes; `half` its half length): itself if the ego stays behind it;
+        where the ego gets to if it passes the line but its front is not yet at the edge, or
+        behind a leader at all (it stands there: a line behind the next step's position would
+        have it drive backwards); None once its front is at a conflict's edge (it is in the
+        conflict: it clears it)."""
+        here = float((np.atleast_2d(y) @ self.normal).max())
         if here <= self.offset:
             return self
         if here + half < self.edge or not self.clears:
-            return Limit(self.normal, here + HOLD_SLACK, self.edge, self.clears)
+            return Limit(self.normal, here + HOLD_SLACK, self.edge, self.clears, self.speed)
         return None
+
+    def braking_rows(self, braking: float = BRAKING, at_most: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(pos, vel, rhs) of the rows that keep the ego behind the line, its speed towards the
+        line within what braking at `braking` takes off before it, and within `at_most`:
+        n . p <= offset, n . v <= speed + sqrt(2 braking d) (d the distance to the line, as the
+        tangents of that concave curve at `BRAKING_TANGENTS`) and n . v <= at_most."""
+        v = np.asarray(BRAKING_TANGENTS)
+        slope = braking / v
+        pos = np.vstack([self.normal, slope[:, None] * self.normal, np.zeros(2)])
+        vel = np.vstack([np.zeros(2), np.tile(self.normal, (len(v) + 1, 1))])
+        return pos, vel, np.concatenate([[self.offset], self.speed + 0.5 * v + slope * self.offset, [at_most]])
+
+    def braking_from(self, x0: np.ndarray, ahead: float) -> float:
+        """The deceleration (m/s^2) the ego at state x0 brakes at for this line, `ahead` s from
+        now: BRAKING, or harder if it comes too fast to stop so (a plan then brakes evenly from
+        now on, instead of all at once at its first step)."""
+        towards = float(self.normal @ x0[[1, 3]]) - self.speed
+        room = self.offset - ahead * self.speed - float(self.normal @ x0[[0, 2]])
+        if towards <= 0:
+            return BRAKING
+        return max(BRAKING, towards**2 / (2 * max(room, MIN_ROOM)))
 
 
 @dataclass(frozen=True)
@@ -99,6 +130,27 @@ class Situation:
 
     context: Context
     limit: Limit | None = None
+
+
+def braking_rows(situations: Sequence[Situation], x0: np.ndarray, dt: float) -> StateRows | None:
+    """The braking rows (`Limit.braking_rows`) of every state from 1 on whose situation has a
+    line, for an ego at state x0 (state 0 is the ego's own: nothing can change it): a plan that
+    must stop behind a line brakes for it in time, instead of tracking its reference up to the
+    line and stopping dead there, and gains speed towards it at PULL_AWAY at most, instead of
+    leaping ahead first (the dynamics bound no acceleration: a plan that keeps to the braking
+    curve alone comes as near the line as soon as it can). The lines are rows too, so that a
+    plan that keeps the rules alone (the set and the lines conflict) still keeps them. None if
+    no state has a line."""
+    parts = [(k, s.limit.braking_rows(s.limit.braking_from(x0, k * dt),
+                                      max(float(s.limit.normal @ x0[[1, 3]]), 0.0) + PULL_AWAY * k * dt))
+             for k, s in enumerate(situations) if k >= 1 and s.limit is not None]
+    if not parts:
+        return None
+    n = len(BRAKING_TANGENTS) + 2
+    return StateRows(np.repeat(np.array([k for k, _ in parts], dtype=np.int64), n),
+                     np.vstack([p[0] for _, p in parts]), np.vstack([p[1] for _, p in parts]),
+                     np.concatenate([p[2] for _, p in parts]), np.zeros(n * len(parts), dtype=np.int64),
+                     ("braking for a line",))
 
 
 def _unit(heading: float) -> np.ndarray:
@@ -136,7 +188,12 @@ def headings(states: np.ndarray, hint: float | None = None) -> np.ndarray:
 class ContextSelector:
     """Each step's context of a planned drive among predicted road users. `paths`: the
     recorded paths of the set's humans, (n, 2) each, along which the ego's way goes on past its
-    plan (else on a straight line, which on a bend runs across other lanes)."""
+    plan (else on a straight line, which on a bend runs across other lanes).
+
+    A drive keeps to the path it went on along at the call before while that still passes by
+    its plan's end (`route`; `reset` forgets it): where paths part (an intersection's entry,
+    which the humans left straight on or turning) the nearest alone would switch from call to
+    call, and with it where a pedestrian crosses the way ahead."""
 
     def __init__(self, dt: float, rules: ContextRules = ContextRules(), ego_length: float = EGO_LENGTH,
                  paths: Sequence[np.ndarray] = ()):
@@ -148,17 +205,33 @@ class ContextSelector:
             self._index = np.concatenate([np.arange(len(p)) for p in self.paths])
             ahead = [np.gradient(p, axis=0) for p in self.paths]
             self._direction = np.arctan2(*np.vstack(ahead).T[::-1])
+        self.route: int | None = None  # the path the drive's way went on along at the last call
+
+    def reset(self) -> None:
+        """Forget the route (a new drive)."""
+        self.route = None
 
     def beyond(self, end: np.ndarray, heading: float) -> np.ndarray | None:
-        """The way on from `end` heading `heading`: the rest of the nearest recorded path going
-        that way, as far as conflicts are looked for."""
+        """The way on from `end` heading `heading`: the rest of the route's recorded path if it
+        passes within a lane's half width of `end` going that way, else of the nearest path
+        that does go that way within a lane's width (the new route), as far as conflicts are
+        looked for; None if no path does."""
         if not self.paths:
             return None
         same = np.cos(self._direction - heading) >= np.cos(np.radians(self.rules.same_way))
         if not same.any():
+            self.route = None
             return None
         d = np.where(same, np.linalg.norm(self._points - end, axis=1), np.inf)
+        if self.route is not None:
+            kept = np.where(self._owner == self.route, d, np.inf)
+            if kept.min() <= self.rules.lane_half_width:
+                d = kept
         i = int(np.argmin(d))
+        if d[i] > 2 * self.rules.lane_half_width:
+            self.route = None
+            return None
+        self.route = int(self._owner[i])
         path = self.paths[self._owner[i]][self._index[i] + 1:]
         s = np.cumsum(np.linalg.norm(np.diff(np.vstack([end, path]), axis=0), axis=1))
         return path[s <= self.rules.conflict_ahead + self.ego_length]
@@ -169,7 +242,11 @@ class ContextSelector:
         n = len(reference) + int(np.ceil(self.rules.critical_gap / self.dt))
         xy, v = reference[:, [0, 2]], reference[:, [1, 3]]
         heading = headings(reference, hint)
-        beyond = self.beyond(xy[-1], float(heading[-1]))
+        # The way on goes the way the ego last drove under way: a plan that brakes to a stand
+        # along a line's normal keeps a creep across it, which turns its last headings.
+        under_way = np.flatnonzero(np.hypot(v[:, 0], v[:, 1]) >= UNDER_WAY)
+        beyond = self.beyond(xy[-1], float(heading[under_way[-1]]) if len(under_way)
+                             else (hint if hint is not None else float(heading[-1])))
         vehicles = {EGO: Track(0, xy, heading, np.hypot(v[:, 0], v[:, 1]), self.ego_length, beyond)}
         t = np.arange(n)[:, None] * self.dt
         walkers = []
@@ -203,6 +280,7 @@ class ContextSelector:
         labels = [labelled[k - k % every] for k in range(len(reference))]
         by_id = {u.id: u for u in others}
         half = 0.5 * self.ego_length
+        now = np.vstack([reference[0, [0, 2]], reference[0, [0, 2]] + self.dt * reference[0, [1, 3]]])
         s = _arc(way)
         # A yield to a vehicle keeps one line while it holds (its conflict area's edge): made once.
         lines: dict[tuple[int, int], Limit | None] = {}
@@ -224,7 +302,7 @@ class ContextSelector:
                 limit = lines[key]
             else:
                 limit = self._limit(label, by_id.get(label.other), reference, way, s, at, k, entry)
-            out.append(Situation(label.context, None if limit is None else limit.from_here(reference[0, [0, 2]], half)))
+            out.append(Situation(label.context, None if limit is None else limit.from_here(now, half)))
         return out
 
     def _holds(self, hold: tuple, by_id: dict, reference: np.ndarray, k: int, yields_only: bool = False) -> bool:
@@ -248,7 +326,8 @@ class ContextSelector:
         if label.context is Context.FOLLOWING:
             d = _unit(other.direction())
             p = other.state[[0, 2]] + (k * self.dt) * other.state[[1, 3]]
-            return Limit.behind(p - 0.5 * other.size * d, d, STANDSTILL_GAP + half, clears=False)
+            return Limit.behind(p - 0.5 * other.size * d, d, STANDSTILL_GAP + half, clears=False,
+                                speed=max(float(d @ other.state[[1, 3]]), 0.0))
         here = float(s[int(np.argmin(np.linalg.norm(way - reference[at, [0, 2]], axis=1)))])
         if label.context is Context.YIELDING_PEDESTRIAN:
             p = other.state[[0, 2]] + (k * self.dt) * other.state[[1, 3]]
@@ -272,7 +351,6 @@ class ContextSelector:
         return later <= held.time_to_arrive + (other.size + 2 * self.rules.conflict_clearance) / speed
 
 BEHIND = 1.0  # m: a context's hull wholly this far behind the ego (along its heading) is a place it has passed
-
 
 class InteractionSets:
     """The sets a projector picks from per step: each context's set over the unconditioned

@@ -36,7 +36,8 @@ from natproj_core.common.errors import InputError
 from natproj_core.projection import defaults
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.engine import solve_engine
-from natproj_core.projection.interaction import ContextSelector, InteractionSets, RoadUser, Situation, headings
+from natproj_core.projection.interaction import (ContextSelector, InteractionSets, RoadUser, Situation, braking_rows,
+                                                  headings)
 from natproj_core.projection.problem import ProjectionProblem, ProjectionResult
 from natproj_core.projection.rules import STOP_MARGIN, ProjectionRules, SetRules, StopLine
 from natproj_core.projection.stops import solve_with_stop
@@ -136,6 +137,8 @@ class Projector:
         """Forget the previous answer and the stops made (a new drive)."""
         self.last = None
         self.standing, self.stopped = {}, set()
+        if self.interaction is not None:
+            self.interaction.selector.reset()
 
     def observe(self, state: np.ndarray, t0: int) -> StopLine | None:
         """The stop line ahead that this call keeps (None once the vehicle has stood before it),
@@ -157,18 +160,19 @@ class Projector:
                 situations: list[Situation] | None = None) -> ProjectionProblem:
         """The projection of `reference` (its row 0 at step t0) into the window of the set from
         t0 (each step from its context's set and behind its line, given `situations`), keeping
-        the rules' speed limits and the stop line `stop`."""
+        the rules' speed limits and the stop line `stop`, and braking in time for each line."""
         if not 0 <= t0 < self.natset.horizon - 1:
             raise InputError(f"t0 = {t0} is outside the set's steps 0..{self.natset.horizon - 2} that have a next step")
         n = min(len(reference), self.natset.horizon - t0)
         window = (self.interaction.window(self.natset, t0, situations[:n], reference[0, [0, 2]], float(headings(reference)[0]))
                   if situations is not None else NatSet(self.natset.steps[t0:t0 + n]))
         problem = ProjectionProblem(reference, window, self.frame_skip, self.gamma, self.dynamics, enforce_from=FIRST_ENFORCED)
-        if self.rules is None:
+        braking = braking_rows(situations[:n], reference[0], self.dynamics.dt) if situations is not None else None
+        if self.rules is None and braking is None:
             return problem
-        speed = self.rules.for_problem(problem.enforced, problem.n_steps, t0).speed
+        speed = self.rules.for_problem(problem.enforced, problem.n_steps, t0).speed if self.rules is not None else None
         planned = self.planned(stop, problem.reference[0]) if stop is not None else None
-        return replace(problem, rules=ProjectionRules(speed, planned))
+        return replace(problem, rules=ProjectionRules(speed, planned, braking=braking))
 
     def planned(self, line: StopLine, x0: np.ndarray) -> StopLine:
         """The stop line as this call's plan keeps it: PLAN_SETBACK before the line, or less when

@@ -275,16 +275,21 @@ class ProjectionRules:
     window: StopWindow | None = None
     cuts: StateRows | None = None
     hulls: dict[int, tuple[int, ...]] | None = field(default=None, compare=False)
+    # Braking for the lines of the other road users the vehicle keeps behind (a projection
+    # among others: `interaction.braking_rows`), rows as they are.
+    braking: StateRows | None = None
     _rows: dict = field(default_factory=dict, compare=False, repr=False)  # per horizon
 
     def __bool__(self) -> bool:
-        return self.speed is not None or self.stop is not None
+        return self.speed is not None or self.stop is not None or self.braking is not None
 
     def rows(self, n_steps: int) -> StateRows:
         if n_steps not in self._rows:
             parts = [self.speed.rows(n_steps)] if self.speed is not None else []
             if self.stop is not None:
                 parts.append(self.stop.rows(n_steps, self.stop_window(n_steps)))
+            if self.braking is not None:
+                parts.append(self.braking)
             if self.cuts is not None:
                 parts.append(self.cuts)
             self._rows[n_steps] = StateRows.concat(parts)
@@ -297,7 +302,7 @@ class ProjectionRules:
                hulls: dict[int, tuple[int, ...]] | None = None) -> ProjectionRules:
         """The same rules with the stop line's alternatives narrowed to `window` (and the cuts
         and hulls that hold for those)."""
-        return ProjectionRules(self.speed, self.stop, window, cuts, hulls)
+        return ProjectionRules(self.speed, self.stop, window, cuts, hulls, self.braking)
 
     def describe(self) -> str:
         parts = []
@@ -305,6 +310,8 @@ class ProjectionRules:
             parts.append(self.speed.label)
         if self.stop is not None:
             parts.append(self.stop.name)
+        if self.braking is not None:
+            parts.append(self.braking.names[0])
         return " and ".join(parts) or "no rules"
 
 

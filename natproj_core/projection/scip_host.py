@@ -170,17 +170,18 @@ class ScipModel:
     def _rule_rows(self) -> list[str]:
         """The rules themselves, as SCIP checks them: the speed limit as the disc
         vx^2 + vy^2 <= v_max^2 at every state (the node QPs keep the polygon inside it), the stop
-        line's rows as they are (linear: behind the line, near it, standing)."""
+        line's rows as they are (linear: behind the line, near it, standing), and so the braking
+        rows for the other road users' lines."""
         rules, N = self.problem.rules, self.problem.n_steps
         lines = []
         if rules.speed is not None:
             lines += [f" rule{t}: [ x{t}_1^2 + x{t}_3^2 ] <= {_num(rules.speed.limit(t) ** 2)}"
                       for t in range(N + 1) if np.isfinite(rules.speed.limit(t))]
-        if rules.stop is not None:
-            rows = rules.stop.rows(N, rules.stop_window(N))
-            for i, (t, coef, rhs) in enumerate(zip(rows.step, rows.coefficients, rows.rhs)):
+        for name, rows in (("stop", rules.stop.rows(N, rules.stop_window(N)) if rules.stop is not None else None),
+                           ("braking", rules.braking)):
+            for i, (t, coef, rhs) in enumerate(zip(rows.step, rows.coefficients, rows.rhs) if rows is not None else ()):
                 terms = " ".join(f"{c:+.17g} x{t}_{j}" for j, c in enumerate(coef) if c != 0.0)
-                lines.append(f" rule_stop{i}: {terms} <= {_num(rhs)}")
+                lines.append(f" rule_{name}{i}: {terms} <= {_num(rhs)}")
         return lines
 
     def _hull_rows(self, search: HullSearch) -> list[str]:
