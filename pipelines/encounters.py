@@ -278,7 +278,9 @@ def _free_trip(e: Encounter, alone: LoopRun, blind: LoopRun, dt: float) -> dict:
     alone_s, blind_s = trip_seconds(alone, distance, dt), trip_seconds(blind, distance, dt)
     return {"start": e.name, "distance_m": round(distance, 1), "blind_s": round(blind_s, 2), "alone_s": round(alone_s, 2),
             "ratio": round(alone_s / blind_s, 4) if blind_s > 0 else None,
-            "latency_alone_ms": summary(alone)["latency_ms"], "latency_blind_ms": summary(blind)["latency_ms"]}
+            "latency_alone_ms": summary(alone)["latency_ms"], "latency_blind_ms": summary(blind)["latency_ms"],
+            "peak_acceleration_alone_mps2": _peak_acceleration(alone, dt),
+            "peak_acceleration_blind_mps2": _peak_acceleration(blind, dt)}
 
 
 def _figures(e: Encounter, replay: Replay, among: LoopRun, priority: MapPriority, params: Params) -> dict:
@@ -303,7 +305,13 @@ def _figures(e: Encounter, replay: Replay, among: LoopRun, priority: MapPriority
         "distance_m": round(_covered(among), 1),
         # The projection bounds no acceleration: a plan held to a set it cannot reach leaps (docs/interaction.md).
         "peak_speed_mps": round(float(np.hypot(among.path[:, 1], among.path[:, 3]).max()), 2),
+        "peak_acceleration_mps2": _peak_acceleration(among, params.project.dt),
     }
+
+
+def _peak_acceleration(run: LoopRun, dt: float) -> float:
+    """The largest change of the driven velocity over a step, per second (m/s^2; the disturbance in it)."""
+    return round(float(np.linalg.norm(np.diff(run.path[:, [1, 3]], axis=0), axis=1).max() / dt), 2)
 
 
 def _summary(runs: dict, loop: LoopConfig) -> dict:
@@ -315,6 +323,7 @@ def _summary(runs: dict, loop: LoopConfig) -> dict:
             "conflicts_with_priority": sum(sum(c["priority"] for c in r["conflicts"]) for r in runs.values()),
             "latency_p99_ms_max": max(r["latency_ms"]["p99"] for r in runs.values()) if runs else None,
             "peak_speed_mps": max((r["peak_speed_mps"] for r in runs.values()), default=None),
+            "peak_acceleration_mps2": max((r["peak_acceleration_mps2"] for r in runs.values()), default=None),
             "deadline_ms": 1e3 * loop.deadline}
 
 

@@ -207,6 +207,8 @@ def test_the_closed_loop_meets_held_out_road_users(project):
             # The calls' contexts follow their plans, which follow the machine's load: the human's are fixed.
             assert e["human"]["yield_steps"] > 0, "the human it replaces yielded to someone"
         assert a["free_trip"]["alone_s"] <= 1.1 * a["free_trip"]["blind_s"], a["free_trip"]
+        for peak in ("peak_speed_mps", "peak_acceleration_mps2"):  # what the drives' leaps reach (docs/interaction.md)
+            assert a["summary"][peak] == max(e[peak] for e in a["encounters"].values()) > 0
     assert (project / "reports" / "closed_loop" / "encounters.png").read_bytes()[:4] == b"\x89PNG"
 
 
