@@ -247,3 +247,63 @@ def test_the_plan_gains_speed_towards_a_line_at_pull_away_at_most():
     assert len(rows) == 4 * per_state and set(rows.step) == {1, 2, 3, 4}, "states 1..4, none for state 0"
     last = rows.rhs[per_state - 1::per_state]
     assert last == pytest.approx(4.0 + PULL_AWAY * 0.1 * np.arange(1, 5))
+
+
+def _boxes(centres: list[float]):
+    """One 4 m square hull per step, centred at (x, 0) for each x of `centres`."""
+    from natproj_core.sets.hulls import from_vertices
+    from natproj_core.sets.natset import NatSet
+
+    square = np.array([[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]])
+    return NatSet(tuple((from_vertices(square + [x, 0.0]),) for x in centres))
+
+
+def test_a_context_set_out_of_reach_gives_way_to_the_unconditioned_one():
+    """The free humans were 30 m on by then: the ego coming at 5 m/s is held to the
+    unconditioned set (where it can be), not made to leap to them."""
+    from natproj_core.data.context import Context
+    from natproj_core.projection.interaction import ContextSelector, InteractionSets, Situation
+
+    dt, x0 = 0.08, np.array([0.0, 5.0, 0.0, 0.0])
+    base = _boxes([5.0 * dt * t for t in range(10)])
+    free = _boxes([30.0 + 5.0 * dt * t for t in range(10)])
+    sets = InteractionSets({"free": free}, ContextSelector(dt))
+    window = sets.window(base, 0, [Situation(Context.FREE)] * 10, x0, 0.0, ahead=2)
+    assert all(window.steps[t] is base.steps[t] for t in range(10))
+    near = _boxes([2.0 + 5.0 * dt * t for t in range(10)])
+    sets = InteractionSets({"free": near}, ContextSelector(dt))
+    window = sets.window(base, 0, [Situation(Context.FREE)] * 10, x0, 0.0, ahead=2)
+    assert all(window.steps[t] is near.steps[t] for t in range(10)), "a set in reach is the context's own"
+
+
+def test_a_step_out_of_reach_holds_the_ego_to_its_reach_alone():
+    from natproj_core.data.context import Context
+    from natproj_core.projection.interaction import (
+        REACH_ACCEL,
+        REACH_MARGIN,
+        ContextSelector,
+        InteractionSets,
+        Situation,
+    )
+
+    dt, x0 = 0.08, np.array([0.0, 5.0, 0.0, 0.0])
+    base = _boxes([5.0 * dt * t if t < 5 else 50.0 for t in range(10)])  # the humans leap on at step 5
+    window = InteractionSets({}, ContextSelector(dt)).window(base, 0, [Situation(Context.FREE)] * 10, x0, 0.0, ahead=2)
+    assert all(window.steps[t] is base.steps[t] for t in range(5))
+    for t in range(5, 10):
+        (hull,) = window.steps[t]
+        coasting = np.array([5.0 * dt * t, 0.0])
+        assert hull.distance(coasting) == 0.0
+        radius = REACH_MARGIN + 0.5 * REACH_ACCEL * (t * dt) ** 2
+        assert np.linalg.norm(hull.vertices - coasting, axis=1).max() == pytest.approx(radius / np.cos(np.pi / 8))
+
+
+def test_an_ego_that_waited_starts_where_the_humans_were_earlier():
+    """The humans, 4 m wide, passed x = 10 about step 5 and went on; an ego standing there at
+    step 20 starts its window at step 4, whose step 6 (the first enforced) still holds it."""
+    from natproj_core.projection.interaction import ContextSelector, InteractionSets
+
+    base = _boxes([2.0 * t for t in range(40)])
+    sets = InteractionSets({}, ContextSelector(0.08))
+    assert sets.start(base, 20, np.array([10.0, 0.0, 0.0, 0.0]), 2) == 4
+    assert sets.start(base, 20, np.array([40.0, 25.0, 0.0, 0.0]), 2) == 20, "an ego keeping up with the humans starts at t0"

@@ -20,6 +20,7 @@ import numpy as np
 from natproj_core.common.errors import InputError
 from natproj_core.data.context import ROAD_VEHICLES, UNDER_WAY, Context, ContextRules, Label, Scene, Track
 from natproj_core.projection.rules import StateRows
+from natproj_core.sets.hulls import Hull, from_vertices
 from natproj_core.sets.natset import NatSet
 
 EGO = -1  # the ego's track id in the scene of a call
@@ -351,6 +352,34 @@ class ContextSelector:
         return later <= held.time_to_arrive + (other.size + 2 * self.rules.conflict_clearance) / speed
 
 BEHIND = 1.0  # m: a context's hull wholly this far behind the ego (along its heading) is a place it has passed
+# Where the ego can be t s from now: within REACH_MARGIN + REACH_ACCEL t^2 / 2 of where it gets to coasting.
+REACH_MARGIN = 0.25  # m
+REACH_ACCEL = 4.0  # m/s^2: about the most the recordings' humans speed up or brake at, unhurried
+
+
+@dataclass(frozen=True)
+class Reach:
+    """Where an ego at `state` [px, vx, py, vy] can be `later` s on (`REACH_ACCEL`)."""
+
+    state: np.ndarray
+    later: float
+
+    @property
+    def centre(self) -> np.ndarray:
+        return self.state[[0, 2]] + self.later * self.state[[1, 3]]
+
+    @property
+    def radius(self) -> float:
+        return REACH_MARGIN + 0.5 * REACH_ACCEL * self.later**2
+
+    def any(self, hulls: Sequence[Hull]) -> bool:
+        return any(h.distance(self.centre) <= self.radius for h in hulls)
+
+    def hull(self) -> Hull:
+        """The octagon round the disc of reach."""
+        angles = np.arange(8) * (np.pi / 4) + np.pi / 8
+        r = self.radius / np.cos(np.pi / 8)
+        return from_vertices(self.centre + r * np.column_stack([np.cos(angles), np.sin(angles)]))
 
 class InteractionSets:
     """The sets a projector picks from per step: each context's set over the unconditioned
@@ -367,15 +396,41 @@ class InteractionSets:
         # regions by the identity of a step's hull tuple, and warm starts compare it.
         self._kept: dict[tuple[str, int, bytes], tuple] = {}
 
-    def window(self, base: NatSet, t0: int, situations: Sequence[Situation], position: np.ndarray,
-               heading: float) -> NatSet:
-        """The steps t0 .. t0 + len(situations) - 1, each from its context's set and cut to the
-        side of its line the ego keeps (where nothing is left, the step before's), for an ego at
-        `position` heading `heading` (rad)."""
+    def start(self, base: NatSet, t0: int, x0: np.ndarray, ahead: int) -> int:
+        """The step of the set a call at step t0 starts its window at: t0, or if the ego at state
+        x0 cannot reach the set `ahead` steps on, the latest step before t0 from which it can
+        (t0 if none): an ego that waited longer than the humans did is where they were earlier;
+        held to the set of the clock, it would leap to where they had got by then."""
+        reach = Reach(x0, ahead * self.selector.dt)
+        for s in range(min(t0, base.horizon - 1 - ahead), -1, -1):
+            if reach.any(base.steps[s + ahead]):
+                return s
+        return t0
+
+    def window(self, base: NatSet, t0: int, situations: Sequence[Situation], x0: np.ndarray,
+               heading: float, ahead: int = 0) -> NatSet:
+        """The steps t0 .. t0 + len(situations) - 1 for an ego at state `x0` heading `heading`
+        (rad), each from its context's set and cut to the side of its line the ego keeps (where
+        nothing is left, the step before's).
+
+        From `ahead` steps on (the first enforced), the projection's dynamics bound no
+        acceleration, so a step out of the ego's `Reach` would have the plan leap there: a
+        context whose set is out of reach at its first step in the call takes the
+        unconditioned set at all its steps (its humans waited at a crosswalk the ego is still
+        coming up to, or went on while it waited), and a step still out of reach holds the ego
+        to its reach alone (cut to the line): it rejoins the set where it can."""
         d = np.array([np.cos(heading), np.sin(heading)])
+        position = x0[[0, 2]]
+        usable: dict[Context, bool] = {}
         steps: list[tuple] = []
         for k, situation in enumerate(situations):
-            hulls = self._hulls(base, t0 + k, situation.context, position, d)
+            context, reach = situation.context, Reach(x0, max(k, ahead) * self.selector.dt)
+            if context not in usable:
+                own, at = self.sets.get(context.value), t0 + max(k, ahead)
+                usable[context] = own is None or at >= own.horizon or reach.any(own.steps[at])
+            hulls = self._hulls(base, t0 + k, context, position, d) if usable[context] else base.steps[t0 + k]
+            if k >= ahead and not reach.any(hulls):
+                hulls = (reach.hull(),)
             if situation.limit is not None:
                 kept = tuple(c for h in hulls if (c := h.clipped(situation.limit.normal, situation.limit.offset)) is not None)
                 if len(kept) != len(hulls) or any(a is not b for a, b in zip(kept, hulls)):

@@ -164,8 +164,12 @@ class Projector:
         if not 0 <= t0 < self.natset.horizon - 1:
             raise InputError(f"t0 = {t0} is outside the set's steps 0..{self.natset.horizon - 2} that have a next step")
         n = min(len(reference), self.natset.horizon - t0)
-        window = (self.interaction.window(self.natset, t0, situations[:n], reference[0, [0, 2]], float(headings(reference)[0]))
-                  if situations is not None else NatSet(self.natset.steps[t0:t0 + n]))
+        if situations is not None:
+            start = self.interaction.start(self.natset, t0, reference[0], FIRST_ENFORCED)
+            window = self.interaction.window(self.natset, start, situations[:n], reference[0], float(headings(reference)[0]),
+                                             FIRST_ENFORCED)
+        else:
+            window = NatSet(self.natset.steps[t0:t0 + n])
         problem = ProjectionProblem(reference, window, self.frame_skip, self.gamma, self.dynamics, enforce_from=FIRST_ENFORCED)
         braking = braking_rows(situations[:n], reference[0], self.dynamics.dt) if situations is not None else None
         if self.rules is None and braking is None:
