@@ -354,7 +354,7 @@ class ContextSelector:
 BEHIND = 1.0  # m: a context's hull wholly this far behind the ego (along its heading) is a place it has passed
 # Where the ego can be t s from now: within REACH_MARGIN + REACH_ACCEL t^2 / 2 of where it gets to coasting.
 REACH_MARGIN = 0.25  # m
-REACH_ACCEL = 4.0  # m/s^2: about the most the recordings' humans speed up or brake at, unhurried
+REACH_ACCEL = 4.0  # m/s^2: brisk but ordinary speeding up or braking
 
 
 @dataclass(frozen=True)

@@ -159,8 +159,10 @@ class Projector:
     def problem(self, reference: np.ndarray, t0: int, stop: StopLine | None = None,
                 situations: list[Situation] | None = None) -> ProjectionProblem:
         """The projection of `reference` (its row 0 at step t0) into the window of the set from
-        t0 (each step from its context's set and behind its line, given `situations`), keeping
-        the rules' speed limits and the stop line `stop`, and braking in time for each line."""
+        t0, keeping the rules' speed limits and the stop line `stop`. Given `situations`, each
+        step is from its context's set, behind its line and within the vehicle's reach, the
+        window starts earlier where the vehicle waited longer than the humans did
+        (`InteractionSets.start`), and the plan brakes in time for each line."""
         if not 0 <= t0 < self.natset.horizon - 1:
             raise InputError(f"t0 = {t0} is outside the set's steps 0..{self.natset.horizon - 2} that have a next step")
         n = min(len(reference), self.natset.horizon - t0)
