@@ -307,3 +307,14 @@ def test_an_ego_that_waited_starts_where_the_humans_were_earlier():
     sets = InteractionSets({}, ContextSelector(0.08))
     assert sets.start(base, 20, np.array([10.0, 0.0, 0.0, 0.0]), 2) == 4
     assert sets.start(base, 20, np.array([40.0, 25.0, 0.0, 0.0]), 2) == 20, "an ego keeping up with the humans starts at t0"
+
+
+def test_a_creeping_ego_keeps_the_heading_it_had_under_way():
+    """A plan braked along a line's normal creeps on sideways; the labels still look ahead the
+    way the vehicle points."""
+    from natproj_core.projection.interaction import headings
+
+    states = np.array([[0.0, 5.0, 0.0, 0.0], [0.4, 2.0, 0.0, 0.0], [0.6, 0.3, 0.0, 0.5]])
+    assert headings(states) == pytest.approx([0.0, 0.0, 0.0])
+    creeping = states[2:].repeat(3, axis=0)
+    assert headings(creeping, hint=0.2) == pytest.approx([0.2, 0.2, 0.2]), "none under way: the hint"

@@ -174,11 +174,14 @@ def _along(way: np.ndarray, s: np.ndarray, at: float) -> tuple[np.ndarray, np.nd
 
 
 def headings(states: np.ndarray, hint: float | None = None) -> np.ndarray:
-    """The direction of travel at each row of (n, 4) states: the velocity's, and where standing
-    the last moving row's before it (the first's after it, or `hint` if none moves)."""
+    """The direction of travel at each row of (n, 4) states: the velocity's, and where slower
+    than UNDER_WAY the last row's under way before it (the first's after it, or `hint` if none
+    is under way). A car creeps where it points; the double integrator's creep may go sideways
+    (a plan braked along a line's normal keeps its speed across it), and that creep's direction
+    would turn the labels' view of who is ahead."""
     v = states[:, [1, 3]]
     heading = np.arctan2(v[:, 1], v[:, 0])
-    moving = np.hypot(v[:, 0], v[:, 1]) > 0.1
+    moving = np.hypot(v[:, 0], v[:, 1]) >= UNDER_WAY
     if not moving.any():
         return np.full(len(states), hint if hint is not None else heading[0])
     heading = heading[np.maximum.accumulate(np.where(moving, np.arange(len(v)), 0))]
@@ -243,11 +246,7 @@ class ContextSelector:
         n = len(reference) + int(np.ceil(self.rules.critical_gap / self.dt))
         xy, v = reference[:, [0, 2]], reference[:, [1, 3]]
         heading = headings(reference, hint)
-        # The way on goes the way the ego last drove under way: a plan that brakes to a stand
-        # along a line's normal keeps a creep across it, which turns its last headings.
-        under_way = np.flatnonzero(np.hypot(v[:, 0], v[:, 1]) >= UNDER_WAY)
-        beyond = self.beyond(xy[-1], float(heading[under_way[-1]]) if len(under_way)
-                             else (hint if hint is not None else float(heading[-1])))
+        beyond = self.beyond(xy[-1], float(heading[-1]))
         vehicles = {EGO: Track(0, xy, heading, np.hypot(v[:, 0], v[:, 1]), self.ego_length, beyond)}
         t = np.arange(n)[:, None] * self.dt
         walkers = []

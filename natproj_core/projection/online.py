@@ -33,6 +33,7 @@ import numpy as np
 import pandas as pd
 
 from natproj_core.common.errors import InputError
+from natproj_core.data.context import UNDER_WAY
 from natproj_core.projection import defaults
 from natproj_core.projection.dynamics import DoubleIntegrator
 from natproj_core.projection.engine import solve_engine
@@ -100,6 +101,7 @@ class Projector:
         self.regions: dict = {}  # the relaxed regions of the set's steps, shared by every call (engine.HullSearch)
         self.standing: dict[StopLine, int] = {}  # stop line -> the call's step from which the vehicle stood before it
         self.stopped: set[StopLine] = set()  # the stop lines the vehicle has stood before for the dwell
+        self.heading: float | None = None  # rad: the vehicle's direction when it was last under way (calls with others)
 
     @classmethod
     def from_table(cls, halfspaces: pd.DataFrame, dynamics: DoubleIntegrator = DoubleIntegrator(),
@@ -137,6 +139,7 @@ class Projector:
         """Forget the previous answer and the stops made (a new drive)."""
         self.last = None
         self.standing, self.stopped = {}, set()
+        self.heading = None
         if self.interaction is not None:
             self.interaction.selector.reset()
 
@@ -168,8 +171,8 @@ class Projector:
         n = min(len(reference), self.natset.horizon - t0)
         if situations is not None:
             start = self.interaction.start(self.natset, t0, reference[0], FIRST_ENFORCED)
-            window = self.interaction.window(self.natset, start, situations[:n], reference[0], float(headings(reference)[0]),
-                                             FIRST_ENFORCED)
+            window = self.interaction.window(self.natset, start, situations[:n], reference[0],
+                                             float(headings(reference, self.heading)[0]), FIRST_ENFORCED)
         else:
             window = NatSet(self.natset.steps[t0:t0 + n])
         problem = ProjectionProblem(reference, window, self.frame_skip, self.gamma, self.dynamics, enforce_from=FIRST_ENFORCED)
@@ -212,7 +215,10 @@ class Projector:
         if others is not None:
             if self.interaction is None:
                 raise InputError("a call given the other road users needs the contexts' sets (Projector.with_contexts)")
-            situations = self.interaction.selector.situations(self.expected(ref, t0), others, headings(ref)[0])
+            if np.hypot(ref[0, 1], ref[0, 3]) >= UNDER_WAY:
+                self.heading = float(np.arctan2(ref[0, 3], ref[0, 1]))
+            situations = self.interaction.selector.situations(self.expected(ref, t0), others,
+                                                              float(headings(ref, self.heading)[0]))
         problem = self.problem(ref, t0, self.observe(ref[0], t0), situations)
         seq = self.shifted(problem, t0) if self.warm and self.last is not None else None
         warm = [seq] if seq else []
