@@ -158,7 +158,7 @@ def test_the_braking_rows_allow_what_braking_takes_off_before_the_line():
     from natproj_core.projection.interaction import BRAKING, BRAKING_TANGENTS, Limit
 
     line = Limit(np.array([0.6, 0.8]), 10.0, 12.0)
-    pos, vel, rhs = line.braking_rows()
+    pos, vel, rhs = line.braking_rows(BRAKING, np.inf)
     assert pos[0] @ (10.0 * line.normal) == pytest.approx(rhs[0]) and not vel[0].any(), "behind the line itself"
     pos, vel, rhs = pos[1:], vel[1:], rhs[1:]
     for d in np.linspace(0.0, 40.0, 401):
@@ -170,7 +170,7 @@ def test_the_braking_rows_allow_what_braking_takes_off_before_the_line():
     p = (10.0 - touch) * line.normal
     assert float(((rhs - pos @ p) / (vel @ line.normal)).min()) == pytest.approx(BRAKING_TANGENTS[2])
     moving = Limit(line.normal, 10.0, 12.0, clears=False, speed=3.0)  # a leader's rear moving away
-    assert moving.braking_rows()[2][1:] == pytest.approx(rhs + 3.0)
+    assert moving.braking_rows(BRAKING, np.inf)[2][1:] == pytest.approx(rhs + 3.0)
 
 
 def test_a_line_passed_by_the_next_step_holds_the_ego_there_not_behind_it():

@@ -103,7 +103,7 @@ class Limit:
             return Limit(self.normal, here + HOLD_SLACK, self.edge, self.clears, self.speed)
         return None
 
-    def braking_rows(self, braking: float = BRAKING, at_most: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def braking_rows(self, braking: float, at_most: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(pos, vel, rhs) of the rows that keep the ego behind the line, its speed towards the
         line within what braking at `braking` takes off before it, and within `at_most`:
         n . p <= offset, n . v <= speed + sqrt(2 braking d) (d the distance to the line, as the
